@@ -1,0 +1,120 @@
+"""Nonlinearities on spherical features: S2 grid activations (approximately equivariant) and a gate (exact).
+
+The S2 activation evaluates each channel's signal on a grid of the sphere, applies a pointwise function, and projects
+back onto degrees ``0..L``. On a finite grid this is only approximately equivariant; the error shrinks as the grid grows
+(``benchmarks/bench_so3.py`` and the tests measure it). :class:`GatedActivation` is exactly equivariant.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from ._layout import block_norms, degree_of_coeff, num_coeffs
+from ._s2grid import s2_grid_matrices
+
+__all__ = ["S2Activation", "SeparableS2Activation", "GatedActivation", "make_activation", "ACTIVATIONS"]
+
+ACTIVATIONS = {"silu": nn.SiLU, "gelu": nn.GELU, "mish": nn.Mish, "relu": nn.ReLU, "tanh": nn.Tanh}
+
+
+def _act(name: str) -> nn.Module:
+    if name not in ACTIVATIONS:
+        raise ValueError(f"unknown activation {name!r}; choose one of {sorted(ACTIVATIONS)}")
+    return ACTIVATIONS[name]()
+
+
+class S2Activation(nn.Module):
+    """S2 activation ``act(x @ A) @ B`` with precomputed to-grid ``A (K, G)`` and from-grid ``B (G, K)`` matrices.
+
+    Args:
+        lmax: maximum degree ``L`` of input and output.
+        res: grid resolution ``(res_beta, res_alpha)``; ``res_beta`` even and ``>= 2(L+1)``. Larger is more accurate.
+        act: pointwise function name (``silu``, ``gelu``, ``mish``, ``relu``, ``tanh``).
+
+    Shapes: ``x (..., C, K) -> (..., C, K)``. Every output degree, degree 0 included, depends on every input degree.
+    """
+
+    def __init__(self, lmax: int, res: tuple[int, int] = (12, 12), act: str = "silu"):
+        super().__init__()
+        self.lmax, self.res, self.act_name = lmax, tuple(res), act
+        self.act = _act(act)
+        A, B = s2_grid_matrices(lmax, self.res)
+        self.register_buffer("to_grid", A.float(), persistent=False)  # (K, G)
+        self.register_buffer("from_grid", B.float(), persistent=False)  # (G, K)
+
+    def extra_repr(self) -> str:
+        return f"lmax={self.lmax}, res={self.res}, act={self.act_name}"
+
+    def _mats(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        if x.dtype == torch.float64:  # buffers are stored in float32; use the float64 originals
+            return s2_grid_matrices(self.lmax, self.res, torch.float64, x.device)
+        return self.to_grid.to(x.dtype), self.from_grid.to(x.dtype)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.shape[-1] != num_coeffs(self.lmax):
+            raise ValueError(f"S2Activation(lmax={self.lmax}) expects (..., C, {num_coeffs(self.lmax)}), got {tuple(x.shape)}")
+        A, B = self._mats(x)
+        return self.act(x @ A) @ B
+
+
+class SeparableS2Activation(S2Activation):
+    """EquiformerV2's separable S2 activation: degree 0 through ``act`` directly, degrees ``l > 0`` through the grid.
+
+    ``forward(x, scalars=None)``: degree-0 output is ``act(scalars)`` (``scalars (..., C)``, default: ``x``'s own
+    degree 0); degrees ``l > 0`` come from the grid activation of the whole of ``x``. Note: with this variant nothing of
+    degree ``>= 1`` reaches the degree-0 output (see DESIGN.md rule 10).
+    """
+
+    def forward(self, x: torch.Tensor, scalars: torch.Tensor | None = None) -> torch.Tensor:
+        y = super().forward(x)
+        s = x[..., 0] if scalars is None else scalars
+        if s.shape != x.shape[:-1]:
+            raise ValueError(f"scalars must have shape {tuple(x.shape[:-1])}, got {tuple(s.shape)}")
+        return torch.cat([self.act(s)[..., None], y[..., 1:]], dim=-1)
+
+
+class GatedActivation(nn.Module):
+    r"""Exactly equivariant gate: ``y_0 = act(x_0)``, ``y_l = x_l \sigma(g_l)`` for ``l > 0``.
+
+    The gates ``g (..., C, L)`` are a learned linear function of the invariants of each position: the degree-0 channels
+    and the norms of every ``l > 0`` block (``C (L+1)`` numbers), so a block's scale can depend on its own size and on the
+    rest of the feature.
+
+    Shapes: ``x (..., C, K) -> (..., C, K)``.
+    """
+
+    def __init__(self, channels: int, lmax: int, act: str = "silu", eps: float = 1e-6):
+        super().__init__()
+        self.channels, self.lmax, self.eps, self.act_name = channels, lmax, eps, act
+        self.act = _act(act)
+        self.gate = nn.Linear(channels * (lmax + 1), channels * lmax) if lmax > 0 else None
+        if self.gate is not None:
+            nn.init.zeros_(self.gate.weight)
+            nn.init.constant_(self.gate.bias, 2.0)  # gates start mostly open
+        self.register_buffer("gate_index", (degree_of_coeff(lmax)[1:] - 1), persistent=False)
+
+    def extra_repr(self) -> str:
+        return f"{self.channels}x(0..{self.lmax}), act={self.act_name}"
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.shape[-2:] != (self.channels, num_coeffs(self.lmax)):
+            raise ValueError(f"GatedActivation expects (..., {self.channels}, {num_coeffs(self.lmax)}), got {tuple(x.shape)}")
+        y0 = self.act(x[..., :1])
+        if self.gate is None:
+            return y0
+        inv = torch.cat([x[..., 0:1], block_norms(x, self.eps)[..., 1:]], dim=-1)  # (..., C, L+1)
+        g = torch.sigmoid(self.gate(inv.flatten(-2)))  # (..., C*L)
+        g = g.unflatten(-1, (self.channels, self.lmax))[..., self.gate_index]  # (..., C, K-1)
+        return torch.cat([y0, x[..., 1:] * g], dim=-1)
+
+
+def make_activation(kind: str, channels: int, lmax: int, res: tuple[int, int] = (12, 12), act: str = "silu") -> nn.Module:
+    """Build an activation by name: ``"s2"`` (:class:`S2Activation`), ``"separable"`` or ``"gate"`` (exact)."""
+    if kind == "s2":
+        return S2Activation(lmax, res, act)
+    if kind == "separable":
+        return SeparableS2Activation(lmax, res, act)
+    if kind == "gate":
+        return GatedActivation(channels, lmax, act)
+    raise ValueError(f"unknown activation kind {kind!r}; choose 's2', 'separable' or 'gate'")

@@ -1,0 +1,70 @@
+"""Spherical FiLM (SFiLM) conditioning, the paper's equation for SFiLM, with plain FiLM on degree 0."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from ._layout import degree_of_coeff, num_coeffs
+from ._linear import SO3Linear
+
+__all__ = ["spherical_film", "SphericalFiLM"]
+
+
+def spherical_film(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    r"""``SFiLM(h | gamma, beta)`` per channel and degree.
+
+    - ``l = 0``: ``gamma_0 h_0 + beta_0`` (plain FiLM: keeps the sign of ``h_0``, which the ``l > 0`` formula would drop).
+    - ``l > 0``: ``<gamma_l, h_l> h_l / sqrt(|h_l|^2 + eps^2) + beta_l``.
+
+    Shapes: ``h, gamma, beta (..., C, K)`` (broadcastable). Equivariant when ``h``, ``gamma`` and ``beta`` rotate together.
+    """
+    lmax = int(round(h.shape[-1] ** 0.5)) - 1
+    deg = degree_of_coeff(lmax, h.device)
+    gh = gamma * h  # (..., C, K)
+    # per-degree sums over m: dot products <gamma_l, h_l> and squared norms |h_l|^2, gathered back per coefficient
+    dots = torch.zeros(*gh.shape[:-1], lmax + 1, dtype=gh.dtype, device=gh.device).index_add_(-1, deg, gh)
+    sq = torch.zeros(*h.shape[:-1], lmax + 1, dtype=h.dtype, device=h.device).index_add_(-1, deg, h * h)
+    scale = dots / (sq + eps * eps).sqrt()  # (..., C, L+1)
+    g0 = torch.broadcast_to(gamma[..., :1], scale[..., :1].shape)
+    scale = torch.cat([g0, scale[..., 1:]], dim=-1)
+    return h * scale[..., deg] + beta
+
+
+class SphericalFiLM(nn.Module):
+    """SFiLM layer: ``gamma = Gamma(c)``, ``beta = B(c)`` by per-degree linear maps of the condition, then :func:`spherical_film`.
+
+    The projections are linear, so a caller may split the condition into parts and project each once
+    (:meth:`project`), e.g. the scene part once per action chunk and the timestep part per denoising step.
+
+    Args:
+        cond_channels: channels ``C_c`` of the condition ``c (..., C_c, K)``.
+        channels: channels ``C`` of the modulated feature ``h (..., T, C, K)`` or ``(..., C, K)``.
+        lmax: maximum degree.
+
+    Shapes: ``h (..., C, K)``, ``cond (..., C_c, K)`` broadcast against ``h`` -> ``(..., C, K)``.
+    """
+
+    def __init__(self, cond_channels: int, channels: int, lmax: int, eps: float = 1e-6):
+        super().__init__()
+        self.channels, self.lmax, self.eps = channels, lmax, eps
+        self.proj = SO3Linear(cond_channels, 2 * channels, lmax, bias=True)
+        with torch.no_grad():  # start close to identity modulation on degree 0
+            self.proj.bias[:channels].fill_(1.0)
+
+    def project(self, cond: torch.Tensor, bias: bool = True) -> torch.Tensor:
+        """Linear projection ``cond (..., C_c, K) -> (..., 2C, K)`` (with or without the degree-0 bias)."""
+        y = torch.einsum("...ik,koi->...ok", cond, self.proj.weight[self.proj.degree_index])
+        if bias:
+            y = torch.cat([y[..., :1] + self.proj.bias[:, None], y[..., 1:]], dim=-1)
+        return y
+
+    def modulate(self, h: torch.Tensor, projected: torch.Tensor) -> torch.Tensor:
+        """Apply SFiLM with an already projected condition ``(..., 2C, K)``."""
+        gamma, beta = projected.split(self.channels, dim=-2)
+        return spherical_film(h, gamma, beta, self.eps)
+
+    def forward(self, h: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        if h.shape[-2:] != (self.channels, num_coeffs(self.lmax)):
+            raise ValueError(f"SphericalFiLM expects h (..., {self.channels}, {num_coeffs(self.lmax)}), got {tuple(h.shape)}")
+        return self.modulate(h, self.project(cond))

@@ -1,0 +1,66 @@
+"""Per-degree linear layer on spherical features (an e3nn ``o3.Linear`` restricted to ``C x (0..L)`` layouts)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from ._layout import degree_of_coeff, degree_slice, num_coeffs
+
+__all__ = ["SO3Linear"]
+
+
+class SO3Linear(nn.Module):
+    r"""Channel mixing within each degree: ``y_{o,l,m} = \sum_i W_l[o, i] x_{i,l,m} + [l = 0] b_o``.
+
+    One weight matrix per degree, shared by the ``2l+1`` orders of that degree (Schur's lemma makes this the most
+    general equivariant linear map between such layouts); bias on degree 0 only.
+
+    Args:
+        in_channels: ``C_in``.
+        out_channels: ``C_out``.
+        lmax: maximum degree ``L``.
+        bias: add a learnable bias to degree 0.
+
+    Shapes: ``x (..., C_in, K) -> (..., C_out, K)``, ``K = (L+1)**2``.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, lmax: int, bias: bool = True):
+        super().__init__()
+        self.in_channels, self.out_channels, self.lmax = in_channels, out_channels, lmax
+        bound = 1.0 / math.sqrt(in_channels)
+        self.weight = nn.Parameter(torch.empty(lmax + 1, out_channels, in_channels).uniform_(-bound, bound))
+        self.bias = nn.Parameter(torch.zeros(out_channels)) if bias else None
+        self.register_buffer("degree_index", degree_of_coeff(lmax), persistent=False)
+
+    def extra_repr(self) -> str:
+        return f"{self.in_channels}x(0..{self.lmax}) -> {self.out_channels}x(0..{self.lmax}), bias={self.bias is not None}"
+
+    def _check(self, x: torch.Tensor) -> None:
+        if x.dim() < 2 or x.shape[-2] != self.in_channels or x.shape[-1] != num_coeffs(self.lmax):
+            raise ValueError(
+                f"SO3Linear expects (..., {self.in_channels}, {num_coeffs(self.lmax)}), got {tuple(x.shape)}"
+            )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self._check(x)
+        w = self.weight[self.degree_index]  # (K, C_out, C_in)
+        y = torch.einsum("...ik,koi->...ok", x, w)  # (..., C_out, K)
+        if self.bias is not None:
+            y = torch.cat([y[..., :1] + self.bias[:, None], y[..., 1:]], dim=-1)
+        return y
+
+    def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
+        """Plain loop over degrees; equals :meth:`forward`."""
+        self._check(x)
+        blocks = []
+        for l in range(self.lmax + 1):
+            xl = x[..., degree_slice(l)]  # (..., C_in, 2l+1)
+            blocks.append(torch.matmul(self.weight[l], xl))  # (..., C_out, 2l+1)
+        y = torch.cat(blocks, dim=-1)
+        if self.bias is not None:
+            y[..., 0] = y[..., 0] + self.bias
+        return y
+

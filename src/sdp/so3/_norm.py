@@ -1,0 +1,49 @@
+"""Equivariant RMS normalisation of spherical features."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from ._layout import degree_of_coeff, num_coeffs
+
+__all__ = ["SO3RMSNorm"]
+
+
+class SO3RMSNorm(nn.Module):
+    r"""RMS normalisation over channels and degrees, acting on block norms only.
+
+    For each position (every leading index), with ``s_l = mean_c |x_{c,l}|^2 / (2l+1)`` the mean squared coefficient of
+    degree ``l``, the scale is ``rms = sqrt(mean_l s_l + eps)`` (each degree weighs the same). Output:
+    ``y_{c,l,m} = w_{l,c} x_{c,l,m} / rms``, plus a bias ``b_c`` on degree 0. With ``center=True`` the degree-0 channels
+    are first centred (their mean over channels removed; degree 0 is invariant, so this is allowed). No shift is ever
+    applied to ``l > 0``.
+
+    Shapes: ``x (..., C, K) -> (..., C, K)``.
+    """
+
+    def __init__(self, channels: int, lmax: int, eps: float = 1e-5, affine: bool = True, center: bool = True):
+        super().__init__()
+        self.channels, self.lmax, self.eps, self.center = channels, lmax, eps, center
+        self.weight = nn.Parameter(torch.ones(lmax + 1, channels)) if affine else None
+        self.bias = nn.Parameter(torch.zeros(channels)) if affine else None
+        deg = degree_of_coeff(lmax)
+        self.register_buffer("degree_index", deg, persistent=False)
+        # weight per coefficient for the balanced mean: 1 / ((L+1) (2l+1))
+        self.register_buffer("balance", 1.0 / ((lmax + 1) * (2 * deg + 1).double()), persistent=False)
+
+    def extra_repr(self) -> str:
+        return f"{self.channels}x(0..{self.lmax}), eps={self.eps}, center={self.center}"
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.shape[-2:] != (self.channels, num_coeffs(self.lmax)):
+            raise ValueError(f"SO3RMSNorm expects (..., {self.channels}, {num_coeffs(self.lmax)}), got {tuple(x.shape)}")
+        if self.center:
+            x0 = x[..., :1] - x[..., :1].mean(dim=-2, keepdim=True)
+            x = torch.cat([x0, x[..., 1:]], dim=-1)
+        ms = (x.pow(2) * self.balance.to(x.dtype)).sum(-1).mean(-1)  # (...,)
+        y = x * torch.rsqrt(ms + self.eps)[..., None, None]
+        if self.weight is not None:
+            y = y * self.weight.t()[:, self.degree_index]  # (C, K) per-degree per-channel scale
+            y = torch.cat([y[..., :1] + self.bias[:, None], y[..., 1:]], dim=-1)
+        return y

@@ -1,0 +1,106 @@
+"""Mixing-channel temporal convolution on spherical features (the paper's SDTU convolution), and temporal resampling.
+
+``h^o_{l,m,t} = sum_j sum_i h^i_{l,m,j} w^{i,o}_{l,j-t}``: one Conv1d kernel per degree ``l``, shared across the orders
+``m`` of that degree, so it commutes with Wigner-D rotations; bias on degree 0 only.
+
+Fast path: the ``K`` coefficients become ``K`` groups of one grouped ``conv1d`` (or ``conv_transpose1d``) call whose
+group weights are gathered from the per-degree kernels. Reference path: a loop over degrees.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ._layout import degree_of_coeff, degree_slice, num_coeffs
+
+__all__ = ["SphericalConv1d", "SphericalDownsample1d", "SphericalUpsample1d"]
+
+
+class SphericalConv1d(nn.Module):
+    """Per-degree temporal convolution of spherical features over the time axis.
+
+    Args:
+        in_channels, out_channels: ``C_in``, ``C_out``.
+        lmax: maximum degree ``L``.
+        kernel_size, stride, padding: as in ``nn.Conv1d`` (``padding=None`` gives ``kernel_size // 2``).
+        transposed: use a transposed convolution (for temporal up-sampling); ``output_padding`` as in PyTorch.
+        bias: learnable bias on degree 0.
+
+    Shapes: ``x (B, T, C_in, K) -> (B, T', C_out, K)``; ``T'`` follows PyTorch's Conv1d / ConvTranspose1d formulas.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, lmax: int, kernel_size: int = 5, stride: int = 1,
+                 padding: int | None = None, transposed: bool = False, output_padding: int = 0, bias: bool = True):
+        super().__init__()
+        self.in_channels, self.out_channels, self.lmax = in_channels, out_channels, lmax
+        self.kernel_size, self.stride = kernel_size, stride
+        self.padding = kernel_size // 2 if padding is None else padding
+        self.transposed, self.output_padding = transposed, output_padding
+        fan_in = (out_channels if transposed else in_channels) * kernel_size
+        bound = 1.0 / math.sqrt(fan_in)
+        shape = (in_channels, out_channels, kernel_size) if transposed else (out_channels, in_channels, kernel_size)
+        self.weight = nn.Parameter(torch.empty(lmax + 1, *shape).uniform_(-bound, bound))
+        self.bias = nn.Parameter(torch.empty(out_channels).uniform_(-bound, bound)) if bias else None
+        self.register_buffer("degree_index", degree_of_coeff(lmax), persistent=False)
+
+    def extra_repr(self) -> str:
+        kind = "transposed, " if self.transposed else ""
+        return (f"{self.in_channels}x(0..{self.lmax}) -> {self.out_channels}x(0..{self.lmax}), {kind}"
+                f"kernel={self.kernel_size}, stride={self.stride}, padding={self.padding}")
+
+    def _check(self, x: torch.Tensor) -> None:
+        if x.dim() != 4 or x.shape[-2:] != (self.in_channels, num_coeffs(self.lmax)):
+            raise ValueError(
+                f"SphericalConv1d expects (B, T, {self.in_channels}, {num_coeffs(self.lmax)}), got {tuple(x.shape)}"
+            )
+
+    def _conv(self, x: torch.Tensor, w: torch.Tensor, groups: int) -> torch.Tensor:
+        if self.transposed:
+            return F.conv_transpose1d(x, w, None, self.stride, self.padding, self.output_padding, groups)
+        return F.conv1d(x, w, None, self.stride, self.padding, 1, groups)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self._check(x)
+        b, t, c, k = x.shape
+        xg = x.permute(0, 3, 2, 1).reshape(b, k * c, t)  # (B, K*C_in, T), groups are coefficients
+        w = self.weight[self.degree_index].flatten(0, 1)  # (K*first, second, ks)
+        y = self._conv(xg, w, groups=k)  # (B, K*C_out, T')
+        y = y.reshape(b, k, self.out_channels, -1).permute(0, 3, 2, 1)  # (B, T', C_out, K)
+        if self.bias is not None:
+            y = torch.cat([y[..., :1] + self.bias[:, None], y[..., 1:]], dim=-1)
+        return y
+
+    def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
+        """Loop over degrees, one ordinary convolution per degree with the orders folded into the batch."""
+        self._check(x)
+        b, t, c, _ = x.shape
+        blocks = []
+        for l in range(self.lmax + 1):
+            xl = x[..., degree_slice(l)]  # (B, T, C, 2l+1)
+            n = 2 * l + 1
+            xl = xl.permute(0, 3, 2, 1).reshape(b * n, c, t)
+            yl = self._conv(xl, self.weight[l], groups=1)  # (B*n, C_out, T')
+            blocks.append(yl.reshape(b, n, self.out_channels, -1).permute(0, 3, 2, 1))
+        y = torch.cat(blocks, dim=-1)
+        if self.bias is not None:
+            y = y.clone()
+            y[..., 0] += self.bias
+        return y
+
+
+class SphericalDownsample1d(SphericalConv1d):
+    """Halve the time axis: per-degree convolution with kernel 3, stride 2, padding 1. ``(B, T, C, K) -> (B, ceil(T/2), C, K)``."""
+
+    def __init__(self, channels: int, lmax: int):
+        super().__init__(channels, channels, lmax, kernel_size=3, stride=2, padding=1)
+
+
+class SphericalUpsample1d(SphericalConv1d):
+    """Double the time axis: per-degree transposed convolution with kernel 4, stride 2, padding 1. ``T -> 2T``."""
+
+    def __init__(self, channels: int, lmax: int):
+        super().__init__(channels, channels, lmax, kernel_size=4, stride=2, padding=1, transposed=True)
