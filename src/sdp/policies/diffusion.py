@@ -1,0 +1,75 @@
+"""DDPM training and DDIM / DDPM sampling through ``diffusers`` schedulers, shared by every diffusion policy.
+
+Per-coordinate sample clipping is always off (DESIGN.md rule 2: it breaks rotation equivariance), and so is
+thresholding. Sampling is a plain loop ``x <- step(denoise(x, t), t, x)`` over the scheduler's timesteps.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+__all__ = ["NoiseScheduler", "SAMPLERS"]
+
+SAMPLERS = ("ddim", "ddpm")
+
+
+class NoiseScheduler:
+    """Forward noising for training and reverse sampling for inference.
+
+    Args:
+        num_train_timesteps: diffusion steps of training (100 in the paper).
+        beta_schedule: ``diffusers`` schedule name (``squaredcos_cap_v2`` in the paper).
+        prediction_type: ``epsilon`` (the network predicts the noise) or ``sample``.
+    """
+
+    def __init__(self, num_train_timesteps: int = 100, beta_schedule: str = "squaredcos_cap_v2",
+                 prediction_type: str = "epsilon"):
+        from diffusers import DDIMScheduler, DDPMScheduler
+
+        common = dict(num_train_timesteps=num_train_timesteps, beta_schedule=beta_schedule, clip_sample=False,
+                      prediction_type=prediction_type)
+        self.num_train_timesteps = num_train_timesteps
+        self.prediction_type = prediction_type
+        self.ddpm = DDPMScheduler(**common, variance_type="fixed_small", thresholding=False)
+        self.ddim = DDIMScheduler(**common, set_alpha_to_one=True, steps_offset=0, thresholding=False)
+
+    def sample_timesteps(self, batch: int, device: torch.device, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Uniform training timesteps ``(B,)`` in ``[0, num_train_timesteps)``."""
+        return torch.randint(0, self.num_train_timesteps, (batch,), device=device, generator=generator)
+
+    def add_noise(self, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """``sqrt(abar_t) x0 + sqrt(1 - abar_t) noise``; ``x0, noise (B, ...)``, ``t (B,)``."""
+        abar = self.ddpm.alphas_cumprod.to(device=x0.device, dtype=x0.dtype)[t]
+        abar = abar.reshape(-1, *([1] * (x0.dim() - 1)))
+        return abar.sqrt() * x0 + (1 - abar).sqrt() * noise
+
+    def target(self, x0: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """What the network regresses: the noise (``epsilon``) or the clean sample (``sample``)."""
+        return noise if self.prediction_type == "epsilon" else x0
+
+    @torch.no_grad()
+    def sample(self, denoise: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], initial_noise: torch.Tensor,
+               num_inference_steps: int = 8, sampler: str = "ddim", eta: float = 0.0,
+               generator: torch.Generator | None = None) -> torch.Tensor:
+        """Run the reverse process from ``initial_noise (B, ...)``; ``denoise(x, t (B,)) -> prediction`` like ``x``.
+
+        ``ddim`` with ``eta = 0`` is deterministic given the initial noise (the equivariance tests rely on it); ``ddpm``
+        draws fresh noise at every step from ``generator`` and always runs ``num_train_timesteps`` steps when
+        ``num_inference_steps`` equals it.
+        """
+        if sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {sampler!r}; choose one of {SAMPLERS}")
+        sched = self.ddim if sampler == "ddim" else self.ddpm
+        sched.set_timesteps(num_inference_steps)
+        x = initial_noise
+        b = x.shape[0]
+        for t in sched.timesteps:
+            tb = torch.full((b,), int(t), device=x.device, dtype=torch.long)
+            pred = denoise(x, tb)
+            if sampler == "ddim":
+                x = sched.step(pred, int(t), x, eta=eta, generator=generator).prev_sample
+            else:
+                x = sched.step(pred, int(t), x, generator=generator).prev_sample
+        return x
