@@ -33,7 +33,8 @@ class NoiseScheduler:
         self.num_train_timesteps = num_train_timesteps
         self.prediction_type = prediction_type
         self.ddpm = DDPMScheduler(**common, variance_type="fixed_small", thresholding=False)
-        self.ddim = DDIMScheduler(**common, set_alpha_to_one=True, steps_offset=0, thresholding=False)
+        self.ddim = DDIMScheduler(**common, set_alpha_to_one=True, steps_offset=0, thresholding=False,
+                                  timestep_spacing="trailing")  # first step at the noisiest t
 
     def sample_timesteps(self, batch: int, device: torch.device, generator: torch.Generator | None = None) -> torch.Tensor:
         """Uniform training timesteps ``(B,)`` in ``[0, num_train_timesteps)``."""
