@@ -75,11 +75,12 @@ class SeparableS2Activation(S2Activation):
 
 
 class GatedActivation(nn.Module):
-    r"""Exactly equivariant gate: ``y_0 = act(x_0)``, ``y_l = x_l \sigma(g_l)`` for ``l > 0``.
+    r"""Exactly equivariant gate: ``y_0 = act(x_0 + W_n n)``, ``y_l = x_l \sigma(g_l)`` for ``l > 0``.
 
-    The gates ``g (..., C, L)`` are a learned linear function of the invariants of each position: the degree-0 channels
-    and the norms of every ``l > 0`` block (``C (L+1)`` numbers), so a block's scale can depend on its own size and on the
-    rest of the feature.
+    ``n (..., C L)`` are the norms of every ``l > 0`` block (rotation invariant). The gates ``g (..., C, L)`` are a learned
+    linear function of the invariants of each position (degree-0 channels and ``n``), so a block's scale can depend on its
+    own size and on the rest of the feature; ``W_n`` lets geometry reach the invariant channels (DESIGN.md rule 10: with
+    a separable activation nothing of degree ``>= 1`` would ever reach degree 0).
 
     Shapes: ``x (..., C, K) -> (..., C, K)``.
     """
@@ -88,10 +89,12 @@ class GatedActivation(nn.Module):
         super().__init__()
         self.channels, self.lmax, self.eps, self.act_name = channels, lmax, eps, act
         self.act = _act(act)
-        self.gate = nn.Linear(channels * (lmax + 1), channels * lmax) if lmax > 0 else None
-        if self.gate is not None:
-            nn.init.zeros_(self.gate.weight)
+        if lmax > 0:
+            self.gate = nn.Linear(channels * (lmax + 1), channels * lmax)
+            nn.init.normal_(self.gate.weight, std=0.1 / (channels * (lmax + 1)) ** 0.5)
             nn.init.constant_(self.gate.bias, 2.0)  # gates start mostly open
+            self.norms_to_scalars = nn.Linear(channels * lmax, channels, bias=False)
+            nn.init.normal_(self.norms_to_scalars.weight, std=0.5 / (channels * lmax) ** 0.5)
         self.register_buffer("gate_index", (degree_of_coeff(lmax)[1:] - 1), persistent=False)
 
     def extra_repr(self) -> str:
@@ -100,11 +103,12 @@ class GatedActivation(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.shape[-2:] != (self.channels, num_coeffs(self.lmax)):
             raise ValueError(f"GatedActivation expects (..., {self.channels}, {num_coeffs(self.lmax)}), got {tuple(x.shape)}")
-        y0 = self.act(x[..., :1])
-        if self.gate is None:
-            return y0
-        inv = torch.cat([x[..., 0:1], block_norms(x, self.eps)[..., 1:]], dim=-1)  # (..., C, L+1)
-        g = torch.sigmoid(self.gate(inv.flatten(-2)))  # (..., C*L)
+        if self.lmax == 0:
+            return self.act(x)
+        norms = block_norms(x, self.eps)[..., 1:].flatten(-2)  # (..., C*L)
+        y0 = self.act(x[..., 0] + self.norms_to_scalars(norms))[..., None]  # (..., C, 1)
+        inv = torch.cat([x[..., 0], norms], dim=-1)  # (..., C (L+1))
+        g = torch.sigmoid(self.gate(inv))  # (..., C*L)
         g = g.unflatten(-1, (self.channels, self.lmax))[..., self.gate_index]  # (..., C, K-1)
         return torch.cat([y0, x[..., 1:] * g], dim=-1)
 

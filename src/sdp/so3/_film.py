@@ -54,10 +54,7 @@ class SphericalFiLM(nn.Module):
 
     def project(self, cond: torch.Tensor, bias: bool = True) -> torch.Tensor:
         """Linear projection ``cond (..., C_c, K) -> (..., 2C, K)`` (with or without the degree-0 bias)."""
-        y = torch.einsum("...ik,koi->...ok", cond, self.proj.weight[self.proj.degree_index])
-        if bias:
-            y = torch.cat([y[..., :1] + self.proj.bias[:, None], y[..., 1:]], dim=-1)
-        return y
+        return self.proj(cond, with_bias=bias)
 
     def modulate(self, h: torch.Tensor, projected: torch.Tensor) -> torch.Tensor:
         """Apply SFiLM with an already projected condition ``(..., 2C, K)``."""

@@ -44,23 +44,22 @@ class SO3Linear(nn.Module):
                 f"SO3Linear expects (..., {self.in_channels}, {num_coeffs(self.lmax)}), got {tuple(x.shape)}"
             )
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, with_bias: bool = True) -> torch.Tensor:
+        """``(..., C_in, K) -> (..., C_out, K)``; ``with_bias=False`` skips the degree-0 bias (for split projections)."""
         self._check(x)
-        w = self.weight[self.degree_index]  # (K, C_out, C_in)
-        y = torch.einsum("...ik,koi->...ok", x, w)  # (..., C_out, K)
-        if self.bias is not None:
+        xt = x.transpose(-1, -2)  # (..., K, C_in)
+        y = torch.cat([xt[..., degree_slice(l), :] @ self.weight[l].t() for l in range(self.lmax + 1)], dim=-2)
+        y = y.transpose(-1, -2)  # (..., C_out, K): one GEMM per degree, no per-order copy of the weights
+        if with_bias and self.bias is not None:
             y = torch.cat([y[..., :1] + self.bias[:, None], y[..., 1:]], dim=-1)
         return y
 
     def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
-        """Plain loop over degrees; equals :meth:`forward`."""
+        """Weights gathered per coefficient and one einsum; equals :meth:`forward`."""
         self._check(x)
-        blocks = []
-        for l in range(self.lmax + 1):
-            xl = x[..., degree_slice(l)]  # (..., C_in, 2l+1)
-            blocks.append(torch.matmul(self.weight[l], xl))  # (..., C_out, 2l+1)
-        y = torch.cat(blocks, dim=-1)
+        w = self.weight[self.degree_index]  # (K, C_out, C_in)
+        y = torch.einsum("...ik,koi->...ok", x, w)  # (..., C_in, K) x (K, C_out, C_in) -> (..., C_out, K)
         if self.bias is not None:
+            y = y.clone()
             y[..., 0] = y[..., 0] + self.bias
         return y
-

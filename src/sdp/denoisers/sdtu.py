@@ -1,0 +1,162 @@
+"""SDTU: the spherical denoising temporal U-net of SDP (the paper's SDTU figure).
+
+A 1-D U-net over the action horizon whose features are spherical: every layer is a per-degree temporal convolution
+(:class:`~sdp.so3.SphericalConv1d`), an equivariant RMS norm and an S2 (or gated) activation; residual blocks are
+conditioned by spherical FiLM on the scene feature and the diffusion-step embedding (degree 0). Down/up-sampling by
+strided / transposed per-degree convolutions, with skip connections, as in Diffuser and Diffusion Policy.
+
+Caching: the condition's projection is linear, so :meth:`SDTU.project_condition` computes the scene part of every SFiLM
+once per action chunk; :meth:`SDTU.forward` then adds only the timestep part at each denoising step.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from sdp.so3 import (
+    SO3Linear,
+    SO3RMSNorm,
+    SphericalConv1d,
+    SphericalDownsample1d,
+    SphericalFiLM,
+    SphericalUpsample1d,
+    TimestepEmbedding,
+    make_activation,
+    num_coeffs,
+)
+
+__all__ = ["SphericalConvBlock", "SphericalResBlock", "SDTU"]
+
+
+class SphericalConvBlock(nn.Module):
+    """Per-degree temporal conv -> equivariant RMS norm -> activation. ``(B, T, C_in, K) -> (B, T, C_out, K)``."""
+
+    def __init__(self, in_channels: int, out_channels: int, lmax: int, kernel_size: int, activation: str,
+                 s2_res: tuple[int, int]):
+        super().__init__()
+        self.conv = SphericalConv1d(in_channels, out_channels, lmax, kernel_size)
+        self.norm = SO3RMSNorm(out_channels, lmax)
+        self.act = make_activation(activation, out_channels, lmax, s2_res)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.act(self.norm(self.conv(x)))
+
+
+class SphericalResBlock(nn.Module):
+    """Residual block: conv block, SFiLM by the condition, conv block, plus a per-degree linear skip.
+
+    The SFiLM condition is ``[scene (C_s channels, all degrees), timestep embedding (C_t channels, degree 0)]``; its
+    projection is split into :meth:`project_scene` (once per chunk) and the timestep part (per denoising step).
+    Shapes: ``x (B, T, C_in, K)``, scene projection ``(B, 1, 2 C_out, K)``, ``t_emb (B, C_t)`` -> ``(B, T, C_out, K)``.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, scene_channels: int, time_channels: int, lmax: int,
+                 kernel_size: int, activation: str, s2_res: tuple[int, int]):
+        super().__init__()
+        self.out_channels = out_channels
+        self.block1 = SphericalConvBlock(in_channels, out_channels, lmax, kernel_size, activation, s2_res)
+        self.film = SphericalFiLM(scene_channels, out_channels, lmax)
+        self.time_proj = nn.Linear(time_channels, 2 * out_channels, bias=False)
+        self.block2 = SphericalConvBlock(out_channels, out_channels, lmax, kernel_size, activation, s2_res)
+        self.skip = SO3Linear(in_channels, out_channels, lmax, bias=False) if in_channels != out_channels else nn.Identity()
+
+    def project_scene(self, scene: torch.Tensor) -> torch.Tensor:
+        """``scene (B, C_s, K) -> (B, 1, 2 C_out, K)`` (with the degree-0 bias)."""
+        return self.film.project(scene)[:, None]
+
+    def forward(self, x: torch.Tensor, scene_proj: torch.Tensor, t_emb: torch.Tensor) -> torch.Tensor:
+        tp = self.time_proj(t_emb)[:, None, :]  # (B, 1, 2 C_out): degree 0 only
+        cond = torch.cat([scene_proj[..., :1] + tp[..., None], scene_proj[..., 1:]], dim=-1)
+        h = self.film.modulate(self.block1(x), cond)
+        return self.block2(h) + self.skip(x)
+
+
+class SDTU(nn.Module):
+    """Spherical denoising temporal U-net.
+
+    Args:
+        in_channels: channels of the noisy trajectory features (``5 A`` for ``A`` arms in ``rho_1^4 + rho_0``).
+        out_channels: channels of the predicted noise features.
+        scene_channels: channels ``C_s`` of the scene condition ``(B, C_s, K)``.
+        lmax: maximum degree.
+        dims: channel widths per U-net level (published: 200, 400, 800).
+        kernel_size: temporal kernel of the convolutions (5).
+        time_channels: size of the diffusion-step embedding.
+        activation: ``"s2"`` (full S2 grid activation, every degree reaches degree 0), ``"gate"`` (exact) or
+            ``"separable"`` (EquiformerV2's; no geometry reaches degree 0, kept for ablation).
+        s2_res: S2 grid ``(res_beta, res_alpha)`` for the grid activations.
+
+    Shapes: ``x (B, T, C_in, K)``, ``t (B,)``, scene ``(B, C_s, K)`` -> ``(B, T, C_out, K)``; ``T`` divisible by
+    ``2**(len(dims)-1)``.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, scene_channels: int, lmax: int = 2,
+                 dims: tuple[int, ...] = (200, 400, 800), kernel_size: int = 5, time_channels: int = 64,
+                 activation: str = "s2", s2_res: tuple[int, int] = (12, 12)):
+        super().__init__()
+        self.lmax, self.dims = lmax, tuple(dims)
+        self.in_channels, self.out_channels, self.scene_channels = in_channels, out_channels, scene_channels
+        self.time_embedding = TimestepEmbedding(time_channels, lmax)
+
+        def res(cin: int, cout: int) -> SphericalResBlock:
+            return SphericalResBlock(cin, cout, scene_channels, time_channels, lmax, kernel_size, activation, s2_res)
+
+        widths = [in_channels, *dims]
+        n = len(dims)
+        self.down = nn.ModuleList()
+        for i, (cin, cout) in enumerate(zip(widths[:-1], widths[1:])):
+            last = i == n - 1
+            self.down.append(nn.ModuleList([res(cin, cout), res(cout, cout),
+                                             nn.Identity() if last else SphericalDownsample1d(cout, lmax)]))
+        self.mid = nn.ModuleList([res(dims[-1], dims[-1]), res(dims[-1], dims[-1])])
+        self.up = nn.ModuleList()
+        for cin, cout in reversed(list(zip(widths[1:-1], widths[2:]))):
+            self.up.append(nn.ModuleList([res(2 * cout, cin), res(cin, cin), SphericalUpsample1d(cin, lmax)]))
+        self.final = nn.Sequential(
+            SphericalConvBlock(dims[0], dims[0], lmax, kernel_size, activation, s2_res),
+            SphericalConv1d(dims[0], out_channels, lmax, kernel_size=1),
+        )
+
+    def res_blocks(self) -> list[SphericalResBlock]:
+        """Every residual block, in the order :meth:`forward` uses them."""
+        blocks = [b for level in self.down for b in level[:2]] + list(self.mid)
+        return blocks + [b for level in self.up for b in level[:2]]
+
+    def project_condition(self, scene: torch.Tensor) -> list[torch.Tensor]:
+        """The scene part of every SFiLM projection, computed once per action chunk: ``scene (B, C_s, K)``."""
+        k = num_coeffs(self.lmax)
+        if scene.dim() != 3 or scene.shape[1:] != (self.scene_channels, k):
+            raise ValueError(f"SDTU scene condition must be (B, {self.scene_channels}, {k}), got {tuple(scene.shape)}")
+        return [b.project_scene(scene) for b in self.res_blocks()]
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, scene: torch.Tensor | None = None,
+                projected: list[torch.Tensor] | None = None) -> torch.Tensor:
+        """Predict the noise features. Give either the ``scene`` condition or its cached ``projected`` form."""
+        k = num_coeffs(self.lmax)
+        if x.dim() != 4 or x.shape[2:] != (self.in_channels, k):
+            raise ValueError(f"SDTU input must be (B, T, {self.in_channels}, {k}), got {tuple(x.shape)}")
+        factor = 2 ** (len(self.dims) - 1)
+        if x.shape[1] % factor:
+            raise ValueError(f"SDTU time axis must be divisible by {factor}, got T={x.shape[1]}")
+        if projected is None:
+            if scene is None:
+                raise ValueError("SDTU.forward needs the scene condition or its projection")
+            projected = self.project_condition(scene)
+        t_emb = self.time_embedding(t)[..., 0]  # (B, C_t): the embedding lives on degree 0
+        proj = iter(projected)
+        skips = []
+        h = x
+        for block1, block2, down in self.down:
+            h = block1(h, next(proj), t_emb)
+            h = block2(h, next(proj), t_emb)
+            skips.append(h)
+            h = down(h)
+        for block in self.mid:
+            h = block(h, next(proj), t_emb)
+        for block1, block2, up in self.up:
+            h = torch.cat([h, skips.pop()], dim=2)
+            h = block1(h, next(proj), t_emb)
+            h = block2(h, next(proj), t_emb)
+            h = up(h)
+        return self.final(h)
