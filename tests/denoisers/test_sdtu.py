@@ -1,0 +1,66 @@
+import pytest
+import torch
+
+from sdp.denoisers import SDTU
+from sdp.so3 import num_coeffs
+from sdp.so3.testing import assert_equivariant, equivariance_error
+
+D64 = torch.float64
+K = num_coeffs(2)
+
+
+def make(activation="gate", **kw):
+    torch.manual_seed(0)
+    return SDTU(5, 5, 12, lmax=2, dims=(8, 16, 24), time_channels=8, activation=activation, **kw).double()
+
+
+def inputs(b=2, t=16):
+    return torch.randn(b, t, 5, K, dtype=D64), torch.tensor([3, 70][:b]), torch.randn(b, 12, K, dtype=D64)
+
+
+def test_exact_equivariance_with_gate():
+    m = make("gate")
+    x, t, s = inputs()
+    assert_equivariant(lambda x, s: m(x, t, s), (x, s), ("sph", "sph"), "sph")
+
+
+def test_s2_activation_error_is_small_and_shrinks():
+    x, t, s = inputs()
+    errs = [equivariance_error(lambda x, s, m=make("s2", s2_res=res): m(x, t, s), (x, s), ("sph", "sph"), "sph")["output"]
+            for res in [(8, 8), (16, 16), (24, 24)]]
+    assert errs[0] > errs[1] > errs[2] and errs[2] < 1e-4, errs
+
+
+def test_cached_condition_projection_matches_direct_path():
+    m = make("s2")
+    x, t, s = inputs()
+    assert torch.allclose(m(x, t, s), m(x, t, projected=m.project_condition(s)), atol=1e-12)
+
+
+@pytest.mark.parametrize("activation", ["gate", "s2", "separable"])
+def test_degree_zero_output_depends_on_trajectory_geometry(activation):
+    """DESIGN.md rule 10: the gripper (degree 0) prediction must see where the trajectory goes."""
+    m = make(activation)
+    x, t, s = inputs()
+    x2 = x.clone()
+    x2[..., :4, 1:4] += 0.5 * torch.randn_like(x2[..., :4, 1:4])  # move positions/rotations (degree 1) only
+    d = (m(x, t, s)[..., 4, 0] - m(x2, t, s)[..., 4, 0]).abs().max()
+    assert d > 1e-4, d
+
+
+def test_shapes_and_errors():
+    m = make()
+    x, t, s = inputs(b=1, t=8)
+    assert m(x, t[:1], s[:1]).shape == (1, 8, 5, K)
+    with pytest.raises(ValueError, match="divisible by 4"):
+        m(torch.randn(1, 6, 5, K, dtype=D64), t[:1], s[:1])
+    with pytest.raises(ValueError, match="scene condition"):
+        m(x, t[:1], torch.randn(1, 3, K, dtype=D64))
+
+
+def test_gradients_reach_every_parameter():
+    m = make("s2")
+    x, t, s = inputs()
+    m(x, t, s).pow(2).sum().backward()
+    missing = [n for n, p in m.named_parameters() if p.grad is None or not torch.isfinite(p.grad).all()]
+    assert not missing, missing
