@@ -28,7 +28,7 @@ class CheckRow:
 
 
 def so3_layer_checks(lmax: int = 2, channels: int = 16, seed: int = 0,
-                     s2_grids: tuple[tuple[int, int], ...] = ((8, 8), (12, 12), (16, 16), (24, 24))) -> list[CheckRow]:
+                     s2_grids: tuple[tuple[int, int], ...] = ((8, 16), (12, 24), (16, 32), (20, 40))) -> list[CheckRow]:
     """Relative equivariance error of every ``sdp.so3`` layer in float64 (random inputs, 3 random rotations)."""
     torch.manual_seed(seed)
     d = torch.float64

@@ -26,9 +26,11 @@ def test_exact_equivariance_with_gate():
 
 def test_s2_activation_error_is_small_and_shrinks():
     x, t, s = inputs()
-    errs = [equivariance_error(lambda x, s, m=make("s2", s2_res=res): m(x, t, s), (x, s), ("sph", "sph"), "sph")["output"]
-            for res in [(8, 8), (16, 16), (24, 24)]]
-    assert errs[0] > errs[1] > errs[2] and errs[2] < 1e-4, errs
+    errs = []
+    for res in [(8, 16), (12, 24), (16, 32)]:
+        m = make("s2", s2_res=res)
+        errs.append(equivariance_error(lambda x, s, m=m: m(x, t, s), (x, s), ("sph", "sph"), "sph")["output"])
+    assert errs[0] > errs[1] > errs[2] and errs[2] < 1e-6, errs
 
 
 def test_cached_condition_projection_matches_direct_path():

@@ -79,20 +79,23 @@ def test_gated_activation_is_exact():
 def test_s2_activation_error_shrinks_with_grid_and_is_bounded():
     x = feats(64, 16)
     errs = []
-    for res in [(6, 6), (8, 8), (12, 12), (16, 16), (24, 24)]:
+    for res in [(6, 12), (8, 16), (12, 24), (16, 32), (20, 40)]:
         e = equivariance_error(S2Activation(L, res), (x,), ("sph",), "sph", trials=4)["output"]
         errs.append(e)
     assert all(b < a for a, b in zip(errs, errs[1:])), errs
-    # measured: (6,6) 0.19, (8,8) 0.038, (12,12) 3.2e-3, (16,16) 2.1e-4, (24,24) 1.5e-6 for unit-variance inputs
-    assert errs[1] < 0.1 and errs[-1] < 1e-5, errs
+    # measured (Gauss grid, unit-variance inputs): (6,12) 2.8e-3, (8,16) 2.5e-4, (12,24) 3e-6, (16,32) 4e-8
+    assert errs[1] < 1e-3 and errs[3] < 1e-6 and errs[4] < 1e-8, errs
+    soft = [equivariance_error(S2Activation(L, r, quadrature="soft"), (x,), ("sph",), "sph")["output"] for r in [(8, 16), (16, 32)]]
+    assert soft[1] < soft[0] and errs[1] < soft[0], (soft, errs)
 
 
 def test_s2_grid_is_exact_on_bandlimited_signals():
     # a linear "activation" on the grid reproduces the input exactly
-    m = S2Activation(L, (8, 8), act="relu")
-    m.act = torch.nn.Identity()
     x = feats(4, 3)
-    assert torch.allclose(m(x), x, atol=1e-12)
+    for q in ["gauss", "soft"]:
+        m = S2Activation(L, (8, 8), act="relu", quadrature=q)
+        m.act = torch.nn.Identity()
+        assert torch.allclose(m(x), x, atol=1e-12)
 
 
 def test_separable_activation_degree_zero_path():

@@ -93,7 +93,7 @@ class SDTU(nn.Module):
 
     def __init__(self, in_channels: int, out_channels: int, scene_channels: int, lmax: int = 2,
                  dims: tuple[int, ...] = (200, 400, 800), kernel_size: int = 5, time_channels: int = 64,
-                 activation: str = "s2", s2_res: tuple[int, int] = (12, 12)):
+                 activation: str = "s2", s2_res: tuple[int, int] = (16, 32)):
         super().__init__()
         self.lmax, self.dims = lmax, tuple(dims)
         self.in_channels, self.out_channels, self.scene_channels = in_channels, out_channels, scene_channels

@@ -29,26 +29,29 @@ class S2Activation(nn.Module):
 
     Args:
         lmax: maximum degree ``L`` of input and output.
-        res: grid resolution ``(res_beta, res_alpha)``; ``res_beta`` even and ``>= 2(L+1)``. Larger is more accurate.
+        res: grid resolution ``(res_beta, res_alpha)``; the error falls fast with it when ``res_alpha = 2 res_beta``
+            (Gauss grid, SiLU, unit-variance inputs: (8, 16) 2e-4, (12, 24) 3e-6, (16, 32) 4e-8 relative).
         act: pointwise function name (``silu``, ``gelu``, ``mish``, ``relu``, ``tanh``).
+        quadrature: ``"gauss"`` (Gauss-Legendre polar nodes) or ``"soft"`` (e3nn's equispaced grid); see
+            :func:`~sdp.so3.s2_grid_matrices`.
 
     Shapes: ``x (..., C, K) -> (..., C, K)``. Every output degree, degree 0 included, depends on every input degree.
     """
 
-    def __init__(self, lmax: int, res: tuple[int, int] = (12, 12), act: str = "silu"):
+    def __init__(self, lmax: int, res: tuple[int, int] = (16, 32), act: str = "silu", quadrature: str = "gauss"):
         super().__init__()
-        self.lmax, self.res, self.act_name = lmax, tuple(res), act
+        self.lmax, self.res, self.act_name, self.quadrature = lmax, tuple(res), act, quadrature
         self.act = _act(act)
-        A, B = s2_grid_matrices(lmax, self.res)
+        A, B = s2_grid_matrices(lmax, self.res, quadrature=quadrature)
         self.register_buffer("to_grid", A.float(), persistent=False)  # (K, G)
         self.register_buffer("from_grid", B.float(), persistent=False)  # (G, K)
 
     def extra_repr(self) -> str:
-        return f"lmax={self.lmax}, res={self.res}, act={self.act_name}"
+        return f"lmax={self.lmax}, res={self.res}, act={self.act_name}, quadrature={self.quadrature}"
 
     def _mats(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if x.dtype == torch.float64:  # buffers are stored in float32; use the float64 originals
-            return s2_grid_matrices(self.lmax, self.res, torch.float64, x.device)
+            return s2_grid_matrices(self.lmax, self.res, torch.float64, x.device, self.quadrature)
         return self.to_grid.to(x.dtype), self.from_grid.to(x.dtype)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -113,7 +116,7 @@ class GatedActivation(nn.Module):
         return torch.cat([y0, x[..., 1:] * g], dim=-1)
 
 
-def make_activation(kind: str, channels: int, lmax: int, res: tuple[int, int] = (12, 12), act: str = "silu") -> nn.Module:
+def make_activation(kind: str, channels: int, lmax: int, res: tuple[int, int] = (16, 32), act: str = "silu") -> nn.Module:
     """Build an activation by name: ``"s2"`` (:class:`S2Activation`), ``"separable"`` or ``"gate"`` (exact)."""
     if kind == "s2":
         return S2Activation(lmax, res, act)
