@@ -1,0 +1,162 @@
+"""Training dataset: windows of ``To`` observations and ``H`` actions over one or more robomimic-style hdf5 files.
+
+Everything is read into memory once (a 100-demo file with 1024-point clouds is a few hundred MB), converted to the
+training layout of docs/interfaces.md, and batches are gathered with one fancy-index per key, so building a batch costs
+well under a millisecond per sample on a CPU.
+
+A sample (one window, no batch axis; float32, world frame, metres)::
+
+    point_cloud (To, N, 6)     ee_pos (To, A, 3)     ee_rot (To, A, 3, 3)     gripper (To, A, 1)     action (H, A, 13)
+
+:meth:`DemoDataset.get_batch` stacks samples along a leading ``B`` axis; :meth:`DemoDataset.normalizer_batch` returns
+every window (point clouds left out by default) for ``policy.fit_normalizer``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from .episodes import Episode, load_episodes
+from .resample import resample_point_clouds
+from .sequence import window_frames, window_starts
+
+__all__ = ["DemoDataset", "OBS_KEYS", "ACTION_KEY"]
+
+OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")
+ACTION_KEY = "action"
+_LOW_DIM = ("ee_pos", "ee_rot", "gripper", "action")
+
+
+class DemoDataset(torch.utils.data.Dataset):
+    """Sequence windows over the demonstrations of one or more hdf5 files (all held in memory).
+
+    Args:
+        paths: one file or a list of files; demos are concatenated in file order, then demo-number order.
+        n_obs_steps: ``To``; horizon: ``H``; n_action_steps: actions executed per prediction (sets the end padding).
+        n_points: ``N`` wanted; clouds with another count are resampled at load time (``None`` keeps the file's count,
+            which must then agree across demos).
+        n_arms: ``A``; ``None`` takes it from the first file (all files must agree).
+        with_point_cloud: load ``obs/point_cloud`` (``False`` for low-dimensional use and faster loading).
+        resample: ``"fps"`` (deterministic farthest point sampling, as the benchmark's observations) or ``"random"``
+            (seeded choice); see :mod:`sdp.data.resample`.
+        pad_before, pad_after: window padding at episode ends; default ``To - 1`` and ``n_action_steps - 1``.
+        max_demos: use only the first ``max_demos`` demos of each file.
+        seed: seed of ``resample="random"``.
+    """
+
+    def __init__(self, paths: str | Path | Sequence[str | Path], n_obs_steps: int = 2, horizon: int = 16,
+                 n_action_steps: int = 8, n_points: int | None = None, n_arms: int | None = None,
+                 with_point_cloud: bool = True, resample: str = "fps", pad_before: int | None = None,
+                 pad_after: int | None = None, max_demos: int | None = None, seed: int = 0):
+        super().__init__()
+        if isinstance(paths, (str, Path)):
+            paths = [paths]
+        self.paths = [Path(p) for p in paths]
+        if not self.paths:
+            raise ValueError("DemoDataset needs at least one hdf5 file")
+        if not 1 <= n_obs_steps <= horizon:
+            raise ValueError(f"need 1 <= n_obs_steps <= horizon, got n_obs_steps={n_obs_steps}, horizon={horizon}")
+        self.n_obs_steps, self.horizon, self.n_action_steps = n_obs_steps, horizon, n_action_steps
+        self.pad_before = n_obs_steps - 1 if pad_before is None else pad_before
+        self.pad_after = n_action_steps - 1 if pad_after is None else pad_after
+
+        def _resample(pc: np.ndarray) -> np.ndarray:
+            return pc if n_points is None else resample_point_clouds(pc, n_points, method=resample, seed=seed)
+
+        episodes: list[Episode] = []
+        for path in self.paths:
+            eps = load_episodes(path, n_arms=n_arms, with_point_cloud=with_point_cloud, max_demos=max_demos,
+                                resample=_resample)
+            n_arms = eps[0].ee_pos.shape[1]
+            episodes.extend(eps)
+        self.n_arms = n_arms
+        self.episode_names = [e.name for e in episodes]
+        self.lengths = np.array([len(e) for e in episodes], dtype=np.int64)
+        self.offsets = np.concatenate([[0], np.cumsum(self.lengths)[:-1]]).astype(np.int64)
+        self.arrays: dict[str, np.ndarray] = {k: np.concatenate([getattr(e, k) for e in episodes]) for k in _LOW_DIM}
+        if with_point_cloud:
+            counts = {e.point_cloud.shape[1] for e in episodes}
+            if len(counts) > 1:
+                raise ValueError(f"point clouds have different point counts {sorted(counts)} across demos; "
+                                 f"set n_points to resample them to one count")
+            self.arrays["point_cloud"] = np.concatenate([e.point_cloud for e in episodes])
+        del episodes
+        self.n_points = self.arrays["point_cloud"].shape[1] if with_point_cloud else n_points
+        self.starts = window_starts(self.lengths, horizon, self.pad_before, self.pad_after)
+        self.frames = window_frames(self.starts, self.lengths, self.offsets, horizon)  # (W, H) global frame indices
+
+    @classmethod
+    def for_policy(cls, paths, config: Any, **kwargs) -> DemoDataset:
+        """A dataset shaped for a policy config (anything with ``n_obs_steps``, ``horizon``, ``n_action_steps``,
+        ``n_points``, ``n_arms``)."""
+        return cls(paths, n_obs_steps=config.n_obs_steps, horizon=config.horizon, n_action_steps=config.n_action_steps,
+                   n_points=config.n_points, n_arms=config.n_arms, **kwargs)
+
+    # ---- size and description ---------------------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return self.frames.shape[0]
+
+    @property
+    def n_episodes(self) -> int:
+        return len(self.lengths)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.lengths.sum())
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the arrays, in bytes."""
+        return int(sum(a.nbytes for a in self.arrays.values()) + self.frames.nbytes)
+
+    def describe(self) -> str:
+        return (f"{self.n_episodes} demos from {len(self.paths)} file(s), {self.n_frames} frames, {len(self)} windows "
+                f"(To={self.n_obs_steps}, H={self.horizon}), A={self.n_arms}, N={self.n_points}, "
+                f"{self.nbytes / 2**20:.0f} MiB in memory")
+
+    # ---- samples and batches ----------------------------------------------------------------------------------------
+    def _gather(self, frames: np.ndarray, keys: Sequence[str]) -> dict[str, torch.Tensor]:
+        """``frames (B, H)`` global indices -> batch dict; observations take the first ``To`` columns."""
+        obs_frames = frames[:, : self.n_obs_steps]
+        out = {}
+        for k in keys:
+            idx = frames if k == ACTION_KEY else obs_frames
+            out[k] = torch.from_numpy(self.arrays[k][idx])
+        return out
+
+    def _keys(self, with_point_cloud: bool) -> list[str]:
+        keys = [k for k in OBS_KEYS if k in self.arrays and (with_point_cloud or k != "point_cloud")]
+        return keys + [ACTION_KEY]
+
+    def get_batch(self, indices: Sequence[int] | np.ndarray, with_point_cloud: bool = True) -> dict[str, torch.Tensor]:
+        """Windows ``indices`` stacked: ``point_cloud (B, To, N, 6)``, ``ee_pos (B, To, A, 3)``, ``ee_rot (B, To, A, 3, 3)``,
+        ``gripper (B, To, A, 1)``, ``action (B, H, A, 13)`` (float32 CPU tensors that own their memory)."""
+        idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+        if idx.size and (idx.min() < -len(self) or idx.max() >= len(self)):
+            raise IndexError(f"window index out of range for a dataset of {len(self)} windows")
+        return self._gather(self.frames[idx], self._keys(with_point_cloud))
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        """One window without the batch axis (for ``torch.utils.data.DataLoader``)."""
+        return {k: v[0] for k, v in self.get_batch([i]).items()}
+
+    def normalizer_batch(self, max_windows: int | None = None, with_point_cloud: bool = False,
+                         seed: int = 0) -> dict[str, torch.Tensor]:
+        """Every window (or a seeded subset of ``max_windows``) as one batch, for ``policy.fit_normalizer``.
+
+        Point clouds are left out unless ``with_point_cloud`` (they are large and the SDP normaliser does not need them).
+        """
+        idx = np.arange(len(self))
+        if max_windows is not None and max_windows < len(self):
+            idx = np.sort(np.random.default_rng(seed).choice(len(self), size=max_windows, replace=False))
+        return self.get_batch(idx, with_point_cloud=with_point_cloud)
+
+    def episode_of(self, window: int) -> tuple[str, int]:
+        """``(demo name, start frame)`` of a window (start may be negative: padding)."""
+        ep, s = self.starts[window]
+        return self.episode_names[int(ep)], int(s)
