@@ -126,7 +126,11 @@ class Policy(nn.Module):
         if meta.get("policy") != cls.name:
             raise ValueError(f"{d} holds a {meta.get('policy')!r} policy, not {cls.name!r}")
         policy = cls(cls.config_class.from_dict(meta["config"]))
-        policy.load_state_dict(load_file(str(weights), device=str(map_location)))
+        state = load_file(str(weights), device=str(map_location))
+        dtype = next((v.dtype for v in state.values() if v.is_floating_point()), None)
+        if dtype is not None:
+            policy.to(dtype)  # keep the saved precision (a float64 policy reloads bit for bit)
+        policy.load_state_dict(state)
         return policy.to(map_location)
 
     def extra_repr(self) -> str:

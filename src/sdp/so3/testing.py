@@ -102,13 +102,14 @@ def equivariance_error(
     out_types: TypeSpec,
     *,
     translate: bool = True,
+    rotate: bool = True,
     trials: int = 3,
     seed: int = 0,
 ) -> dict[str, float]:
     """Largest relative equivariance error of every output over ``trials`` random rotations (and translations).
 
     Returns ``{output name: error}``. Translations are drawn only when ``translate`` is true (they matter only for
-    ``"point"`` types and for callables that use them).
+    ``"point"`` types and for callables that use them); ``rotate=False`` checks translations alone.
     """
     gen = torch.Generator().manual_seed(seed)
     ref_dtype = next((a[1].dtype for a in _flatten(args, in_types, "") if a[1].is_floating_point()), torch.float64)
@@ -116,7 +117,7 @@ def equivariance_error(
     with torch.no_grad():
         base = fn(*args)
         for _ in range(trials):
-            R = rand_rotation(dtype=torch.float64, generator=gen).to(ref_dtype)
+            R = rand_rotation(dtype=torch.float64, generator=gen).to(ref_dtype) if rotate else torch.eye(3, dtype=ref_dtype)
             t = (torch.randn(3, generator=gen, dtype=torch.float64) if translate else torch.zeros(3, dtype=torch.float64))
             t = t.to(ref_dtype)
             out_rot = fn(*transform(tuple(args), tuple(in_types), R, t))
@@ -138,6 +139,7 @@ def assert_equivariant(
     *,
     tol: float | None = None,
     translate: bool = True,
+    rotate: bool = True,
     trials: int = 3,
     seed: int = 0,
 ) -> dict[str, float]:
@@ -145,7 +147,7 @@ def assert_equivariant(
 
     ``tol`` defaults to :func:`default_tolerance` of the inputs' dtype. Returns the errors, so a test can also report them.
     """
-    errors = equivariance_error(fn, args, in_types, out_types, translate=translate, trials=trials, seed=seed)
+    errors = equivariance_error(fn, args, in_types, out_types, translate=translate, rotate=rotate, trials=trials, seed=seed)
     if not errors:
         raise AssertionError("no output was checked: every output type is None")
     if tol is None:

@@ -1,0 +1,213 @@
+"""Spherical Diffusion Policy (SDP): spherical point-cloud encoder + SDTU denoiser, SE(3) equivariant end to end.
+
+Pipeline of one prediction (frames in brackets):
+
+1. canonicalise [world -> gripper-relative]: points relative to the mean current gripper position, every history
+   step's gripper position relative to its current one (:mod:`sdp.policies.canonical`);
+2. encode the latest ``n_cloud_steps`` point clouds once, pooling onto each gripper -> ``(B, A, C_enc, K)``;
+3. scene condition = encoder features + end-effector state channels of every history step;
+4. DDIM/DDPM from noise in ``rho_ee`` per arm, each step one SDTU call on the cached condition projection;
+5. un-normalise, project each predicted rotation onto SO(3) (SVD, equivariant), add back the gripper positions [world].
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import torch
+import torch.nn.functional as F
+
+from sdp.denoisers import SDTU
+
+from .base import Policy
+from .canonical import actions_to_relative, actions_to_world, canonicalize_obs
+from .config import PolicyConfig
+from .diffusion import SAMPLERS, NoiseScheduler
+from .normalizer import Normalizer
+from .rotation import pose13_join, pose13_split, project_to_so3
+from .spherical_io import CHANNELS_PER_ARM, features_to_pose, pose_to_features
+from .validation import validate_batch
+
+__all__ = ["SDPConfig", "SphericalDiffusionPolicy"]
+
+
+@dataclasses.dataclass
+class SDPConfig(PolicyConfig):
+    """Configuration of :class:`SphericalDiffusionPolicy` (plus the shared fields of :class:`PolicyConfig`).
+
+    Attributes:
+        lmax: maximum degree of every spherical feature.
+        encoder_channels: widths of the encoder levels (published: 16, 32, 64, 128, 256).
+        encoder_out_channels: scene channels per arm produced by the encoder (published: 128).
+        encoder_k: neighbours per point in the encoder graphs.
+        encoder_heads: attention heads of the encoder.
+        encoder_activation: ``s2`` / ``separable`` / ``gate`` inside the encoder.
+        encoder_s2_res: S2 grid of the encoder activations.
+        n_cloud_steps: how many of the latest observation steps' point clouds are encoded (1 .. n_obs_steps).
+        unet_dims: SDTU widths per level (published: 200, 400, 800).
+        kernel_size: temporal kernel of the SDTU.
+        time_channels: diffusion-step embedding size.
+        unet_activation: ``s2`` (full grid activation, geometry reaches the gripper output) / ``gate`` (exact) /
+            ``separable``.
+        unet_s2_res: S2 grid of the SDTU activations.
+        num_train_timesteps, beta_schedule: DDPM training schedule.
+        num_inference_steps: denoising steps at inference; sampler: ``ddim`` (eta 0, deterministic) or ``ddpm``.
+        relative_actions: gripper-relative (translation-invariant) positions; ``False`` is the paper's absolute ablation.
+    """
+
+    lmax: int = 2
+    encoder_channels: tuple[int, ...] = (16, 32, 64, 128, 256)
+    encoder_out_channels: int = 128
+    encoder_k: int = 16
+    encoder_heads: int = 4
+    encoder_activation: str = "s2"
+    encoder_s2_res: tuple[int, int] = (16, 32)
+    n_cloud_steps: int = 1
+    unet_dims: tuple[int, ...] = (200, 400, 800)
+    kernel_size: int = 5
+    time_channels: int = 128
+    unet_activation: str = "s2"
+    unet_s2_res: tuple[int, int] = (16, 32)
+    num_train_timesteps: int = 100
+    beta_schedule: str = "squaredcos_cap_v2"
+    num_inference_steps: int = 8
+    sampler: str = "ddim"
+    relative_actions: bool = True
+
+    PRESETS: ClassVar[dict] = {
+        "paper": {"n_cloud_steps": 2},
+        "cpu-small": dict(
+            n_points=256, encoder_channels=(16, 32, 64), encoder_out_channels=32, encoder_heads=2,
+            unet_dims=(32, 64, 128), time_channels=32, encoder_s2_res=(12, 24), unet_s2_res=(12, 24),
+        ),
+    }
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.lmax < 1:
+            raise ValueError(f"lmax must be >= 1 (positions and rotations are degree 1), got {self.lmax}")
+        if not 1 <= self.n_cloud_steps <= self.n_obs_steps:
+            raise ValueError(f"n_cloud_steps must be in [1, n_obs_steps={self.n_obs_steps}], got {self.n_cloud_steps}")
+        if self.horizon % 2 ** (len(self.unet_dims) - 1):
+            raise ValueError(f"horizon={self.horizon} must be divisible by 2**(len(unet_dims)-1)")
+        for name in ("encoder_activation", "unet_activation"):
+            if getattr(self, name) not in ("s2", "separable", "gate"):
+                raise ValueError(f"{name} must be 's2', 'separable' or 'gate', got {getattr(self, name)!r}")
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if not 1 <= self.num_inference_steps <= self.num_train_timesteps:
+            raise ValueError(f"num_inference_steps must be in [1, {self.num_train_timesteps}], got {self.num_inference_steps}")
+
+
+class SphericalDiffusionPolicy(Policy):
+    """SDP. See the module docstring for the pipeline and :mod:`sdp.policies.base` for the interface."""
+
+    name = "sdp"
+    config_class = SDPConfig
+
+    def __init__(self, config: SDPConfig):
+        super().__init__(config)
+        from sdp.encoders import SphericalEncoder
+
+        c = config
+        self.encoder = SphericalEncoder(
+            lmax=c.lmax, channels=c.encoder_channels, out_channels=c.encoder_out_channels, k=c.encoder_k,
+            n_heads=c.encoder_heads, activation=c.encoder_activation, s2_res=c.encoder_s2_res,
+        )
+        a = c.n_arms
+        # condition per arm: encoder output of each encoded cloud step + [p_rel, r0, r1, r2, g] of every history step
+        self.scene_channels = a * (c.n_cloud_steps * c.encoder_out_channels + CHANNELS_PER_ARM * c.n_obs_steps)
+        self.denoiser = SDTU(
+            CHANNELS_PER_ARM * a, CHANNELS_PER_ARM * a, self.scene_channels, lmax=c.lmax, dims=c.unet_dims,
+            kernel_size=c.kernel_size, time_channels=c.time_channels, activation=c.unet_activation, s2_res=c.unet_s2_res,
+        )
+        self.normalizer = Normalizer({"position": ("isotropic", 3), "gripper_action": ("minmax", 1),
+                                      "gripper_state": ("minmax", 1)})
+        self.scheduler = NoiseScheduler(c.num_train_timesteps, c.beta_schedule)
+
+    # ---- frames and normalisation -----------------------------------------------------------------------------------
+    def _canonical(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        if self.config.relative_actions:
+            return canonicalize_obs(obs)
+        zero = torch.zeros_like(obs["ee_pos"])  # absolute ablation: the world origin is the reference
+        can = canonicalize_obs({**obs, "ee_pos": zero})
+        can.update(query=obs["ee_pos"][:, -1], ee_pos_rel=obs["ee_pos"], current=zero[:, -1])
+        return can
+
+    def fit_normalizer(self, batch: dict[str, torch.Tensor]) -> None:
+        """Fit the isotropic position scale and the gripper ranges from training samples (``point_cloud`` unused)."""
+        current = batch["ee_pos"][:, -1] if self.config.relative_actions else torch.zeros_like(batch["ee_pos"][:, -1])
+        rel = actions_to_relative(batch["action"], current)
+        state = batch["ee_pos"] - (current[:, None] if self.config.relative_actions else 0)
+        self.normalizer.fit({
+            "position": torch.cat([rel[..., :3].reshape(-1, 3), state.reshape(-1, 3)]),
+            "gripper_action": batch["action"][..., 12:13],
+            "gripper_state": batch["gripper"],
+        })
+
+    def _scene_condition(self, can: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Scene condition ``(B, C_s, K)``: encoder features per arm and cloud step, then end-effector state channels."""
+        c = self.config
+        s = c.n_cloud_steps
+        xyz, rgb = can["xyz"][:, -s:], can["rgb"][:, -s:]  # (B, s, N, 3)
+        b = xyz.shape[0]
+        query = can["query"][:, None].expand(b, s, -1, -1)  # (B, s, A, 3)
+        feats = self.encoder(xyz.flatten(0, 1), rgb.flatten(0, 1), query.flatten(0, 1))  # (B s, A, C_enc, K)
+        feats = feats.unflatten(0, (b, s)).transpose(1, 2).flatten(1, 3)  # (B, A s C_enc, K)
+        pos = self.normalizer.normalize("position", can["ee_pos_rel"])  # (B, To, A, 3)
+        grip = self.normalizer.normalize("gripper_state", can["gripper"])
+        state = pose13_join(pos, can["ee_rot"], grip)  # (B, To, A, 13)
+        state = pose_to_features(state.transpose(1, 2).flatten(1, 2), c.lmax)  # (B, 5 A To, K)
+        return torch.cat([feats, state], dim=1)
+
+    def _to_internal(self, action: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
+        rel = actions_to_relative(action, current)
+        return torch.cat([self.normalizer.normalize("position", rel[..., :3]), rel[..., 3:12],
+                          self.normalizer.normalize("gripper_action", rel[..., 12:13])], dim=-1)
+
+    def _to_world(self, x: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
+        p, R, g = pose13_split(x)
+        rel = pose13_join(self.normalizer.unnormalize("position", p), project_to_so3(R),
+                          self.normalizer.unnormalize("gripper_action", g))
+        return actions_to_world(rel, current)
+
+    def _denoise(self, x: torch.Tensor, t: torch.Tensor, projected: list[torch.Tensor]) -> torch.Tensor:
+        """``x (B, H, A, 13)`` internal layout -> predicted noise in the same layout."""
+        f = self.denoiser(pose_to_features(x, self.config.lmax), t, projected=projected)
+        return features_to_pose(f, self.config.n_arms)
+
+    # ---- the interface ----------------------------------------------------------------------------------------------
+    def compute_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Epsilon-prediction MSE on a training batch (keys of docs/interfaces.md, ``action (B, H, A, 13)`` world)."""
+        validate_batch(batch, self.config, with_action=True)
+        can = self._canonical(batch)
+        x0 = self._to_internal(batch["action"], can["current"])
+        noise = torch.randn_like(x0)
+        t = self.scheduler.sample_timesteps(x0.shape[0], x0.device)
+        xt = self.scheduler.add_noise(x0, noise, t)
+        projected = self.denoiser.project_condition(self._scene_condition(can))
+        pred = self._denoise(xt, t, projected)
+        return F.mse_loss(pred, self.scheduler.target(x0, noise))
+
+    @torch.no_grad()
+    def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,
+                       generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """Sample an action chunk ``{"action": (B, H, A, 13)}`` in the world frame (rotations on SO(3)).
+
+        ``initial_noise (B, H, A, 13)`` is in the internal layout ``[p / s, r0, r1, r2, g~]`` (gripper-relative), so a
+        caller can rotate it; with DDIM (``eta = 0``) the result is then a deterministic, equivariant function.
+        """
+        validate_batch(obs, self.config, with_action=False)
+        c = self.config
+        can = self._canonical(obs)
+        b = obs["ee_pos"].shape[0]
+        shape = (b, c.horizon, c.n_arms, 13)
+        if initial_noise is None:
+            initial_noise = torch.randn(shape, generator=generator, dtype=obs["ee_pos"].dtype).to(obs["ee_pos"].device)
+        elif tuple(initial_noise.shape) != shape:
+            raise ValueError(f"initial_noise must have shape {shape}, got {tuple(initial_noise.shape)}")
+        projected = self.denoiser.project_condition(self._scene_condition(can))  # once per chunk
+        x = self.scheduler.sample(lambda x, t: self._denoise(x, t, projected), initial_noise, c.num_inference_steps,
+                                  c.sampler, generator=generator)
+        return {"action": self._to_world(x, can["current"])}
