@@ -1,0 +1,51 @@
+"""``sdp bench``: latency per action chunk, training-step time, memory, parameters and FLOPs of policies."""
+
+COMMAND = "bench"
+HELP = "benchmark policies (SDP vs baselines) in one run and print a table"
+
+
+def add_arguments(parser):
+    parser.add_argument("--policies", nargs="+", default=["sdp", "diffpo"], help="policy names (default: sdp diffpo)")
+    parser.add_argument("--preset", default="cpu-small", help="config preset of every policy (default cpu-small)")
+    parser.add_argument("--ddim-steps", nargs="+", type=int, default=[8, 16], help="DDIM steps K (default 8 16)")
+    parser.add_argument("--batch", type=int, default=1, help="batch of the latency measurement (default 1)")
+    parser.add_argument("--train-batch", type=int, default=32, help="batch of the training step (0 skips it)")
+    parser.add_argument("--repeats", type=int, default=5, help="timed repetitions per measurement (median reported)")
+    parser.add_argument("--device", default="cpu", help="cpu or cuda")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    parser.add_argument("--malloc-tuning", action="store_true", help="raise glibc mmap/trim thresholds (mallopt) first")
+    parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides for every policy")
+    parser.add_argument("--json", default=None, help="write results to this JSON file")
+
+
+def run(args) -> int:
+    import json
+    from pathlib import Path
+
+    import torch
+
+    from sdp.bench import benchmark_policy, format_results, tune_malloc
+    from sdp.policies import make_policy
+    from sdp.policies.base import atomic_write_bytes
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    tuned = tune_malloc() if args.malloc_tuning else False
+    overrides = dict(kv.split("=", 1) for kv in args.set)
+    results = []
+    for name in args.policies:
+        for k in args.ddim_steps:
+            torch.manual_seed(0)
+            policy = make_policy(name, preset=args.preset, **overrides)
+            results.append(benchmark_policy(policy, args.preset, ddim_steps=k, latency_batch=args.batch,
+                                            train_batch=args.train_batch if k == args.ddim_steps[0] else 0,
+                                            repeats=args.repeats, device=args.device))
+    device = args.device if args.device != "cpu" else f"cpu ({torch.get_num_threads()} threads)"
+    print(f"device: {device}; malloc tuning: {'on' if tuned else 'off'}")
+    print(format_results(results, reference="diffpo" if "diffpo" in args.policies else None))
+    if args.json:
+        payload = {"device": device, "threads": torch.get_num_threads(), "malloc_tuning": tuned,
+                   "results": [r.to_dict() for r in results]}
+        atomic_write_bytes(Path(args.json), json.dumps(payload, indent=2).encode())
+        print(f"wrote {args.json}")
+    return 0
