@@ -78,12 +78,15 @@ class SeparableS2Activation(S2Activation):
 
 
 class GatedActivation(nn.Module):
-    r"""Exactly equivariant gate: ``y_0 = act(x_0 + W_n n)``, ``y_l = x_l \sigma(g_l)`` for ``l > 0``.
+    r"""Exactly equivariant gate, elementwise per channel:
 
-    ``n (..., C L)`` are the norms of every ``l > 0`` block (rotation invariant). The gates ``g (..., C, L)`` are a learned
-    linear function of the invariants of each position (degree-0 channels and ``n``), so a block's scale can depend on its
-    own size and on the rest of the feature; ``W_n`` lets geometry reach the invariant channels (DESIGN.md rule 10: with
-    a separable activation nothing of degree ``>= 1`` would ever reach degree 0).
+    - ``y_0 = act(x_0 + \sum_l e_l n_l)``,
+    - ``y_l = x_l \sigma(a_l x_0 + b_l n_l + d_l)`` for ``l > 0``,
+
+    with ``n_l = |x_l|`` the (rotation-invariant) norm of the channel's degree-``l`` block and learnable per-channel,
+    per-degree ``a, b, d, e``. Channel mixing happens in the surrounding linear layers, so this costs a few operations
+    per coefficient (an S2 grid activation costs hundreds). ``e`` lets geometry reach the invariant channels
+    (DESIGN.md rule 10: with a separable activation nothing of degree ``>= 1`` would ever reach degree 0).
 
     Shapes: ``x (..., C, K) -> (..., C, K)``.
     """
@@ -93,11 +96,10 @@ class GatedActivation(nn.Module):
         self.channels, self.lmax, self.eps, self.act_name = channels, lmax, eps, act
         self.act = _act(act)
         if lmax > 0:
-            self.gate = nn.Linear(channels * (lmax + 1), channels * lmax)
-            nn.init.normal_(self.gate.weight, std=0.1 / (channels * (lmax + 1)) ** 0.5)
-            nn.init.constant_(self.gate.bias, 2.0)  # gates start mostly open
-            self.norms_to_scalars = nn.Linear(channels * lmax, channels, bias=False)
-            nn.init.normal_(self.norms_to_scalars.weight, std=0.5 / (channels * lmax) ** 0.5)
+            self.scalar_weight = nn.Parameter(0.5 * torch.randn(channels, lmax))  # a
+            self.norm_weight = nn.Parameter(torch.zeros(channels, lmax))  # b
+            self.gate_bias = nn.Parameter(torch.full((channels, lmax), 2.0))  # d: gates start mostly open
+            self.norms_to_scalars = nn.Parameter(0.3 * torch.randn(channels, lmax) / lmax**0.5)  # e
         self.register_buffer("gate_index", (degree_of_coeff(lmax)[1:] - 1), persistent=False)
 
     def extra_repr(self) -> str:
@@ -108,12 +110,11 @@ class GatedActivation(nn.Module):
             raise ValueError(f"GatedActivation expects (..., {self.channels}, {num_coeffs(self.lmax)}), got {tuple(x.shape)}")
         if self.lmax == 0:
             return self.act(x)
-        norms = block_norms(x, self.eps)[..., 1:].flatten(-2)  # (..., C*L)
-        y0 = self.act(x[..., 0] + self.norms_to_scalars(norms))[..., None]  # (..., C, 1)
-        inv = torch.cat([x[..., 0], norms], dim=-1)  # (..., C (L+1))
-        g = torch.sigmoid(self.gate(inv))  # (..., C*L)
-        g = g.unflatten(-1, (self.channels, self.lmax))[..., self.gate_index]  # (..., C, K-1)
-        return torch.cat([y0, x[..., 1:] * g], dim=-1)
+        x0 = x[..., :1]  # (..., C, 1)
+        norms = block_norms(x, self.eps)[..., 1:]  # (..., C, L)
+        y0 = self.act(x0 + (norms * self.norms_to_scalars).sum(-1, keepdim=True))
+        gates = torch.sigmoid(self.scalar_weight * x0 + self.norm_weight * norms + self.gate_bias)  # (..., C, L)
+        return torch.cat([y0, x[..., 1:] * gates[..., self.gate_index]], dim=-1)
 
 
 def make_activation(kind: str, channels: int, lmax: int, res: tuple[int, int] = (16, 32), act: str = "silu") -> nn.Module:
