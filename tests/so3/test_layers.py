@@ -71,7 +71,8 @@ def test_rms_norm_equivariant_and_normalises():
 def test_gated_activation_is_exact():
     m = GatedActivation(6, L).double()
     with torch.no_grad():
-        m.gate.weight.normal_()
+        m.norm_weight.normal_()
+        m.gate_bias.normal_()
     x = feats(3, 6)
     assert_equivariant(m, (x,), ("sph",), "sph")
 
