@@ -1,0 +1,218 @@
+"""Evaluate trained policies in the tilted-table benchmark: success rate per task and tilt level, JSON records, a plot.
+
+``evaluate_run(run_dir, task, tilts, episodes, seed)`` loads ``RUN_DIR/policy`` with :func:`sdp.policies.load_policy`,
+runs the benchmark's runner (:func:`sdp.envs.runner.evaluate`) and writes one JSON record per task and tilt level to
+``RUN_DIR/eval/{task}_tilt{deg}.json``::
+
+    {"task": "lift", "tilt_deg": 15.0, "episodes": 50, "successes": 31, "success_rate": 0.62, "seed": 0,
+     "policy": "sdp", "run": "runs/lift", "checkpoint_step": 5000, "time": "2025-...", ...}
+
+``evaluate_runs`` does that for several runs and draws success rate against tilt, one line per run
+(``RUN_DIR/eval/{task}_success_vs_tilt.png``). Episode ``e`` of every tilt level starts from seed ``seed + e``, so
+different policies meet the same scenes.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from sdp.policies.base import atomic_write_bytes
+
+__all__ = ["run_benchmark", "records_from_result", "evaluate_run", "evaluate_runs", "plot_success_vs_tilt",
+           "format_table", "record_path"]
+
+log = logging.getLogger(__name__)
+
+
+def _runner() -> Callable:
+    try:
+        from sdp.envs.runner import evaluate
+    except ImportError as e:
+        raise ImportError(f"the benchmark's evaluation runner sdp.envs.runner.evaluate is not available ({e})") from e
+    return evaluate
+
+
+def _rate_from(value: Any) -> tuple[float, int | None, int | None]:
+    """``(success_rate, successes, episodes)`` from a float, a list of per-episode successes or a dict."""
+    if isinstance(value, dict):
+        if "successes" in value and isinstance(value["successes"], (list, tuple)):
+            return _rate_from(list(value["successes"]))
+        rate = value.get("success_rate")
+        if rate is None:
+            raise ValueError(f"runner result {value!r} has neither 'success_rate' nor a 'successes' list")
+        n = value.get("episodes", value.get("n_episodes"))
+        k = value.get("successes", value.get("n_success"))
+        return float(rate), None if k is None else int(k), None if n is None else int(n)
+    if isinstance(value, (list, tuple)):
+        flags = [bool(v) for v in value]
+        return (sum(flags) / len(flags) if flags else 0.0), sum(flags), len(flags)
+    return float(value), None, None
+
+
+def records_from_result(result: Any, task: str, tilts: Sequence[float], episodes: int, seed: int) -> list[dict[str, Any]]:
+    """Normalise a runner's result into one record per tilt level (in the order of ``tilts``).
+
+    Accepted results: a list of dicts with ``tilt_deg`` (or ``tilt``) and ``success_rate`` or a ``successes`` list;
+    a dict ``{tilt: rate | [successes] | {...}}``; or a dict with a ``"results"``/``"records"`` list of the former kind.
+    Extra scalar fields of a record (mean episode length, wall time, ...) are kept.
+    """
+    if isinstance(result, dict) and isinstance(result.get("results", result.get("records")), list):
+        result = result.get("results", result.get("records"))
+    by_tilt: dict[float, tuple[Any, dict]] = {}
+    if isinstance(result, list):
+        for r in result:
+            if not isinstance(r, dict) or not ("tilt_deg" in r or "tilt" in r):
+                raise ValueError(f"runner record {r!r} has no 'tilt_deg'")
+            by_tilt[float(r.get("tilt_deg", r.get("tilt")))] = (r, r)
+    elif isinstance(result, dict):
+        for k, v in result.items():
+            by_tilt[float(k)] = (v, v if isinstance(v, dict) else {})
+    else:
+        raise TypeError(f"unexpected runner result of type {type(result).__name__}: {result!r}")
+    records = []
+    for tilt in tilts:
+        if float(tilt) not in by_tilt:
+            raise ValueError(f"runner result has no entry for tilt {tilt}; it has {sorted(by_tilt)}")
+        value, extra = by_tilt[float(tilt)]
+        rate, k, n = _rate_from(value)
+        n = episodes if n is None else n
+        rec = {k2: v2 for k2, v2 in extra.items() if isinstance(v2, (int, float, str, bool)) and k2 != "tilt"}
+        rec.update(task=task, tilt_deg=float(tilt), episodes=int(n), success_rate=float(rate), seed=int(seed))
+        rec["successes"] = int(round(rate * n)) if k is None else int(k)
+        records.append(rec)
+    return records
+
+
+def run_benchmark(policy, task: str, tilts: Sequence[float], episodes: int, seed: int, video: int = 0,
+                  video_dir: str | Path | None = None, runner: Callable | None = None,
+                  **runner_kwargs: Any) -> list[dict[str, Any]]:
+    """Run ``policy`` (anything with ``reset()`` and ``predict_action(obs)``) on ``task`` at each tilt level.
+
+    Args:
+        tilts: tilt levels ``T`` in degrees (tables tilted uniformly within ``[-T, T]``).
+        episodes: episodes per tilt level; seed: seed of episode 0 (episode ``e`` uses ``seed + e``).
+        video: episodes per tilt level to record; video_dir: where to put them.
+        runner: the runner to call (default :func:`sdp.envs.runner.evaluate`); runner_kwargs: passed to it.
+    Returns one record per tilt level (see the module docstring), with ``wall_s`` the time of the whole call.
+    """
+    runner = runner or _runner()
+    if video:
+        runner_kwargs = {**runner_kwargs, "video": int(video), "video_dir": str(video_dir) if video_dir else None}
+    t0 = time.perf_counter()
+    was_training = getattr(policy, "training", False)
+    if hasattr(policy, "eval"):
+        policy.eval()
+    try:
+        result = runner(policy, task=task, tilts=list(tilts), episodes=episodes, seed=seed, **runner_kwargs)
+    finally:
+        if was_training:
+            policy.train()
+    wall = time.perf_counter() - t0
+    records = records_from_result(result, task, tilts, episodes, seed)
+    for r in records:
+        r.setdefault("wall_s", round(wall, 2))
+    return records
+
+
+def record_path(run_dir: str | Path, task: str, tilt_deg: float) -> Path:
+    """``RUN_DIR/eval/{task}_tilt{deg}.json``."""
+    return Path(run_dir) / "eval" / f"{task}_tilt{float(tilt_deg):g}.json"
+
+
+def _checkpoint_step(run_dir: Path) -> int | None:
+    info = run_dir / "checkpoints" / "last.json"
+    try:
+        return int(json.loads(info.read_text())["step"])
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def evaluate_run(run_dir: str | Path, task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), episodes: int = 50,
+                 seed: int = 0, video: int = 0, device: str = "cpu", runner: Callable | None = None,
+                 policy_subdir: str = "policy", **runner_kwargs: Any) -> list[dict[str, Any]]:
+    """Load ``RUN_DIR/policy``, evaluate it, write the records into ``RUN_DIR/eval/`` and return them."""
+    from sdp.policies import load_policy
+
+    run_dir = Path(run_dir)
+    policy_dir = run_dir / policy_subdir
+    if not (policy_dir / "config.json").is_file():
+        raise FileNotFoundError(f"{policy_dir} holds no saved policy: train first (sdp train --out {run_dir})")
+    policy = load_policy(policy_dir, map_location=device)
+    records = run_benchmark(policy, task, tilts, episodes, seed, video=video,
+                            video_dir=run_dir / "eval" / "videos", runner=runner, **runner_kwargs)
+    stamp = time.strftime("%Y-%m-%dT%H:%M:%S")
+    for r in records:
+        r.update(policy=policy.name, run=str(run_dir), checkpoint_step=_checkpoint_step(run_dir), time=stamp)
+        atomic_write_bytes(record_path(run_dir, task, r["tilt_deg"]), json.dumps(r, indent=2).encode())
+    return records
+
+
+def plot_success_vs_tilt(results: dict[str, list[dict[str, Any]]], path: str | Path, title: str = "") -> Path:
+    """PNG of success rate (%) against tilt level (degrees), one line per entry of ``results`` (label -> records)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.6), dpi=120)
+    for label, records in results.items():
+        pts = sorted((r["tilt_deg"], 100.0 * r["success_rate"]) for r in records)
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=label)
+    ax.set_xlabel("table tilt level T (degrees)")
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(-2, 102)
+    ax.grid(alpha=0.3)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def _labels(run_dirs: Sequence[Path], names: Sequence[str]) -> list[str]:
+    labels = [f"{n} ({d.name})" for d, n in zip(run_dirs, names)]
+    if len(set(labels)) < len(labels):
+        labels = [f"{n} ({d})" for d, n in zip(run_dirs, names)]
+    return labels
+
+
+def evaluate_runs(run_dirs: Sequence[str | Path], task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0),
+                  episodes: int = 50, seed: int = 0, video: int = 0, device: str = "cpu",
+                  runner: Callable | None = None, plot_path: str | Path | None = None,
+                  **runner_kwargs: Any) -> tuple[dict[str, list[dict[str, Any]]], list[Path]]:
+    """Evaluate every run on the same seeds; returns ``({label: records}, [plot paths])``.
+
+    The plot (one line per run) goes to each ``RUN_DIR/eval/{task}_success_vs_tilt.png`` and to ``plot_path`` if given.
+    """
+    dirs = [Path(d) for d in run_dirs]
+    per_run = [evaluate_run(d, task, tilts, episodes, seed, video=video, device=device, runner=runner, **runner_kwargs)
+               for d in dirs]
+    results = dict(zip(_labels(dirs, [r[0]["policy"] for r in per_run]), per_run))
+    targets = [d / "eval" / f"{task}_success_vs_tilt.png" for d in dirs] + ([Path(plot_path)] if plot_path else [])
+    title = f"{task}: {episodes} episodes per tilt level"
+    return results, [plot_success_vs_tilt(results, p, title=title) for p in targets]
+
+
+def format_table(results: dict[str, list[dict[str, Any]]]) -> str:
+    """Plain-text table: one row per label, one column per tilt level, success rates in percent."""
+    tilts = sorted({r["tilt_deg"] for recs in results.values() for r in recs})
+    tasks = sorted({r["task"] for recs in results.values() for r in recs})
+    width = max([len("policy (run)")] + [len(k) for k in results])
+    head = f"{'policy (run)':<{width}}  {'task':<10}" + "".join(f"  tilt {t:>4g}" for t in tilts)
+    lines = [head, "-" * len(head)]
+    for label, recs in results.items():
+        for task in tasks:
+            by = {r["tilt_deg"]: r for r in recs if r["task"] == task}
+            cells = "".join(f"  {100 * by[t]['success_rate']:>8.0f}%" if t in by else f"  {'-':>9}" for t in tilts)
+            lines.append(f"{label:<{width}}  {task:<10}{cells}")
+    return "\n".join(lines)

@@ -1,0 +1,9 @@
+"""Training: one loop for every policy (:func:`train`), its config, EMA, schedule, augmentation and checkpoints.
+
+The public entry point is :mod:`sdp.train` (``from sdp.train import TrainConfig, train``).
+"""
+
+from .config import TrainConfig
+from .loop import TrainResult, train
+
+__all__ = ["TrainConfig", "TrainResult", "train"]

@@ -1,0 +1,161 @@
+"""The training run's configuration: one dataclass, validated on construction, saved as ``RUN_DIR/train_config.json``."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from .schedule import SCHEDULES
+
+__all__ = ["TrainConfig", "RESUME_MUST_MATCH"]
+
+_PRECISIONS = ("no", "fp16", "bf16")
+_RESAMPLE = ("fps", "random")
+
+# Fields that change what a run computes: a resumed run must have the same values as the run it continues.
+RESUME_MUST_MATCH = (
+    "data", "policy", "preset", "policy_overrides", "batch_size", "lr", "betas", "weight_decay", "adam_eps",
+    "lr_schedule", "warmup_steps", "grad_clip_norm", "ema", "ema_power", "ema_max_decay", "ema_min_decay",
+    "ema_inv_gamma", "ema_update_after_step", "augment_rotation_deg", "seed", "max_demos", "resample",
+    "mixed_precision",
+)
+
+
+@dataclasses.dataclass
+class TrainConfig:
+    """Everything a training run needs. Defaults follow Diffusion Policy / SDP (DESIGN.md section 5).
+
+    Attributes:
+        data: hdf5 demonstration files (robomimic layout), used together.
+        out: run folder (``train_config.json``, ``checkpoints/``, ``policy/``, ``tb/``, ``eval/``).
+        policy: registered policy name (``sdp.policies.POLICIES``); preset: its config preset, ``None`` for defaults.
+        policy_overrides: policy config fields to replace, ``{"key": value}`` (strings are parsed by field type).
+        steps: optimiser steps in total (a resumed run continues up to this number).
+        batch_size: samples per process per step (the global batch is ``batch_size * processes``).
+        lr, betas, weight_decay, adam_eps: AdamW settings.
+        lr_schedule: ``"cosine"`` (to zero at ``steps``) or ``"constant"``, after linear warm-up.
+        warmup_steps: warm-up length; the run uses ``min(warmup_steps, steps // 10)`` so short runs warm up briefly.
+        grad_clip_norm: clip the global gradient norm to this value; ``0`` disables clipping.
+        ema: keep an exponential moving average of the weights (saved as the final policy); ema_*: its schedule
+            (:func:`sdp.training.ema.ema_decay`).
+        augment_rotation_deg: maximum angle of the random SO(3) augmentation of whole samples; ``0`` disables it
+            (the default: SDP is equivariant and does not need it).
+        seed: seeds the policy initialisation, the batch order and every step's randomness.
+        max_demos: use only the first ``max_demos`` demos of each file; resample: ``"fps"`` or ``"random"``
+            resampling of point clouds whose count differs from the policy's ``n_points``.
+        checkpoint_every: steps between checkpoints (one is always written at the end).
+        log_every: steps between TensorBoard / progress-bar updates.
+        eval_task: benchmark task to evaluate on during training (``None``: no evaluation);
+            eval_every: steps between evaluations (``0``: only at the end when ``eval_task`` is set);
+            eval_episodes, eval_tilts, eval_seed: episodes per tilt level, tilt levels in degrees, first episode seed.
+        resume: continue from ``out/checkpoints`` (the settings in :data:`RESUME_MUST_MATCH` must agree).
+        cpu: train on the CPU even when a GPU is present; mixed_precision: ``"no"``, ``"fp16"`` or ``"bf16"``.
+        ddp_find_unused_parameters: pass to DDP when a policy has parameters its loss does not use.
+        wandb: also log to Weights & Biases (needs ``pip install wandb``); wandb_project: its project name.
+        progress: show a progress bar (main process only).
+    """
+
+    data: tuple[str, ...]
+    out: str
+    policy: str = "sdp"
+    preset: str | None = None
+    policy_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
+    steps: int = 20000
+    batch_size: int = 32
+    lr: float = 1e-4
+    betas: tuple[float, float] = (0.95, 0.999)
+    weight_decay: float = 1e-6
+    adam_eps: float = 1e-8
+    lr_schedule: str = "cosine"
+    warmup_steps: int = 500
+    grad_clip_norm: float = 10.0
+    ema: bool = True
+    ema_power: float = 0.75
+    ema_max_decay: float = 0.9999
+    ema_min_decay: float = 0.0
+    ema_inv_gamma: float = 1.0
+    ema_update_after_step: int = 0
+    augment_rotation_deg: float = 0.0
+    seed: int = 0
+    max_demos: int | None = None
+    resample: str = "fps"
+    checkpoint_every: int = 1000
+    log_every: int = 20
+    eval_task: str | None = None
+    eval_every: int = 0
+    eval_episodes: int = 10
+    eval_tilts: tuple[float, ...] = (0.0,)
+    eval_seed: int = 100_000
+    resume: bool = False
+    cpu: bool = False
+    mixed_precision: str = "no"
+    ddp_find_unused_parameters: bool = False
+    wandb: bool = False
+    wandb_project: str = "sdp"
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if isinstance(self.data, str):
+            self.data = (self.data,)
+        self.data = tuple(str(p) for p in self.data)
+        self.out = str(self.out)
+        self.betas = tuple(float(b) for b in self.betas)
+        self.eval_tilts = tuple(float(t) for t in self.eval_tilts)
+        self.policy_overrides = dict(self.policy_overrides)
+        if not self.data:
+            raise ValueError("TrainConfig.data: give at least one hdf5 file")
+        positive = {"steps": self.steps, "batch_size": self.batch_size, "checkpoint_every": self.checkpoint_every,
+                    "log_every": self.log_every, "eval_episodes": self.eval_episodes}
+        for name, value in positive.items():
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"TrainConfig.{name} must be an integer >= 1, got {value!r}")
+        if not self.lr > 0:
+            raise ValueError(f"TrainConfig.lr must be > 0, got {self.lr}")
+        if len(self.betas) != 2 or not all(0.0 <= b < 1.0 for b in self.betas):
+            raise ValueError(f"TrainConfig.betas must be two numbers in [0, 1), got {self.betas}")
+        for name in ("weight_decay", "grad_clip_norm", "warmup_steps", "eval_every", "ema_update_after_step"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if self.lr_schedule not in SCHEDULES:
+            raise ValueError(f"TrainConfig.lr_schedule must be one of {SCHEDULES}, got {self.lr_schedule!r}")
+        if not 0.0 <= self.ema_min_decay <= self.ema_max_decay < 1.0:
+            raise ValueError(f"TrainConfig: need 0 <= ema_min_decay <= ema_max_decay < 1, "
+                             f"got {self.ema_min_decay}, {self.ema_max_decay}")
+        if self.ema_power <= 0 or self.ema_inv_gamma <= 0:
+            raise ValueError(f"TrainConfig: ema_power and ema_inv_gamma must be > 0, got {self.ema_power}, {self.ema_inv_gamma}")
+        if not 0.0 <= self.augment_rotation_deg <= 180.0:
+            raise ValueError(f"TrainConfig.augment_rotation_deg must be in [0, 180], got {self.augment_rotation_deg}")
+        if self.seed < 0 or self.eval_seed < 0:
+            raise ValueError(f"TrainConfig: seeds must be >= 0, got seed={self.seed}, eval_seed={self.eval_seed}")
+        if self.max_demos is not None and self.max_demos < 1:
+            raise ValueError(f"TrainConfig.max_demos must be >= 1 or None, got {self.max_demos}")
+        if self.resample not in _RESAMPLE:
+            raise ValueError(f"TrainConfig.resample must be one of {_RESAMPLE}, got {self.resample!r}")
+        if self.mixed_precision not in _PRECISIONS:
+            raise ValueError(f"TrainConfig.mixed_precision must be one of {_PRECISIONS}, got {self.mixed_precision!r}")
+        if self.eval_every and not self.eval_task:
+            raise ValueError("TrainConfig.eval_every is set but eval_task is not: name the benchmark task to evaluate on")
+        if not self.eval_tilts:
+            raise ValueError("TrainConfig.eval_tilts: give at least one tilt level")
+
+    @property
+    def effective_warmup_steps(self) -> int:
+        """Warm-up actually used: ``min(warmup_steps, steps // 10)``."""
+        return min(self.warmup_steps, self.steps // 10)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
+        """Inverse of :meth:`to_dict`; unknown keys raise."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"unknown TrainConfig keys: {unknown}")
+        return cls(**d)
+
+    def resume_mismatches(self, saved: TrainConfig) -> list[str]:
+        """``"field: saved -> now"`` for every field of :data:`RESUME_MUST_MATCH` that differs from ``saved``."""
+        a, b = saved.to_dict(), self.to_dict()
+        return [f"{k}: {a[k]!r} -> {b[k]!r}" for k in RESUME_MUST_MATCH if a[k] != b[k]]
