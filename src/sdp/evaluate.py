@@ -188,15 +188,15 @@ def _labels(run_dirs: Sequence[Path], names: Sequence[str]) -> list[str]:
 
 def evaluate_runs(run_dirs: Sequence[str | Path], task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0),
                   episodes: int = 50, seed: int = 0, video: int = 0, device: str = "cpu",
-                  runner: Callable | None = None, plot_path: str | Path | None = None,
+                  runner: Callable | None = None, plot_path: str | Path | None = None, policy_subdir: str = "policy",
                   **runner_kwargs: Any) -> tuple[dict[str, list[dict[str, Any]]], list[Path]]:
     """Evaluate every run on the same seeds; returns ``({label: records}, [plot paths])``.
 
     The plot (one line per run) goes to each ``RUN_DIR/eval/{task}_success_vs_tilt.png`` and to ``plot_path`` if given.
     """
     dirs = [Path(d) for d in run_dirs]
-    per_run = [evaluate_run(d, task, tilts, episodes, seed, video=video, device=device, runner=runner, **runner_kwargs)
-               for d in dirs]
+    per_run = [evaluate_run(d, task, tilts, episodes, seed, video=video, device=device, runner=runner,
+                            policy_subdir=policy_subdir, **runner_kwargs) for d in dirs]
     results = dict(zip(_labels(dirs, [r[0]["policy"] for r in per_run]), per_run))
     targets = [d / "eval" / f"{task}_success_vs_tilt.png" for d in dirs] + ([Path(plot_path)] if plot_path else [])
     title = f"{task}: {episodes} episodes per tilt level"

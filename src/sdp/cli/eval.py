@@ -1,0 +1,43 @@
+"""``sdp eval``: success rate of trained runs per tilt level in the benchmark (a thin layer over :mod:`sdp.evaluate`).
+
+Writes ``RUN_DIR/eval/{task}_tilt{deg}.json`` for every run and tilt level and ``RUN_DIR/eval/{task}_success_vs_tilt.png``
+(one line per run), and prints a table. Every run meets the same episode seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+COMMAND = "eval"
+HELP = "evaluate trained runs in the tilted-table benchmark: JSON records, table, plot"
+DESCRIPTION = __doc__
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    a = parser.add_argument
+    a("--run", nargs="+", required=True, metavar="RUN_DIR", help="run folders (each with policy/)")
+    a("--task", required=True, help="benchmark task (see sdp tasks)")
+    a("--tilt", type=float, nargs="+", default=[0.0, 15.0, 30.0], metavar="DEG",
+      help="tilt levels in degrees (default 0 15 30)")
+    a("--episodes", type=int, default=50, help="episodes per tilt level (default 50)")
+    a("--seed", type=int, default=0, help="seed of the first episode (default 0)")
+    a("--video", type=int, default=0, metavar="N", help="record N episodes per tilt level into RUN_DIR/eval/videos")
+    a("--device", default="cpu", help="torch device for the policy (default cpu)")
+    a("--policy-dir", default="policy", help="sub-folder of the run with the policy (policy or policy_best)")
+    a("--plot", metavar="PNG", help="also save the plot here")
+
+
+def run(args) -> int:
+    import logging
+
+    from sdp.evaluate import evaluate_runs, format_table
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
+    if args.episodes < 1:
+        raise SystemExit(f"sdp eval: --episodes must be >= 1, got {args.episodes}")
+    results, plots = evaluate_runs(args.run, args.task, args.tilt, args.episodes, args.seed, video=args.video,
+                                   device=args.device, plot_path=args.plot, policy_subdir=args.policy_dir)
+    print(format_table(results))
+    for p in plots:
+        print(f"plot: {p}")
+    return 0
