@@ -1,0 +1,192 @@
+"""The gymnasium environment of every tilted-table task.
+
+Observation (NumPy float32, world frame, metres; docs/interfaces.md):
+
+- ``point_cloud (N, 6)``: xyz + rgb in [0, 1] from the fixed depth cameras (see :mod:`sdp.envs.observation`);
+- ``ee_pos (A, 3)``, ``ee_rot (A, 3, 3)`` (columns = gripper axes), ``gripper (A, 1)`` (finger opening, metres).
+
+Action ``(A, 13)``: absolute TCP targets ``[p (3), R[:, 0], R[:, 1], R[:, 2], g]`` per arm; the rotation block is projected
+to the nearest rotation (SVD), ``g`` in [-1 open, +1 closed] sets the finger target linearly. Control at 20 Hz.
+
+Episode: ``reset(seed=s)`` draws the table tilt (level ``tilt_deg``, see :mod:`sdp.envs.tilt`), small offsets of the
+gripper start (upright, within 1.5 cm of home), the task's object poses, and lets the objects settle for 0.3 s.
+``info["success"]`` is the task's check at this step; ``terminated`` is ``success`` (unless ``terminate_on_success``
+is off); ``truncated`` is set at ``max_episode_steps``. Reward: 1 on success, else 0.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from sdp.data.rotations import project_to_rotation
+
+from .gripper import MAX_OPENING, UPRIGHT
+from .observation import PointCloudObserver, robot_state
+from .scene import CONTROL_HZ, DEFAULT_CAMERAS, OVERVIEW_CAMERA, build_scene_xml
+from .sim import Sim
+from .tasks import get_task
+from .tasks.base import Task
+from .tilt import TableTilt, sample_tilt, tilt_matrix
+
+__all__ = ["TiltedTableEnv", "SETTLE_SECONDS"]
+
+SETTLE_SECONDS = 0.3
+START_JITTER = 0.015  # metres
+
+
+class TiltedTableEnv(gym.Env):
+    """A tilted-table manipulation task (``task``: a name from :data:`sdp.envs.TASKS` or a :class:`Task`).
+
+    Args:
+        task: the task.
+        tilt_deg: tilt level ``T`` in degrees (tilts drawn in ``[-T, T]`` about a random horizontal axis).
+        n_points: points per cloud ``N``.
+        point_cloud: render the point cloud (off: ``point_cloud`` is all zeros, for fast state-only rollouts).
+        cameras: observation camera names (default: the scene's two fixed cameras).
+        image_size: ``(width, height)`` of each observation camera.
+        render_mode: ``"rgb_array"`` for :meth:`render` (overview camera, ``render_size``).
+        terminate_on_success: end the episode at the first success.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+
+    def __init__(self, task: str | Task = "lift", tilt_deg: float = 0.0, n_points: int = 1024, point_cloud: bool = True,
+                 cameras=None, image_size=(320, 240), render_mode: str | None = None, render_size=(480, 360),
+                 terminate_on_success: bool = True):
+        super().__init__()
+        self.task = get_task(task) if isinstance(task, str) else task
+        if not 0.0 <= float(tilt_deg) <= 90.0:
+            raise ValueError(f"tilt_deg must be in [0, 90], got {tilt_deg}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.tilt_deg = float(tilt_deg)
+        self.n_points = int(n_points)
+        self.render_mode = render_mode
+        self.terminate_on_success = terminate_on_success
+        self.max_episode_steps = self.task.max_episode_steps
+        self.n_arms = self.task.n_arms
+        frag = self.task.xml()
+        xml = build_scene_xml(n_arms=self.n_arms, arm_homes=self.task.homes(), assets=frag.get("assets", ""),
+                              table_children=frag.get("table_children", ""), objects=frag.get("objects", ""),
+                              extra=frag.get("extra", ""), image_size=(max(image_size[0], render_size[0]),
+                                                                       max(image_size[1], render_size[1])))
+        self.sim = Sim(xml, self.n_arms)
+        for i in range(self.n_arms):
+            self.sim.workspace[i] = self.task.workspace(i)
+        self.task.bind(self.sim)
+        self.observer = (PointCloudObserver(self.sim, n_points, cameras or [c.name for c in DEFAULT_CAMERAS],
+                                            image_size[0], image_size[1]) if point_cloud else None)
+        self._render_size = tuple(render_size)
+        self._overview = None
+        A, N = self.n_arms, self.n_points
+        self.observation_space = gym.spaces.Dict({
+            "point_cloud": gym.spaces.Box(-np.inf, np.inf, (N, 6), np.float32),
+            "ee_pos": gym.spaces.Box(-np.inf, np.inf, (A, 3), np.float32),
+            "ee_rot": gym.spaces.Box(-1.0, 1.0, (A, 3, 3), np.float32),
+            "gripper": gym.spaces.Box(0.0, MAX_OPENING + 0.01, (A, 1), np.float32),
+        })
+        low = np.tile(np.array([-1.5] * 3 + [-1.0] * 9 + [-1.0], dtype=np.float32), (A, 1))
+        self.action_space = gym.spaces.Box(low, -low, (A, 13), np.float32)
+        self._steps = 0
+        self._episode: dict = {}
+        self._expert_seed = 0
+
+    # ---- gym API -----------------------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode. ``options`` may hold ``"tilt": (t_deg, d_deg)`` to force the table pose (tests, analysis)."""
+        super().reset(seed=seed)
+        rng = self.np_random
+        options = options or {}
+        sim = self.sim
+        import mujoco
+
+        mujoco.mj_resetData(sim.model, sim.data)
+        tilt = sample_tilt(rng, self.tilt_deg)
+        if "tilt" in options:
+            t, d = np.deg2rad(options["tilt"][0]), np.deg2rad(options["tilt"][1])
+            tilt = TableTilt(float(t), float(d), tilt_matrix(t, d), np.zeros(3))
+        sim.set_table(tilt)
+        for i, home in enumerate(self.task.homes()):
+            jitter = rng.uniform(-START_JITTER, START_JITTER, size=3)
+            sim.reset_arm(i, np.asarray(home) + jitter, UPRIGHT, MAX_OPENING)
+        facts = self.task.place(sim, rng)
+        self._expert_seed = int(rng.integers(2**62))
+        sim.forward()
+        hold_pos, hold_rot = sim.command
+        for _ in range(int(round(SETTLE_SECONDS * CONTROL_HZ))):
+            sim.control(hold_pos, hold_rot, -np.ones(self.n_arms))
+        self._steps = 0
+        self._episode = {"seed": seed, "tilt_deg": float(np.rad2deg(tilt.t)), "tilt_axis_deg": float(np.rad2deg(tilt.d)),
+                         "tilt_level_deg": self.tilt_deg, **facts}
+        return self._observe(), self._info(False)
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (self.n_arms, 13):
+            raise ValueError(f"action must have shape ({self.n_arms}, 13) = [p, R[:,0], R[:,1], R[:,2], g] per arm, "
+                             f"got {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError("action contains NaN or inf")
+        pos = action[:, :3]
+        rot = project_to_rotation(np.swapaxes(action[:, 3:12].reshape(self.n_arms, 3, 3), -1, -2))
+        self.sim.control(pos, rot, action[:, 12])
+        self._steps += 1
+        success = bool(self.task.success(self.sim))
+        terminated = success and self.terminate_on_success
+        truncated = self._steps >= self.max_episode_steps and not terminated
+        return self._observe(), float(success), terminated, truncated, self._info(success)
+
+    def render(self):
+        """Colour image ``(H, W, 3)`` uint8 of the overview camera (``render_mode="rgb_array"``)."""
+        if self.render_mode != "rgb_array":
+            return None
+        return self.render_camera(OVERVIEW_CAMERA.name)
+
+    def render_camera(self, name: str) -> np.ndarray:
+        """Colour image of any camera of the scene at ``render_size``."""
+        from .cameras import CameraRenderer
+
+        if self._overview is None:
+            self._overview = CameraRenderer(self.sim.model, *self._render_size)
+        rgb, _ = self._overview.render(self.sim.data, self._overview.camera_id(name), depth=False)
+        return rgb
+
+    def close(self):
+        """Free the renderers (call it: EGL complains at exit about contexts left open)."""
+        if self.observer is not None:
+            self.observer.close()
+            self.observer = None
+        if self._overview is not None:
+            self._overview.close()
+            self._overview = None
+
+    # ---- extras ------------------------------------------------------------------------------------------------------
+    def make_expert(self, seed: int | None = None):
+        """The scripted expert of the current episode (seeded from the reset seed unless ``seed`` is given)."""
+        return self.task.expert(self.sim, np.random.default_rng(self._expert_seed if seed is None else seed))
+
+    @property
+    def table(self) -> TableTilt:
+        """The current table pose (rotation, origin, tilt angles)."""
+        return self.sim.table
+
+    @property
+    def episode(self) -> dict:
+        """Facts of the current episode (seed, drawn tilt in degrees, task placement)."""
+        return dict(self._episode)
+
+    def finger_qpos(self) -> np.ndarray:
+        """Finger joint positions ``(A, 2)`` (metres; opening = q0 - q1), as stored in the hdf5 demos."""
+        return np.stack([self.sim.finger_qpos(i) for i in range(self.n_arms)])
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        obs = robot_state(self.sim)
+        if self.observer is not None:
+            obs["point_cloud"] = self.observer.observe()
+        else:
+            obs["point_cloud"] = np.zeros((self.n_points, 6), dtype=np.float32)
+        return obs
+
+    def _info(self, success: bool) -> dict:
+        return {"success": success, "step": self._steps, **self._episode, **self.task.metrics(self.sim)}

@@ -1,0 +1,87 @@
+"""Motion primitives shared by the experts: top-down grasps, lifts along the table normal, holds."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..tasks.objects import planar_yaw
+from .base import Phase, down_rotation, pick_yaw, speed_steps
+
+__all__ = ["pick_phases", "lift_phase", "with_arm", "grip_for", "hold_phase", "in_hand_offset", "tcp_for_object"]
+
+
+def pick_phases(sim, rng, body: int, half_height: float, symmetry: int, yaw_offset: float = 0.0, arm: int = 0,
+                speed: float | None = None, along: float = 0.0, other_grip: float = -1.0) -> list[Phase]:
+    """Phases of a top-down grasp of ``body`` (resting on the table): pre-grasp above it, descend, close.
+
+    The grasp yaw is one of the ``symmetry`` equivalent closing directions of the object (``yaw_offset`` from its x axis),
+    the one closest to the current gripper rotation or sometimes the next; the pre-grasp height (7-13 cm), a small lateral
+    offset of the pre-grasp and the speed vary between demonstrations. ``along`` moves the grasp point along the object's
+    planar x axis (metres). With several arms, the other arms hold their poses with gripper command ``other_grip``.
+    """
+    speed = rng.uniform(0.8, 1.25) if speed is None else speed
+    tab = sim.table
+    pre_h = rng.uniform(0.07, 0.13)
+    pre_off = np.append(rng.uniform(-0.015, 0.015, size=2), 0.0)
+    grasp_dz = rng.uniform(-0.006, 0.002)
+    choice = {}
+
+    def grasp_pose(height: float, offset=(0.0, 0.0, 0.0)):
+        def target(s):
+            p_obj = tab.to_table(s.data.xpos[body])
+            R_obj = tab.R.T @ s.data.xmat[body].reshape(3, 3)
+            obj_yaw = planar_yaw(R_obj)
+            if "yaw" not in choice:
+                _, R_cur = s.command
+                choice["yaw"] = pick_yaw(rng, tab.R, R_cur[arm], obj_yaw + yaw_offset, symmetry)
+            shift = along * np.array([np.cos(obj_yaw), np.sin(obj_yaw), 0.0])
+            p = tab.to_world(np.array([p_obj[0], p_obj[1], half_height + height]) + np.asarray(offset) + shift)
+            return with_arm(s, arm, p, down_rotation(tab.R, choice["yaw"]))
+        return target
+
+    return [
+        Phase("pregrasp", grasp_pose(pre_h, pre_off), speed_steps(rng, 1.6, speed), grip_for(sim, arm, -1.0, other_grip)),
+        Phase("descend", grasp_pose(grasp_dz), speed_steps(rng, 1.0, speed), grip_for(sim, arm, -1.0, other_grip)),
+        Phase("close", grasp_pose(grasp_dz), speed_steps(rng, 0.4, 1.0), grip_for(sim, arm, 1.0, other_grip)),
+    ]
+
+
+def with_arm(sim, arm: int, pos, rot):
+    """All arms' targets: ``arm`` goes to ``pos (3,)``, ``rot (3, 3)``, the others keep their current commands."""
+    p, R = sim.command
+    p[arm], R[arm] = pos, rot
+    return p, R
+
+
+def grip_for(sim, arm: int, g: float, other: float = -1.0) -> list[float]:
+    """Gripper commands (A,): ``g`` for ``arm``, ``other`` for the other arms."""
+    cmd = [other] * sim.n_arms
+    cmd[arm] = g
+    return cmd
+
+
+def lift_phase(sim, rng, height: float, arm: int = 0, seconds: float = 1.3, other_grip: float = -1.0) -> Phase:
+    """Move the TCP ``height`` metres up along the table normal, gripper closed."""
+    tab = sim.table
+
+    def target(s):
+        p, R = s.command
+        return with_arm(s, arm, p[arm] + height * tab.normal, R[arm])
+
+    return Phase("lift", target, speed_steps(rng, seconds, rng.uniform(0.8, 1.2)), grip_for(sim, arm, 1.0, other_grip))
+
+
+def hold_phase(rng, seconds: float, grip, name: str = "hold") -> Phase:
+    """Stay at the current command for ``seconds`` with gripper commands ``grip (A,)``."""
+    return Phase(name, lambda s: s.command, speed_steps(rng, seconds, 1.0), list(grip))
+
+
+def in_hand_offset(sim, body: int, arm: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Pose of ``body`` in the commanded TCP frame of ``arm``: offset (3,) and rotation (3, 3)."""
+    p, R = sim.command
+    return R[arm].T @ (sim.data.xpos[body] - p[arm]), R[arm].T @ sim.data.xmat[body].reshape(3, 3)
+
+
+def tcp_for_object(obj_pos: np.ndarray, tcp_rot: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """TCP position that puts an object held at ``offset`` (TCP frame) at ``obj_pos`` with the TCP at ``tcp_rot``."""
+    return obj_pos - tcp_rot @ offset

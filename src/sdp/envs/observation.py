@@ -1,0 +1,111 @@
+"""The observation pipeline: render the fixed cameras, back-project, crop, remove the table, farthest-point-sample.
+
+Per control step (all in the world frame, metres):
+
+1. render colour + depth of every observation camera (:class:`~sdp.envs.cameras.CameraRenderer`);
+2. back-project the valid depth pixels with the camera intrinsics and pose (:class:`sdp.data.pointcloud.RayBackProjector`,
+   the cached fast path of :func:`sdp.data.pointcloud.depth_to_points`);
+3. keep the points inside the workspace box ``WORKSPACE_LO``/``WORKSPACE_HI`` (world axes; :func:`~sdp.data.pointcloud.crop_box`);
+4. drop the table: points less than ``plane_threshold`` above the table-top plane, and everything below it
+   (:func:`~sdp.data.pointcloud.remove_plane`);
+5. farthest point sampling to ``n_points`` with a deterministic start (:func:`sdp.data.pointcloud.sample_points`), after
+   an even thinning of the raw points to at most ``fps_candidates`` (default 2048) that bounds the FPS cost.
+
+The result is ``point_cloud (N, 6)`` float32: xyz, then rgb in [0, 1]. :attr:`PointCloudObserver.timings` keeps the
+seconds spent in each stage of the last call (for ``benchmarks/bench_obs.py``).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from sdp.data.pointcloud import RayBackProjector, sample_points
+
+from .cameras import CameraRenderer, camera_to_world
+from .scene import DEFAULT_CAMERAS
+from .sim import Sim
+
+__all__ = ["PointCloudObserver", "WORKSPACE_LO", "WORKSPACE_HI", "robot_state"]
+
+WORKSPACE_LO = (-0.5, -0.5, -0.35)  # metres, world frame
+WORKSPACE_HI = (0.5, 0.5, 0.7)
+
+
+def robot_state(sim: Sim) -> dict[str, np.ndarray]:
+    """Per-arm state in the world frame: ``ee_pos (A, 3)``, ``ee_rot (A, 3, 3)``, ``gripper (A, 1)`` (opening, metres), float32."""
+    pos = np.zeros((sim.n_arms, 3), dtype=np.float32)
+    rot = np.zeros((sim.n_arms, 3, 3), dtype=np.float32)
+    grip = np.zeros((sim.n_arms, 1), dtype=np.float32)
+    for i in range(sim.n_arms):
+        p, R = sim.ee_pose(i)
+        pos[i], rot[i], grip[i, 0] = p, R, sim.opening(i)
+    return {"ee_pos": pos, "ee_rot": rot, "gripper": grip}
+
+
+class PointCloudObserver:
+    """Coloured point clouds ``(n_points, 6)`` of a :class:`~sdp.envs.sim.Sim` from its fixed cameras.
+
+    Args:
+        sim: the scene (its model must contain the named cameras).
+        n_points: points per cloud ``N``.
+        cameras: names of the observation cameras (default: the two of :data:`~sdp.envs.scene.DEFAULT_CAMERAS`).
+        width, height: image size in pixels of each camera.
+        plane_threshold: metres above the table plane below which points count as table.
+        fps_candidates: raw points kept (evenly, in pixel order) before farthest point sampling; ``None``: all.
+    """
+
+    def __init__(self, sim: Sim, n_points: int = 1024, cameras=None, width: int = 320, height: int = 240,
+                 plane_threshold: float = 0.004, fps_candidates: int | None = 2048):
+        if n_points < 1:
+            raise ValueError(f"n_points must be >= 1, got {n_points}")
+        self.sim, self.n_points, self.plane_threshold = sim, int(n_points), float(plane_threshold)
+        self.fps_candidates = fps_candidates
+        names = tuple(cameras) if cameras is not None else tuple(c.name for c in DEFAULT_CAMERAS)
+        self.renderer = CameraRenderer(sim.model, width, height)
+        self.camera_ids = [self.renderer.camera_id(n) for n in names]
+        self.camera_names = names
+        self._projectors = [RayBackProjector(self.renderer.intrinsics(c), width, height) for c in self.camera_ids]
+        self._lo, self._hi = np.asarray(WORKSPACE_LO, np.float32), np.asarray(WORKSPACE_HI, np.float32)
+        self.timings: dict[str, float] = {}
+        self.n_raw = 0  # points left after crop and table removal in the last call
+
+    def intrinsics(self) -> dict[str, list]:
+        """Per camera: ``K`` (3x3 list), ``width``, ``height`` (JSON-friendly, for file attributes)."""
+        return {n: {"K": self.renderer.intrinsics(c).tolist(), "width": self.renderer.width, "height": self.renderer.height}
+                for n, c in zip(self.camera_names, self.camera_ids)}
+
+    def raw_points(self) -> np.ndarray:
+        """Cropped, table-free points of all cameras before sampling: ``(M, 6)`` float32 (xyz world, rgb [0, 1])."""
+        t0 = time.perf_counter()
+        images = [self.renderer.render(self.sim.data, c) for c in self.camera_ids]
+        t1 = time.perf_counter()
+        table = self.sim.table
+        n, c0 = table.normal.astype(np.float32), table.origin.astype(np.float32)
+        chunks = []
+        for (rgb, depth), c, proj in zip(images, self.camera_ids, self._projectors):
+            # cameras are fixed in the world: their rays are cached (static=True re-checks the pose anyway)
+            # table removal (above the table-top plane) per pixel, then the workspace crop (world box) on what is left
+            pts, idx = proj.project_above_plane(depth, camera_to_world(self.sim.data, c), n, c0, self.plane_threshold,
+                                                max_depth=0.99 * self.renderer.far, static=True)
+            keep = np.all((pts >= self._lo) & (pts <= self._hi), axis=1)
+            col = rgb.reshape(-1, 3)[idx[keep]].astype(np.float32) * np.float32(1.0 / 255.0)
+            chunks.append(np.concatenate([pts[keep], col], axis=1))
+        cloud = np.concatenate(chunks, axis=0)
+        t2 = time.perf_counter()
+        self.timings = {"render": t1 - t0, "points": t2 - t1}
+        self.n_raw = cloud.shape[0]
+        return cloud
+
+    def observe(self) -> np.ndarray:
+        """The point cloud ``(n_points, 6)`` float32 of the current state (see the module docstring)."""
+        cloud = self.raw_points()
+        t0 = time.perf_counter()
+        out = sample_points(cloud, self.n_points, self.fps_candidates)
+        self.timings["fps"] = time.perf_counter() - t0
+        self.timings["total"] = sum(v for k, v in self.timings.items() if k != "total")
+        return out
+
+    def close(self) -> None:
+        self.renderer.close()
