@@ -1,0 +1,158 @@
+r"""Equivariant graph attention with SO(2) convolutions in the edge frame (eSCN / EquiformerV2 style).
+
+For every edge ``j -> i`` (source ``j``, target ``i``, ``r = x_j - x_i`` in metres):
+
+1. rotate the source's features into the edge frame: ``x_e = D(Q) h_j``, ``Q = edge_rotation(r)``;
+2. ``z, a = SO2Linear_1(x_e, rad)`` with radial weights ``rad = RadialMLP(RBF(|r|), h_j^0, h_i^0)``; ``a`` are invariant
+   extra ``m = 0`` outputs: per-head attention features and per-(channel, degree) gates;
+3. value ``v = SO2Linear_2(gate(z))`` with ``gate``: ``silu`` on degree 0, ``sigmoid(g_{c,l})`` scaling of every other
+   coefficient (SO(2) equivariant in the edge frame, so the whole map is exactly SO(3) equivariant);
+4. logits ``w_h . silu(LN(a_h))`` per head, softmax over the target's neighbours (invalid edges masked);
+5. ``out_i = proj( sum_j alpha_ij D(Q)^T v_ij )``.
+
+Every edge-frame operation commutes with rotations about ``y``, so the roll of ``Q`` about the edge axis (which is
+arbitrary) drops out, and rotating the scene rotates the output by its Wigner-D matrix.
+
+Shapes: sources ``h_src (B, S, C, K)``, targets ``T``, neighbours per target ``k``; ``K = (L+1)**2``.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from sdp.so3 import SO3Linear, edge_rotation, num_coeffs, wigner_D_reference
+
+from ._edge_frame import SAFE_AXIS, edge_frame_wigner, to_edge_frame
+from ._radial import GaussianRBF, RadialMLP
+from ._sampling import gather_points
+from ._so2_linear import SO2Linear, packed_degrees
+
+__all__ = ["SO2GraphAttention"]
+
+
+class SO2GraphAttention(nn.Module):
+    """Multi-head SO(2)-convolution graph attention from sources onto targets.
+
+    Args:
+        channels: ``C`` of the input, hidden and output features.
+        lmax: maximum degree ``L``.
+        mmax: maximum order in the edge frame (``<= L``; default ``L``).
+        n_heads: attention heads; must divide ``channels``.
+        alpha_channels: invariant features per head that make the logits.
+        n_rbf: Gaussian radial basis functions (log-spaced) on ``radial_range``.
+        radial_range: ``(r_min, r_max)`` of the radial basis, metres.
+        radial_hidden: hidden width of the radial MLP.
+        use_target: feed the target's degree-0 features into the radial MLP (targets that have features).
+    """
+
+    def __init__(self, channels: int, lmax: int, mmax: int | None = None, n_heads: int = 4, alpha_channels: int = 8,
+                 n_rbf: int = 32, radial_range: tuple[float, float] = (0.005, 2.0), radial_hidden: int = 32,
+                 use_target: bool = True):
+        super().__init__()
+        mmax = lmax if mmax is None else mmax
+        if channels % n_heads:
+            raise ValueError(f"n_heads={n_heads} must divide channels={channels}")
+        self.channels, self.lmax, self.mmax, self.n_heads, self.alpha_channels = channels, lmax, mmax, n_heads, alpha_channels
+        self.use_target = use_target
+        self.conv1 = SO2Linear(channels, channels, lmax, mmax, extra_m0=n_heads * alpha_channels + channels * lmax)
+        self.conv2 = SO2Linear(channels, channels, lmax, mmax, bias=False)
+        self.rbf = GaussianRBF(n_rbf, *radial_range)
+        self.radial = RadialMLP(n_rbf, channels, radial_hidden, self.conv1.radial_size, use_target=use_target)
+        self.alpha_norm = nn.LayerNorm(alpha_channels)
+        self.alpha_dot = nn.Parameter(torch.randn(n_heads, alpha_channels) / alpha_channels**0.5)
+        self.proj = SO3Linear(channels, channels, lmax)
+        self.register_buffer("gate_index", packed_degrees(lmax, mmax)[1:] - 1, persistent=False)
+
+    def extra_repr(self) -> str:
+        return f"channels={self.channels}, lmax={self.lmax}, mmax={self.mmax}, heads={self.n_heads}, alpha={self.alpha_channels}"
+
+    def _check(self, h_src, s_tgt, r, idx, valid) -> None:
+        B, S = h_src.shape[:2]
+        if h_src.dim() != 4 or h_src.shape[2:] != (self.channels, num_coeffs(self.lmax)):
+            raise ValueError(f"h_src must be (B, S, {self.channels}, {num_coeffs(self.lmax)}), got {tuple(h_src.shape)}")
+        if r.dim() != 4 or r.shape[0] != B or r.shape[-1] != 3 or idx.shape != r.shape[:-1] or valid.shape != idx.shape:
+            raise ValueError(f"r (B, T, k, 3), idx and valid (B, T, k) disagree: {tuple(r.shape)}, {tuple(idx.shape)}, "
+                             f"{tuple(valid.shape)}")
+        if s_tgt is not None and s_tgt.shape != (B, r.shape[1], self.channels):
+            raise ValueError(f"s_tgt must be (B, T, {self.channels}), got {tuple(s_tgt.shape)}")
+
+    def _gate(self, blocks: list[torch.Tensor], g: torch.Tensor) -> list[torch.Tensor]:
+        """Order blocks ``[(E, rows_m, C)]``, gate logits ``g (E, L, C)`` -> gated blocks: ``silu`` on degree 0, every
+        coefficient of degree ``l > 0`` times ``sigmoid(g_l)`` (one factor per channel and degree: SO(2) equivariant)."""
+        E, C, L = g.shape[0], self.channels, self.lmax
+        s = torch.sigmoid(g)  # (E, L, C)
+        z0 = blocks[0]
+        out = [torch.cat([nn.functional.silu(z0[:, :1]), z0[:, 1:] * s], dim=1)]
+        for m, z in enumerate(blocks[1:], start=1):  # rows (-m, l = m..L), (+m, l = m..L)
+            out.append((z.view(E, 2, L - m + 1, C) * s[:, None, m - 1:]).view(E, -1, C))
+        return out
+
+    def _logits(self, alpha: torch.Tensor) -> torch.Tensor:
+        """Invariant attention features ``(..., heads * A)`` -> logits ``(..., heads)``."""
+        a = alpha.unflatten(-1, (self.n_heads, self.alpha_channels))
+        a = nn.functional.silu(self.alpha_norm(a))
+        return torch.einsum("...ha,ha->...h", a, self.alpha_dot)  # (..., H, A) x (H, A) -> (..., H)
+
+    def _softmax(self, logits: torch.Tensor, valid: torch.Tensor, dim: int) -> torch.Tensor:
+        """Softmax over neighbours with invalid edges masked; rows without a valid edge give zeros."""
+        masked = logits.masked_fill(~valid, torch.finfo(logits.dtype).min)
+        return torch.softmax(masked, dim=dim) * valid
+
+    def forward(self, h_src: torch.Tensor, s_tgt: torch.Tensor | None, r: torch.Tensor, idx: torch.Tensor,
+                valid: torch.Tensor) -> torch.Tensor:
+        """``h_src (B, S, C, K)``, ``s_tgt (B, T, C)`` or None, ``r (B, T, k, 3)``, ``idx, valid (B, T, k)`` -> ``(B, T, C, K)``."""
+        self._check(h_src, s_tgt, r, idx, valid)
+        B, T, k = idx.shape
+        C, E = self.channels, B * T * k
+        r = torch.where(valid[..., None], r, r.new_tensor(SAFE_AXIS))
+        # radial weights (E, F) from edge length and the end points' degree-0 features (projected per node)
+        src_term, tgt_term = self.radial.node_terms(h_src[..., 0], s_tgt if self.use_target else None)
+        tgt_term = None if tgt_term is None else tgt_term[:, :, None]  # (B, T, 1, R)
+        rad = self.radial(self.rbf(r.norm(dim=-1)), gather_points(src_term, idx), tgt_term).reshape(E, -1)
+        P = edge_frame_wigner(r, self.lmax, self.mmax)  # (B, T, k, K', K)
+        Kp, K = P.shape[-2:]
+        x = to_edge_frame(gather_points(h_src, idx).reshape(E, C, K), P.reshape(E, Kp, K))  # (E, K', C)
+        z, extra = self.conv1.forward_blocks(self.conv1.split(x), rad)
+        n_alpha = self.n_heads * self.alpha_channels
+        v, _ = self.conv2.forward_blocks(self._gate(z, extra[:, n_alpha:].reshape(E, self.lmax, C)))
+        attn = self._softmax(self._logits(extra[:, :n_alpha]).reshape(B, T, k, self.n_heads), valid[..., None], dim=2)
+        v = torch.cat(v, dim=1).view(B, T, k, Kp, self.n_heads, C // self.n_heads) * attn[:, :, :, None, :, None]
+        # rotate back and sum over neighbours in one product: (B T, K, k K') @ (B T, k K', C) -> (B T, K, C)
+        Pt = P.permute(0, 1, 4, 2, 3).reshape(B * T, K, k * Kp)
+        out = torch.bmm(Pt, v.reshape(B * T, k * Kp, C)).reshape(B, T, K, C)
+        return self.proj(out.transpose(-1, -2))
+
+    def forward_reference(self, h_src: torch.Tensor, s_tgt: torch.Tensor | None, r: torch.Tensor, idx: torch.Tensor,
+                          valid: torch.Tensor) -> torch.Tensor:
+        """Naive path: loops over samples and targets, e3nn's Wigner-D per edge, the per-order SO(2) reference; equals
+        :meth:`forward`."""
+        self._check(h_src, s_tgt, r, idx, valid)
+        B, T, k = idx.shape
+        C, L, K = self.channels, self.lmax, num_coeffs(self.lmax)
+        deg = torch.tensor([l for l in range(L + 1) for _ in range(2 * l + 1)])
+        n_alpha = self.n_heads * self.alpha_channels
+        out = h_src.new_zeros(B, T, C, K)
+        for b in range(B):
+            for t in range(T):
+                js = [j for j in range(k) if valid[b, t, j]]
+                if not js:
+                    continue
+                rv = r[b, t, js]  # (n, 3)
+                tgt = None
+                if self.use_target and s_tgt is not None:
+                    tgt = self.radial.lin_tgt(s_tgt[b, t])
+                rad = self.radial(self.rbf(rv.norm(dim=-1)), self.radial.lin_src(h_src[b, idx[b, t, js], :, 0]), tgt)
+                D = wigner_D_reference(edge_rotation(rv), L)  # (n, K, K)
+                x = h_src[b, idx[b, t, js]] @ D.transpose(-1, -2)  # (n, C, K) in the edge frame
+                z, extra = self.conv1.forward_reference(x, rad)
+                g = torch.sigmoid(extra[:, n_alpha:].reshape(-1, L, C))  # (n, L, C)
+                gated = z.clone()
+                gated[:, :, 0] = nn.functional.silu(z[:, :, 0])
+                for c in range(1, K):
+                    gated[:, :, c] = z[:, :, c] * g[:, deg[c] - 1]
+                v, _ = self.conv2.forward_reference(gated)  # (n, C, K)
+                attn = torch.softmax(self._logits(extra[:, :n_alpha]), dim=0)  # (n, heads)
+                v = v.reshape(-1, self.n_heads, C // self.n_heads, K) * attn[:, :, None, None]
+                out[b, t] = (v.reshape(-1, C, K) @ D).sum(0)  # D^T per channel, summed over neighbours
+        return self.proj(out)

@@ -1,0 +1,189 @@
+r"""SO(2)-linear maps in the edge frame: the linear maps that commute with rotations about e3nn's polar axis ``y``.
+
+A rotation by ``t`` about ``y`` acts on every degree-``l`` block so that the pair of orders ``(-m, +m)`` (indices
+``l - m, l + m`` of the block) turns as ``[[cos mt, sin mt], [-sin mt, cos mt]]``, the same for every ``l``, and
+``m = 0`` stays fixed. The maps that commute with all such rotations therefore mix, for each order ``m``, the
+coefficients of all degrees ``l >= |m|`` (and all channels):
+
+- ``m = 0``: any matrix ``W_0``;
+- ``m > 0``: ``y_{-m} = W_1 x_{-m} - W_2 x_{+m}``, ``y_{+m} = W_2 x_{-m} + W_1 x_{+m}`` (complex multiplication, which
+  commutes with the rotation of the pair).
+
+Orders ``|m| > mmax`` are dropped. This is the eSCN / EquiformerV2 SO(2) convolution; composed with the Wigner-D
+rotation of an edge onto ``y`` it equals a full tensor-product convolution with the edge direction.
+
+**Packed layout.** The fast path works on edge-frame features ``(E, K', C)`` whose coefficient axis is ordered by order
+(see :func:`m_major_index`): ``m = 0`` (``l = 0..L``), then for ``m = 1..mmax`` the ``-m`` coefficients
+(``l = m..L``) followed by the ``+m`` ones. Every order's block is then a contiguous slab, so each ``m`` costs one matrix
+product over all edges.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+
+import torch
+from torch import nn
+
+from sdp.so3 import num_coeffs
+
+__all__ = ["SO2Linear", "m_major_index", "packed_degrees"]
+
+
+@cache
+def _m_major(lmax: int, mmax: int) -> tuple[int, ...]:
+    idx = [l * l + l for l in range(lmax + 1)]
+    for m in range(1, mmax + 1):
+        idx += [l * l + l - m for l in range(m, lmax + 1)]
+        idx += [l * l + l + m for l in range(m, lmax + 1)]
+    return tuple(idx)
+
+
+def m_major_index(lmax: int, mmax: int, device: torch.device | None = None) -> torch.Tensor:
+    """``(K',)`` long: for every packed position, its index in the standard ``l*l + l + m`` layout (``K' <= (L+1)**2``)."""
+    return torch.tensor(_m_major(lmax, mmax), dtype=torch.long, device=device)
+
+
+def packed_degrees(lmax: int, mmax: int) -> torch.Tensor:
+    """``(K',)`` long: the degree ``l`` of every packed coefficient."""
+    return torch.tensor([int(math.isqrt(i)) for i in _m_major(lmax, mmax)], dtype=torch.long)
+
+
+class SO2Linear(nn.Module):
+    r"""SO(2)-equivariant linear map on edge-frame features, optionally modulated per edge by radial weights.
+
+    Args:
+        in_channels: ``C_in``.
+        out_channels: ``C_out``.
+        lmax: maximum degree ``L``.
+        mmax: maximum order kept (``<= L``).
+        extra_m0: extra invariant outputs computed from the ``m = 0`` inputs (attention logits, gates), returned apart.
+        bias: bias on the degree-0 output and on the extra outputs (never on ``l > 0``).
+
+    ``forward(x, rad=None)``: ``x (E, K', C_in)`` packed (see module docstring), ``rad (E, radial_size)`` multiplies the
+    inputs of every order block elementwise (shared by ``+m`` and ``-m``), i.e. ``W(|r|) = W diag(rad(|r|))``.
+    Returns ``y (E, K', C_out)`` packed and ``extra (E, extra_m0)``.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, lmax: int, mmax: int | None = None, extra_m0: int = 0,
+                 bias: bool = True):
+        super().__init__()
+        mmax = lmax if mmax is None else mmax
+        if not 0 <= mmax <= lmax:
+            raise ValueError(f"need 0 <= mmax <= lmax, got mmax={mmax}, lmax={lmax}")
+        self.in_channels, self.out_channels, self.lmax, self.mmax, self.extra_m0 = in_channels, out_channels, lmax, mmax, extra_m0
+        n0 = lmax + 1
+        # m = 0: ((L+1) C_in) -> ((L+1) C_out + extra); fan-in (L+1) C_in
+        self.weight_m0 = nn.Parameter(torch.empty(n0 * in_channels, n0 * out_channels + extra_m0))
+        nn.init.uniform_(self.weight_m0, -1 / math.sqrt(n0 * in_channels), 1 / math.sqrt(n0 * in_channels))
+        # m > 0: [W_1 | W_2], each (n_m C_in) -> (n_m C_out), n_m = L - m + 1; fan-in 2 n_m C_in
+        self.weight_m = nn.ParameterList()
+        for m in range(1, mmax + 1):
+            n = lmax - m + 1
+            w = torch.empty(n * in_channels, 2 * n * out_channels)
+            bound = 1 / math.sqrt(2 * n * in_channels)
+            self.weight_m.append(nn.Parameter(w.uniform_(-bound, bound)))
+        self.bias = nn.Parameter(torch.zeros(out_channels + extra_m0)) if bias else None
+        self.packed_size = len(_m_major(lmax, mmax))
+        # radial weights: (L+1) C_in for m = 0, then n_m C_in per order m > 0
+        self.radial_size = sum((lmax - m + 1) * in_channels for m in range(mmax + 1))
+
+    def extra_repr(self) -> str:
+        return (f"{self.in_channels} -> {self.out_channels}, lmax={self.lmax}, mmax={self.mmax}, extra_m0={self.extra_m0}, "
+                f"bias={self.bias is not None}")
+
+    def _check(self, x: torch.Tensor, rad: torch.Tensor | None) -> None:
+        if x.dim() != 3 or x.shape[1:] != (self.packed_size, self.in_channels):
+            raise ValueError(f"SO2Linear expects packed (E, {self.packed_size}, {self.in_channels}), got {tuple(x.shape)}")
+        if rad is not None and rad.shape != (x.shape[0], self.radial_size):
+            raise ValueError(f"radial weights must have shape ({x.shape[0]}, {self.radial_size}), got {tuple(rad.shape)}")
+
+    def block_rows(self) -> list[int]:
+        """Rows of every order block in the packed layout: ``[L+1, 2L, 2(L-1), ...]`` for ``m = 0..mmax``."""
+        return [self.lmax + 1] + [2 * (self.lmax - m + 1) for m in range(1, self.mmax + 1)]
+
+    def split(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """Packed ``(E, K', C)`` -> views ``[(E, rows_m, C)]``, one per order ``m = 0..mmax``."""
+        return list(torch.split(x, self.block_rows(), dim=1))
+
+    def dense_weights(self) -> list[torch.Tensor]:
+        """Per-order matrices acting on flattened blocks: ``W_0 ((L+1) C_in, (L+1) C_out + extra)`` and, for ``m > 0``,
+        ``[[W_1, W_2], [-W_2, W_1]] (2 n_m C_in, 2 n_m C_out)`` on ``[x_{-m} | x_{+m}]``. Same cost as the two-row trick."""
+        out = [self.weight_m0]
+        for m, w in enumerate(self.weight_m, start=1):
+            half = (self.lmax - m + 1) * self.out_channels
+            w1, w2 = w[:, :half], w[:, half:]
+            out.append(torch.cat([torch.cat([w1, w2], dim=1), torch.cat([-w2, w1], dim=1)], dim=0))
+        return out
+
+    def forward_blocks(self, blocks: list[torch.Tensor], rad: torch.Tensor | None = None
+                       ) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """Fast path on order blocks ``[(E, rows_m, C_in)]`` (views of a packed tensor are fine) -> output blocks
+        ``[(E, rows_m, C_out)]`` and ``extra (E, extra_m0)``. One matrix product per order, no other pass over the edges
+        than the radial scaling."""
+        E, ci, co, n0 = blocks[0].shape[0], self.in_channels, self.out_channels, self.lmax + 1
+        if rad is not None and rad.shape != (E, self.radial_size):
+            raise ValueError(f"radial weights must have shape ({E}, {self.radial_size}), got {tuple(rad.shape)}")
+        weights = self.dense_weights()
+        outs, rpos, extra = [], 0, None
+        for m, (xb, w) in enumerate(zip(blocks, weights)):
+            n = self.lmax - m + 1
+            if rad is not None:  # (E, rows, C_in) * (E, 1 or 2 shared, n C_in): one factor for +m and -m
+                r = rad[:, rpos: rpos + n * ci]
+                xb = (xb.reshape(E, -1, n * ci) * r[:, None]).reshape(E, -1)
+            else:
+                xb = xb.reshape(E, -1)
+            rpos += n * ci
+            if m == 0 and self.bias is not None:
+                b = torch.cat([self.bias[:co], self.bias.new_zeros(self.lmax * co), self.bias[co:]])
+                y = torch.addmm(b, xb, w)  # (E, (L+1) C_out + extra)
+            else:
+                y = xb @ w  # (E, rows C_in) @ (rows C_in, rows C_out [+ extra]) -> (E, rows C_out [+ extra])
+            if m == 0:
+                y, extra = y[:, : n0 * co], y[:, n0 * co:]
+            outs.append(y.view(E, -1, co))
+        return outs, extra
+
+    def forward(self, x: torch.Tensor, rad: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        self._check(x, rad)
+        blocks, extra = self.forward_blocks(self.split(x), rad)
+        return torch.cat(blocks, dim=1), extra
+
+    def forward_reference(self, x: torch.Tensor, rad: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Plain path on the standard layout: ``x (E, C_in, K)`` -> ``y (E, C_out, K)`` (zero where ``|m| > mmax``), ``extra``.
+
+        Loops over orders and over input and output degrees, one ``C_out x C_in`` matrix per (degree, degree) pair.
+        """
+        E, L, ci, co = x.shape[0], self.lmax, self.in_channels, self.out_channels
+        if x.shape[1:] != (ci, num_coeffs(L)):
+            raise ValueError(f"forward_reference expects (E, {ci}, {num_coeffs(L)}), got {tuple(x.shape)}")
+        y = x.new_zeros(E, co, num_coeffs(L))
+        w0 = self.weight_m0.reshape(L + 1, ci, -1)  # (l_in, c_in, out)
+        extra = x.new_zeros(E, self.extra_m0)
+        rpos = 0
+        for li in range(L + 1):
+            xi = x[:, :, li * li + li]  # (E, C_in), the m = 0 coefficient of degree li
+            if rad is not None:
+                xi = xi * rad[:, li * ci:(li + 1) * ci]
+            for lo in range(L + 1):
+                y[:, :, lo * lo + lo] += xi @ w0[li, :, lo * co:(lo + 1) * co]
+            extra = extra + xi @ w0[li, :, (L + 1) * co:]
+        rpos = (L + 1) * ci
+        for m in range(1, self.mmax + 1):
+            n = L - m + 1
+            w = self.weight_m[m - 1].reshape(n, ci, 2, n, co)  # (l_in - m, c_in, [W_1, W_2], l_out - m, c_out)
+            for li in range(m, L + 1):
+                x_neg, x_pos = x[:, :, li * li + li - m], x[:, :, li * li + li + m]  # (E, C_in) each
+                if rad is not None:
+                    r = rad[:, rpos + (li - m) * ci: rpos + (li - m + 1) * ci]
+                    x_neg, x_pos = x_neg * r, x_pos * r
+                for lo in range(m, L + 1):
+                    w1, w2 = w[li - m, :, 0, lo - m], w[li - m, :, 1, lo - m]  # (C_in, C_out)
+                    y[:, :, lo * lo + lo - m] += x_neg @ w1 - x_pos @ w2
+                    y[:, :, lo * lo + lo + m] += x_neg @ w2 + x_pos @ w1
+            rpos += n * ci
+        if self.bias is not None:
+            y[:, :, 0] += self.bias[:co]
+            extra = extra + self.bias[co:]
+        return y, extra
