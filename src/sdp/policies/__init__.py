@@ -15,6 +15,9 @@ __all__ = ["POLICIES", "policy_class", "make_policy", "load_policy"]
 
 POLICIES: dict[str, str] = {
     "sdp": "sdp.policies.sdp:SphericalDiffusionPolicy",
+    "diffpo": "sdp.policies.diffpo:DiffusionPolicyC",
+    "dp3": "sdp.policies.dp3:DP3Policy",
+    "equibot": "sdp.policies.equibot:EquiBotPolicy",
 }
 
 

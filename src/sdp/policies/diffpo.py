@@ -1,0 +1,251 @@
+"""Diffusion Policy with the 1-D conditional U-net (DiffPo-C, Chi et al. 2023) on point clouds: a non-equivariant baseline.
+
+Pipeline of one prediction (frames in brackets):
+
+1. express the observation in the policy's frame [world; DP3-canonical: the current gripper frame, see
+   :mod:`sdp.policies.dp3`];
+2. encode every history step's point cloud with a PointNet (:class:`~sdp.encoders.pointnet.PointNetEncoder`) and
+   concatenate the min-max normalised robot state of every step -> global condition ``(B, G)``;
+3. DDPM (published: 100 steps) or DDIM from Gaussian noise in the internal layout, each step one
+   :class:`~sdp.denoisers.unet1d.ConditionalUnet1D` call;
+4. un-normalise, turn the 6-D rotation back into a rotation by Gram-Schmidt (SVD fallback for a degenerate pair),
+   return to the world frame.
+
+Internal action layout per arm (10 numbers, as Diffusion Policy's absolute actions): ``[p~ (3), r0 (3), r1 (3), g~]``
+with ``p~`` per-axis min-max normalised positions, ``r0, r1`` the first two rotation columns (left as they are,
+already in ``[-1, 1]``) and ``g~`` the min-max normalised gripper command. Per-axis min-max of positions breaks rotation
+equivariance (DESIGN.md rule 1): that is the point of this baseline.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import ClassVar
+
+import torch
+import torch.nn.functional as F
+
+from sdp.denoisers.unet1d import ConditionalUnet1D
+from sdp.encoders.pointnet import PointNetEncoder, StateMLP
+
+from .base import Policy
+from .config import PolicyConfig
+from .diffusion import SAMPLERS, NoiseScheduler
+from .normalizer import Normalizer
+from .rotation import gram_schmidt, pose13_join, pose13_split, project_to_so3
+from .validation import validate_batch
+
+__all__ = ["DiffPoConfig", "DiffusionPolicyC", "INTERNAL_PER_ARM", "PREDICTION_TYPES", "clip_prediction"]
+
+INTERNAL_PER_ARM = 10
+PREDICTION_TYPES = ("epsilon", "sample")
+
+
+def clip_prediction(scheduler: NoiseScheduler, pred: torch.Tensor, x: torch.Tensor, t: torch.Tensor,
+                    clip: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
+    """Diffusion Policy's ``clip_sample``, done by the policy: clip the clean-sample estimate that ``pred`` implies.
+
+    ``x (B, ...)`` is the noisy sample at steps ``t (B,)`` and ``pred`` the network's output (noise or clean sample,
+    as ``scheduler.prediction_type``). With ``x0 = (x - sqrt(1 - abar) eps) / sqrt(abar)``, returns the prediction
+    whose clean estimate is ``clip(x0)`` (for ``epsilon``: ``(x - sqrt(abar) clip(x0)) / sqrt(1 - abar)``), which is
+    what diffusers' schedulers do with ``clip_sample=True``. It matters: the squaredcos_cap_v2 schedule caps the last
+    beta at 0.999, so ``abar`` of the noisiest step is about 2.4e-7 and an unclipped epsilon error there is amplified
+    about 2000-fold in the first DDIM step. ``clip`` must preserve what the policy preserves (per coordinate for
+    DiffPo / DP3; by vector norm for an equivariant policy, DESIGN.md rule 2).
+    """
+    if scheduler.prediction_type == "sample":
+        return clip(pred)
+    abar = scheduler.ddpm.alphas_cumprod.to(device=x.device, dtype=x.dtype)[t].reshape(-1, *([1] * (x.dim() - 1)))
+    x0 = (x - (1 - abar).sqrt() * pred) / abar.sqrt()
+    return (x - abar.sqrt() * clip(x0)) / (1 - abar).sqrt()
+
+
+@dataclasses.dataclass
+class DiffPoConfig(PolicyConfig):
+    """Configuration of :class:`DiffusionPolicyC` (plus the shared fields of :class:`PolicyConfig`).
+
+    Attributes:
+        use_rgb: feed colour to the PointNet (xyz + rgb, 6 inputs per point) or xyz only.
+        encoder_channels: widths of the PointNet's per-point MLP.
+        encoder_out_channels: scene feature per observation step (128, the paper's encoded scene dimension).
+        encoder_layer_norm: LayerNorm in the PointNet (per point and after the projection).
+        state_mlp: widths of an MLP on the normalised robot state of all steps; ``()`` concatenates it unchanged
+            (Diffusion Policy), ``(64, 64)`` is DP3's.
+        unet_dims: U-net widths per level (Diffusion Policy: 256, 512, 1024; its image configs and DP3: 512, 1024, 2048).
+        kernel_size, n_groups: temporal kernel and GroupNorm groups of the U-net.
+        time_channels: diffusion-step embedding size.
+        film_scale: FiLM with scale and bias (else bias only).
+        num_train_timesteps, beta_schedule: DDPM training schedule.
+        prediction_type: ``epsilon`` (Diffusion Policy) or ``sample`` (DP3).
+        num_inference_steps: denoising steps at inference; sampler: ``ddpm`` (published) or ``ddim`` (eta 0).
+        clip_sample: clip the clean-sample estimate of every denoising step to ``[-1, 1]`` per coordinate (published;
+            see :func:`clip_prediction`).
+    """
+
+    use_rgb: bool = True
+    encoder_channels: tuple[int, ...] = (64, 128, 256)
+    encoder_out_channels: int = 128
+    encoder_layer_norm: bool = False
+    state_mlp: tuple[int, ...] = ()
+    unet_dims: tuple[int, ...] = (256, 512, 1024)
+    kernel_size: int = 5
+    n_groups: int = 8
+    time_channels: int = 128
+    film_scale: bool = True
+    num_train_timesteps: int = 100
+    beta_schedule: str = "squaredcos_cap_v2"
+    prediction_type: str = "epsilon"
+    num_inference_steps: int = 100
+    sampler: str = "ddpm"
+    clip_sample: bool = True
+
+    PRESETS: ClassVar[dict] = {
+        "paper": {},
+        "cpu-small": dict(n_points=256, encoder_channels=(32, 64, 128), encoder_out_channels=64, unet_dims=(32, 64, 128),
+                          time_channels=32, sampler="ddim", num_inference_steps=8),
+    }
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not self.encoder_channels or min(self.encoder_channels) < 1 or self.encoder_out_channels < 1:
+            raise ValueError(f"encoder widths must be >= 1, got {self.encoder_channels} -> {self.encoder_out_channels}")
+        if any(w < 1 for w in self.state_mlp):
+            raise ValueError(f"state_mlp widths must be >= 1, got {self.state_mlp}")
+        if not self.unet_dims or any(d % self.n_groups for d in self.unet_dims):
+            raise ValueError(f"unet_dims {self.unet_dims} must be non-empty and divisible by n_groups={self.n_groups}")
+        if self.horizon % 2 ** (len(self.unet_dims) - 1):
+            raise ValueError(f"horizon={self.horizon} must be divisible by 2**(len(unet_dims)-1)")
+        if self.time_channels < 2 or self.time_channels % 2:
+            raise ValueError(f"time_channels must be even and >= 2, got {self.time_channels}")
+        if self.prediction_type not in PREDICTION_TYPES:
+            raise ValueError(f"prediction_type must be one of {PREDICTION_TYPES}, got {self.prediction_type!r}")
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if not 1 <= self.num_inference_steps <= self.num_train_timesteps:
+            raise ValueError(f"num_inference_steps must be in [1, {self.num_train_timesteps}], got {self.num_inference_steps}")
+
+
+class DiffusionPolicyC(Policy):
+    """DiffPo-C. See the module docstring for the pipeline and :mod:`sdp.policies.base` for the interface.
+
+    Subclasses change the frame the policy works in by overriding :meth:`_frame` (DP3-canonical).
+    """
+
+    name = "diffpo"
+    config_class = DiffPoConfig
+
+    def __init__(self, config: DiffPoConfig):
+        super().__init__(config)
+        c = config
+        a, to = c.n_arms, c.n_obs_steps
+        self.encoder = PointNetEncoder(6 if c.use_rgb else 3, c.encoder_channels, c.encoder_out_channels,
+                                       layer_norm=c.encoder_layer_norm, final_norm=c.encoder_layer_norm)
+        self.state_encoder = StateMLP(to * a * INTERNAL_PER_ARM, c.state_mlp)
+        cond_dim = to * c.encoder_out_channels + self.state_encoder.out_channels
+        self.denoiser = ConditionalUnet1D(a * INTERNAL_PER_ARM, cond_dim, c.unet_dims, c.kernel_size, c.n_groups,
+                                          c.time_channels, c.film_scale)
+        self.normalizer = Normalizer({"action_position": ("minmax", 3 * a), "action_gripper": ("minmax", a),
+                                      "state_position": ("minmax", 3 * a), "state_gripper": ("minmax", a)})
+        self.scheduler = NoiseScheduler(c.num_train_timesteps, c.beta_schedule, c.prediction_type)
+
+    # ---- frames -----------------------------------------------------------------------------------------------------
+    def _frame(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """The policy's frame in world coordinates: origin ``(B, 3)`` and axes ``(B, 3, 3)`` (columns); here the world."""
+        ee = obs["ee_pos"]
+        eye = torch.eye(3, dtype=ee.dtype, device=ee.device).expand(ee.shape[0], 3, 3)
+        return torch.zeros_like(ee[:, 0, 0]), eye
+
+    @staticmethod
+    def _points_in(x: torch.Tensor, origin: torch.Tensor, axes: torch.Tensor) -> torch.Tensor:
+        """World points ``x (B, ..., 3)`` -> frame coordinates ``axes^T (x - origin)``."""
+        shape = (x.shape[0],) + (1,) * (x.dim() - 2) + (3,)
+        flat = (x - origin.reshape(shape)).reshape(x.shape[0], -1, 3)
+        return torch.einsum("bnj,bji->bni", flat, axes).reshape(x.shape)  # (B, n, 3) @ (B, 3, 3): R^T (x - o)
+
+    @staticmethod
+    def _rotations_in(M: torch.Tensor, axes: torch.Tensor) -> torch.Tensor:
+        """World frames ``M (B, ..., 3, 3)`` -> ``axes^T M`` in the policy's frame."""
+        flat = M.reshape(M.shape[0], -1, 3, 3)
+        return torch.einsum("bji,bnjk->bnik", axes, flat).reshape(M.shape)  # (B, 3, 3)^T @ (B, n, 3, 3)
+
+    # ---- normalisation and layouts ----------------------------------------------------------------------------------
+    def fit_normalizer(self, batch: dict[str, torch.Tensor]) -> None:
+        """Per-axis min-max of action and state positions and of the gripper values, in the policy's frame."""
+        origin, axes = self._frame(batch)
+        act_p = self._points_in(batch["action"][..., :3], origin, axes)
+        state_p = self._points_in(batch["ee_pos"], origin, axes)
+        self.normalizer.fit({
+            "action_position": act_p.flatten(-2), "action_gripper": batch["action"][..., 12],
+            "state_position": state_p.flatten(-2), "state_gripper": batch["gripper"][..., 0],
+        })
+
+    def _pose10(self, p: torch.Tensor, R: torch.Tensor, g: torch.Tensor, kind: str) -> torch.Tensor:
+        """``p (B, T, A, 3)``, ``R (B, T, A, 3, 3)``, ``g (B, T, A, 1)`` in the frame -> normalised ``(B, T, A, 10)``."""
+        pn = self.normalizer.normalize(f"{kind}_position", p.flatten(-2)).unflatten(-1, (-1, 3))
+        gn = self.normalizer.normalize(f"{kind}_gripper", g[..., 0])[..., None]
+        return torch.cat([pn, R[..., :, 0], R[..., :, 1], gn], dim=-1)
+
+    def _to_internal(self, action: torch.Tensor, origin: torch.Tensor, axes: torch.Tensor) -> torch.Tensor:
+        """World actions ``(B, H, A, 13)`` -> internal layout ``(B, H, A, 10)``."""
+        p, R, g = pose13_split(action)
+        return self._pose10(self._points_in(p, origin, axes), self._rotations_in(R, axes), g, "action")
+
+    def _to_world(self, x: torch.Tensor, origin: torch.Tensor, axes: torch.Tensor) -> torch.Tensor:
+        """Internal ``(B, H, A, 10)`` -> world actions ``(B, H, A, 13)`` with proper rotations (Gram-Schmidt)."""
+        p = self.normalizer.unnormalize("action_position", x[..., :3].flatten(-2)).unflatten(-1, (-1, 3))
+        g = self.normalizer.unnormalize("action_gripper", x[..., 9])[..., None]
+        # 6-D rotation -> Gram-Schmidt; the SVD projection only changes degenerate (parallel or zero) column pairs
+        R = project_to_so3(gram_schmidt(x[..., 3:6], x[..., 6:9]))  # (B, H, A, 3, 3) in the frame
+        b = x.shape[0]
+        p_world = torch.einsum("bij,bnj->bni", axes, p.reshape(b, -1, 3)).reshape(p.shape) + origin[:, None, None]
+        R_world = torch.einsum("bij,bnjk->bnik", axes, R.reshape(b, -1, 3, 3)).reshape(R.shape)  # (B,3,3) @ (B,n,3,3)
+        return pose13_join(p_world, R_world, g)
+
+    def _condition(self, obs: dict[str, torch.Tensor], origin: torch.Tensor, axes: torch.Tensor) -> torch.Tensor:
+        """Global condition ``(B, G)``: PointNet feature of every history step, then the encoded robot state."""
+        pc = obs["point_cloud"]
+        xyz = self._points_in(pc[..., :3], origin, axes)
+        pts = torch.cat([xyz, pc[..., 3:6]], dim=-1) if self.config.use_rgb else xyz  # (B, To, N, 6 or 3)
+        b, to = pts.shape[:2]
+        scene = self.encoder(pts.flatten(0, 1)).reshape(b, to * self.config.encoder_out_channels)  # (B, To C_enc)
+        state = self._pose10(self._points_in(obs["ee_pos"], origin, axes), self._rotations_in(obs["ee_rot"], axes),
+                             obs["gripper"], "state")  # (B, To, A, 10)
+        return torch.cat([scene, self.state_encoder(state.flatten(1))], dim=-1)
+
+    # ---- the interface ----------------------------------------------------------------------------------------------
+    def compute_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Diffusion loss (MSE to the noise or the clean sample) on a training batch of docs/interfaces.md."""
+        validate_batch(batch, self.config, with_action=True)
+        origin, axes = self._frame(batch)
+        x0 = self._to_internal(batch["action"], origin, axes).flatten(2)  # (B, H, 10 A)
+        noise = torch.randn_like(x0)
+        t = self.scheduler.sample_timesteps(x0.shape[0], x0.device)
+        pred = self.denoiser(self.scheduler.add_noise(x0, noise, t), t, self._condition(batch, origin, axes))
+        return F.mse_loss(pred, self.scheduler.target(x0, noise))
+
+    @torch.no_grad()
+    def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,
+                       generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """Sample an action chunk ``{"action": (B, H, A, 13)}`` in the world frame (rotations on SO(3)).
+
+        ``initial_noise (B, H, A, 10)`` is in the internal layout ``[p~, r0, r1, g~]`` of the policy's frame.
+        """
+        validate_batch(obs, self.config, with_action=False)
+        c = self.config
+        origin, axes = self._frame(obs)
+        b = obs["ee_pos"].shape[0]
+        shape = (b, c.horizon, c.n_arms, INTERNAL_PER_ARM)
+        if initial_noise is None:
+            initial_noise = torch.randn(shape, generator=generator, dtype=obs["ee_pos"].dtype).to(obs["ee_pos"].device)
+        elif tuple(initial_noise.shape) != shape:
+            raise ValueError(f"initial_noise must have shape {shape} (internal layout [p, r0, r1, g] per arm), "
+                             f"got {tuple(initial_noise.shape)}")
+        cond = self._condition(obs, origin, axes)  # once per chunk
+
+        def denoise(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+            pred = self.denoiser(x, t, cond)
+            return clip_prediction(self.scheduler, pred, x, t, lambda x0: x0.clamp(-1, 1)) if c.clip_sample else pred
+
+        x = self.scheduler.sample(denoise, initial_noise.flatten(2), c.num_inference_steps, c.sampler, generator=generator)
+        return {"action": self._to_world(x.unflatten(2, (c.n_arms, INTERNAL_PER_ARM)), origin, axes)}

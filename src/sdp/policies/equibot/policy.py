@@ -1,0 +1,228 @@
+"""EquiBot-style policy (after Yang et al., 2024): vector-neuron encoder and denoiser, SO(3) equivariant with degree 1 only.
+
+It follows SDP's pipeline (:mod:`sdp.policies.sdp`) with every spherical feature of degree <= 2 replaced by
+vector-neuron features (3-vectors plus invariant scalars), which is what the SDP paper's "EquiBot Rel." and
+"EquiBot Abs." ablations measure:
+
+1. canonicalise [world -> gripper-relative] (:mod:`sdp.policies.canonical`); with ``relative_actions=False`` the world
+   origin is the reference instead (EquiBot Abs.: rotation equivariant about the world origin, not translation invariant);
+2. encode the latest ``n_cloud_steps`` point clouds with :class:`~sdp.encoders.vn_pointnet.VNPointNetEncoder`
+   (xyz divided by the isotropic position scale) -> condition vectors, plus the state vectors ``[p, r0, r1, r2]`` of
+   every history step and arm; the gripper openings are invariant condition scalars;
+3. DDIM/DDPM from noise in the internal layout, each step one :class:`~.vn_unet.VNUnet1D` call;
+4. un-normalise, project each rotation onto SO(3) (SVD, equivariant), add back the reference positions [world].
+
+Internal layout per arm: ``[p / s, r0, r1, r2, g~]`` (13 numbers, the same as SDP's), so
+:func:`sdp.policies.equivariance.policy_equivariance_error` checks it with the same rotated noise.
+Differences from the published EquiBot: no SIM(3) scale canonicalisation (the scene scale is fixed in this benchmark),
+no object segmentation (the whole cloud is encoded), and the encoder is our VN-PointNet.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import ClassVar
+
+import torch
+import torch.nn.functional as F
+
+from sdp.encoders.vn_pointnet import POOLS, VNPointNetEncoder
+
+from ..base import Policy
+from ..canonical import actions_to_relative, actions_to_world, canonicalize_obs
+from ..config import PolicyConfig
+from ..diffpo import clip_prediction
+from ..diffusion import SAMPLERS, NoiseScheduler
+from ..normalizer import Normalizer
+from ..rotation import pose13_join, pose13_split, project_to_so3
+from ..validation import validate_batch
+from .vn_unet import VNUnet1D
+
+__all__ = ["EquiBotConfig", "EquiBotPolicy", "clip_by_norm"]
+
+
+def clip_by_norm(x: torch.Tensor, max_norm: float = 1.0) -> torch.Tensor:
+    """Internal layout ``(..., 13)``: each of the four 3-vectors scaled to norm <= ``max_norm``, the gripper clamped.
+
+    Commutes with rotations (norms are invariant), unlike per-coordinate clipping (DESIGN.md rule 2).
+    """
+    v = x[..., :12].unflatten(-1, (4, 3))
+    scale = (max_norm / v.norm(dim=-1, keepdim=True).clamp_min(1e-12)).clamp(max=1.0)
+    return torch.cat([(v * scale).flatten(-2), x[..., 12:].clamp(-max_norm, max_norm)], dim=-1)
+
+
+@dataclasses.dataclass
+class EquiBotConfig(PolicyConfig):
+    """Configuration of :class:`EquiBotPolicy` (plus the shared fields of :class:`PolicyConfig`).
+
+    Attributes:
+        relative_actions: gripper-relative positions (EquiBot Rel., SE(3) equivariant) or world-frame (EquiBot Abs.).
+        encoder_channels: vector channels of the VN-PointNet's edge layer and per-point layers.
+        encoder_out_channels: scene vectors per encoded cloud (128, the paper's encoded scene dimension).
+        encoder_k: neighbours of the edge layer; encoder_pool: ``max`` or ``mean``.
+        n_cloud_steps: how many of the latest observation steps' point clouds are encoded (1 .. n_obs_steps).
+        unet_dims: VN U-net widths per level (vectors and scalars each).
+        kernel_size: temporal kernel; time_channels: diffusion-step embedding size;
+        cond_invariants: invariant scalars drawn from the condition vectors; negative_slope: of the VN leaky ReLUs.
+        num_train_timesteps, beta_schedule: DDPM training schedule.
+        num_inference_steps: denoising steps at inference; sampler: ``ddpm`` (published) or ``ddim`` (eta 0).
+        clip_sample: clip the clean-sample estimate of every denoising step equivariantly: each 3-vector to norm <= 1,
+            the gripper to ``[-1, 1]`` (:func:`~sdp.policies.diffpo.clip_prediction`, :func:`clip_by_norm`).
+    """
+
+    relative_actions: bool = True
+    encoder_channels: tuple[int, ...] = (64, 128, 128)
+    encoder_out_channels: int = 128
+    encoder_k: int = 16
+    encoder_pool: str = "max"
+    n_cloud_steps: int = 1
+    unet_dims: tuple[int, ...] = (256, 512, 1024)
+    kernel_size: int = 5
+    time_channels: int = 128
+    cond_invariants: int = 64
+    negative_slope: float = 0.2
+    num_train_timesteps: int = 100
+    beta_schedule: str = "squaredcos_cap_v2"
+    num_inference_steps: int = 100
+    sampler: str = "ddpm"
+    clip_sample: bool = True
+
+    PRESETS: ClassVar[dict] = {
+        "paper": {},
+        "cpu-small": dict(n_points=256, encoder_channels=(16, 32, 64), encoder_out_channels=32, unet_dims=(32, 64, 128),
+                          time_channels=32, cond_invariants=32, sampler="ddim", num_inference_steps=8),
+    }
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if len(self.encoder_channels) < 2 or min(self.encoder_channels) < 1 or self.encoder_out_channels < 1:
+            raise ValueError(f"encoder_channels needs >= 2 widths >= 1, got {self.encoder_channels}")
+        if self.encoder_pool not in POOLS:
+            raise ValueError(f"encoder_pool must be one of {POOLS}, got {self.encoder_pool!r}")
+        if self.encoder_k < 1:
+            raise ValueError(f"encoder_k must be >= 1, got {self.encoder_k}")
+        if not 1 <= self.n_cloud_steps <= self.n_obs_steps:
+            raise ValueError(f"n_cloud_steps must be in [1, n_obs_steps={self.n_obs_steps}], got {self.n_cloud_steps}")
+        if not self.unet_dims or min(self.unet_dims) < 1:
+            raise ValueError(f"unet_dims must be non-empty and positive, got {self.unet_dims}")
+        if self.horizon % 2 ** (len(self.unet_dims) - 1):
+            raise ValueError(f"horizon={self.horizon} must be divisible by 2**(len(unet_dims)-1)")
+        if self.time_channels < 2 or self.time_channels % 2:
+            raise ValueError(f"time_channels must be even and >= 2, got {self.time_channels}")
+        if self.cond_invariants < 1:
+            raise ValueError(f"cond_invariants must be >= 1, got {self.cond_invariants}")
+        if not 0.0 <= self.negative_slope < 1.0:
+            raise ValueError(f"negative_slope must be in [0, 1), got {self.negative_slope}")
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if not 1 <= self.num_inference_steps <= self.num_train_timesteps:
+            raise ValueError(f"num_inference_steps must be in [1, {self.num_train_timesteps}], got {self.num_inference_steps}")
+
+
+class EquiBotPolicy(Policy):
+    """EquiBot-style (Rel. / Abs.). See the module docstring and :mod:`sdp.policies.base` for the interface."""
+
+    name = "equibot"
+    config_class = EquiBotConfig
+
+    def __init__(self, config: EquiBotConfig):
+        super().__init__(config)
+        c = config
+        a, to = c.n_arms, c.n_obs_steps
+        self.encoder = VNPointNetEncoder(c.encoder_channels, c.encoder_out_channels, c.encoder_k, c.encoder_pool,
+                                         c.negative_slope)
+        cond_vectors = c.n_cloud_steps * c.encoder_out_channels + 4 * a * to
+        self.denoiser = VNUnet1D(4 * a, a, cond_vectors, a * to, c.unet_dims, c.kernel_size, c.time_channels,
+                                 c.cond_invariants, c.negative_slope)
+        self.normalizer = Normalizer({"position": ("isotropic", 3), "gripper_action": ("minmax", 1),
+                                      "gripper_state": ("minmax", 1)})
+        self.scheduler = NoiseScheduler(c.num_train_timesteps, c.beta_schedule)
+
+    # ---- frames and normalisation -----------------------------------------------------------------------------------
+    def _canonical(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        if self.config.relative_actions:
+            return canonicalize_obs(obs)
+        zero = torch.zeros_like(obs["ee_pos"])  # EquiBot Abs.: the world origin is the reference
+        can = canonicalize_obs({**obs, "ee_pos": zero})
+        can.update(ee_pos_rel=obs["ee_pos"], current=zero[:, -1])
+        return can
+
+    def fit_normalizer(self, batch: dict[str, torch.Tensor]) -> None:
+        """Fit the isotropic position scale and the gripper ranges from training samples (``point_cloud`` unused)."""
+        rel = self._canonical_low_dim(batch)
+        self.normalizer.fit({
+            "position": torch.cat([rel["action"][..., :3].reshape(-1, 3), rel["ee_pos_rel"].reshape(-1, 3)]),
+            "gripper_action": batch["action"][..., 12:13],
+            "gripper_state": batch["gripper"],
+        })
+
+    def _canonical_low_dim(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        current = batch["ee_pos"][:, -1] if self.config.relative_actions else torch.zeros_like(batch["ee_pos"][:, -1])
+        return {"action": actions_to_relative(batch["action"], current), "ee_pos_rel": batch["ee_pos"] - current[:, None]}
+
+    def _condition(self, can: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Condition vectors ``(B, G_v, 3)`` (scene, then state ``[p, r0, r1, r2]`` per step and arm) and scalars ``(B, To A)``."""
+        c = self.config
+        s = c.n_cloud_steps
+        xyz = self.normalizer.normalize("position", can["xyz"][:, -s:])  # (B, s, N, 3), isotropic: equivariant
+        b = xyz.shape[0]
+        scene = self.encoder(xyz.flatten(0, 1)).reshape(b, s * c.encoder_out_channels, 3)
+        pos = self.normalizer.normalize("position", can["ee_pos_rel"])  # (B, To, A, 3)
+        R = can["ee_rot"]  # (B, To, A, 3, 3), columns r0 r1 r2
+        state = torch.cat([pos[..., None, :], R.transpose(-1, -2)], dim=-2)  # (B, To, A, 4, 3)
+        grip = self.normalizer.normalize("gripper_state", can["gripper"])  # (B, To, A, 1)
+        return torch.cat([scene, state.reshape(b, -1, 3)], dim=-2), grip.reshape(b, -1)
+
+    def _to_internal(self, action: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
+        rel = actions_to_relative(action, current)
+        return torch.cat([self.normalizer.normalize("position", rel[..., :3]), rel[..., 3:12],
+                          self.normalizer.normalize("gripper_action", rel[..., 12:13])], dim=-1)
+
+    def _to_world(self, x: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
+        p, R, g = pose13_split(x)
+        rel = pose13_join(self.normalizer.unnormalize("position", p), project_to_so3(R),
+                          self.normalizer.unnormalize("gripper_action", g))
+        return actions_to_world(rel, current)
+
+    def _denoise(self, x: torch.Tensor, t: torch.Tensor, cond: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+        """``x (B, H, A, 13)`` internal layout -> prediction in the same layout."""
+        b, h, a, _ = x.shape
+        v = x[..., :12].reshape(b, h, 4 * a, 3)  # [p, r0, r1, r2] of arm 0, then arm 1
+        v_out, s_out = self.denoiser(v, x[..., 12], t, cond[0], cond[1])
+        return torch.cat([v_out.reshape(b, h, a, 12), s_out[..., None]], dim=-1)
+
+    # ---- the interface ----------------------------------------------------------------------------------------------
+    def compute_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Epsilon-prediction MSE on a training batch (keys of docs/interfaces.md, ``action (B, H, A, 13)`` world)."""
+        validate_batch(batch, self.config, with_action=True)
+        can = self._canonical(batch)
+        x0 = self._to_internal(batch["action"], can["current"])
+        noise = torch.randn_like(x0)
+        t = self.scheduler.sample_timesteps(x0.shape[0], x0.device)
+        pred = self._denoise(self.scheduler.add_noise(x0, noise, t), t, self._condition(can))
+        return F.mse_loss(pred, self.scheduler.target(x0, noise))
+
+    @torch.no_grad()
+    def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,
+                       generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+        """Sample ``{"action": (B, H, A, 13)}`` in the world frame (rotations on SO(3)).
+
+        ``initial_noise (B, H, A, 13)`` is in the internal layout ``[p / s, r0, r1, r2, g~]``; rotate its vectors with
+        the scene and, with DDIM (eta 0), the output rotates the same way.
+        """
+        validate_batch(obs, self.config, with_action=False)
+        c = self.config
+        can = self._canonical(obs)
+        shape = (obs["ee_pos"].shape[0], c.horizon, c.n_arms, 13)
+        if initial_noise is None:
+            initial_noise = torch.randn(shape, generator=generator, dtype=obs["ee_pos"].dtype).to(obs["ee_pos"].device)
+        elif tuple(initial_noise.shape) != shape:
+            raise ValueError(f"initial_noise must have shape {shape}, got {tuple(initial_noise.shape)}")
+        cond = self._condition(can)  # once per chunk
+
+        def denoise(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+            pred = self._denoise(x, t, cond)
+            return clip_prediction(self.scheduler, pred, x, t, clip_by_norm) if c.clip_sample else pred
+
+        x = self.scheduler.sample(denoise, initial_noise, c.num_inference_steps, c.sampler, generator=generator)
+        return {"action": self._to_world(x, can["current"])}
