@@ -5,7 +5,8 @@ so arm 1 cannot get the bar from the table and arm 0 cannot bring it to arm 1's 
 the hand-over needs the two arms in step (arm 1 must hold before arm 0 lets go).
 
 Bar: a yellow 18 x 3 x 3 cm bar (80 g, friction 1.0), placed on arm 0's side of the table (table-frame ``y`` in
-[-24, -15] cm, every point at world ``y < -5.5 cm``) with a uniform yaw. Success: arm 1 holds the bar (both of its pads
+[-26, -15] cm, both ends at table ``y < -9 cm``, so at world ``y < -5.5 cm``) with a uniform yaw.
+Success: arm 1 holds the bar (both of its pads
 touch it), arm 0 does not touch it, the bar's centre is at world ``y > 5 cm`` and its bottom 8 cm or more above the
 table plane. Step limit 400 (20 s).
 
@@ -58,12 +59,12 @@ class HandoverTask(Task):
         self.bar_geoms = sim.subtree_geoms("bar")
 
     def place(self, sim, rng) -> dict:
-        tab = sim.table
-        for _ in range(1000):
-            xy = np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.24, -0.15)])
+        # rejection sampling in the table frame (the same scene at every tilt level): both ends at table y < -9 cm,
+        # which keeps them at world y < -5.5 cm for tilts up to 30 degrees (out of arm 1's reach)
+        while True:
+            xy = np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.26, -0.15)])
             yaw = rng.uniform(-np.pi, np.pi)
-            ends = [tab.to_world([*(xy + s * BAR[0] * np.array([np.cos(yaw), np.sin(yaw)])), BAR[2]]) for s in (-1, 1)]
-            if max(e[1] for e in ends) < -0.055:
+            if xy[1] + BAR[0] * abs(np.sin(yaw)) < -0.09:
                 break
         self.place_free(sim, "bar_free", xy, yaw, BAR[2] + 0.001)
         return {"object_xy": xy.tolist(), "object_yaw": float(yaw)}

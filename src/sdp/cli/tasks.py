@@ -1,0 +1,36 @@
+"""``sdp tasks``: list the benchmark tasks (arms, step limit, success check), optionally render a picture of each."""
+
+COMMAND = "tasks"
+HELP = "list the tilted-table benchmark tasks"
+DESCRIPTION = ("List the tilted-table benchmark tasks with their arms, step limits and success checks. "
+               "With --pictures DIR, render a PNG of each task (initial scene and a mid-episode expert frame).")
+
+
+def add_arguments(parser):
+    parser.add_argument("--pictures", metavar="DIR", help="write DIR/<task>.png for every task")
+    parser.add_argument("--tilt", type=float, default=30.0, help="tilt level of the pictures in degrees (default 30)")
+    parser.add_argument("--seed", type=int, default=1, help="episode seed of the pictures (default 1)")
+    parser.add_argument("--json", action="store_true", help="print the task list as JSON")
+
+
+def run(args) -> int:
+    import json
+
+    from sdp.envs import TASKS, task_info
+
+    infos = [task_info(t) for t in TASKS]
+    if args.json:
+        print(json.dumps(infos, indent=2))
+    else:
+        w = max(len(t) for t in TASKS)
+        print(f"{'task':<{w}}  arms  steps  success check")
+        for i in infos:
+            print(f"{i['name']:<{w}}  {i['n_arms']:>4}  {i['max_episode_steps']:>5}  {i['success']}")
+        print(f"\n{len(infos)} tasks; control at 20 Hz; gymnasium ids SDP/<Name>-v0; tilt levels 0, 15, 30 degrees")
+    if args.pictures:
+        from sdp.envs.recording import task_picture
+
+        for t in TASKS:
+            path = task_picture(t, args.pictures, tilt_deg=args.tilt, seed=args.seed)
+            print(f"wrote {path}")
+    return 0

@@ -1,0 +1,199 @@
+"""Demonstration collection: run the scripted expert, keep the successful episodes, write them to hdf5 as they finish.
+
+Attempt ``j`` of a collection with seed ``S`` resets the environment with seed ``S + j``; only successful attempts become
+demos, each written and flushed as soon as it completes (:class:`sdp.data.demos.DemoWriter`), so an interrupted
+collection keeps every finished demo in a readable file, and ``resume=True`` continues it from the next seed. With
+``workers > 1`` the attempts run in worker processes (spawned; each holds its own environment) and the parent writes;
+the demos are the same episodes as with one worker, possibly stored in another order (each demo records its seed).
+
+Recorded per step ``t`` (before action ``t``): the observation, the expert's action, the finger joints, the simulator
+state. A demo ends at the first step where the task's success check holds.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from sdp.data.rotations import matrix_to_quat
+
+__all__ = ["rollout_expert", "collect_demos", "CollectResult", "env_args_for"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class CollectResult:
+    """What a collection produced: ``demos`` written (in total, resumed ones included), ``attempts`` made by this call,
+    ``failures`` among them, ``wall_s`` seconds, the ``path``."""
+
+    demos: int
+    attempts: int
+    failures: int
+    wall_s: float
+    path: str
+
+    @property
+    def success_rate(self) -> float:
+        return (self.attempts - self.failures) / self.attempts if self.attempts else float("nan")
+
+
+def env_args_for(task: str, tilt_deg: float, seed: int, n_points: int) -> dict:
+    """The ``env_args`` attribute of a demo file (robomimic's keys plus ours)."""
+    return {"env_name": task, "type": "sdp_tilted_table", "task": task, "tilt_deg": float(tilt_deg), "seed": int(seed),
+            "env_kwargs": {"task": task, "tilt_deg": float(tilt_deg), "n_points": int(n_points), "control_hz": 20}}
+
+
+def rollout_expert(env, seed: int) -> tuple[bool, dict]:
+    """One expert episode from ``env.reset(seed=seed)``; returns ``(success, record)``.
+
+    ``record``: ``obs`` (file keys, arrays with ``T`` rows), ``actions (T, 7 A)``, ``states (T, nq + nv)``, ``rewards (T,)``
+    and ``attrs`` (seed, drawn tilt, task facts).
+    """
+    from sdp.data.demos import env_to_actions
+
+    obs, info = env.reset(seed=seed)
+    expert = env.make_expert()
+    A = env.n_arms
+    rows: dict[str, list] = {"point_cloud": []}
+    for i in range(A):
+        for k in ("eef_pos", "eef_quat", "gripper_qpos"):
+            rows[f"robot{i}_{k}"] = []
+    actions, states, rewards = [], [], []
+    success = False
+    sim = env.sim
+    for _ in range(env.max_episode_steps):
+        rows["point_cloud"].append(obs["point_cloud"])
+        q = env.finger_qpos()
+        for i in range(A):
+            rows[f"robot{i}_eef_pos"].append(obs["ee_pos"][i].astype(np.float64))
+            rows[f"robot{i}_eef_quat"].append(matrix_to_quat(obs["ee_rot"][i].astype(np.float64)))
+            rows[f"robot{i}_gripper_qpos"].append(q[i])
+        states.append(np.concatenate([sim.data.qpos, sim.data.qvel]))
+        action = expert.act()
+        actions.append(action)
+        obs, reward, terminated, truncated, info = env.step(action)
+        rewards.append(reward)
+        if info["success"]:
+            success = True
+            break
+        if terminated or truncated:
+            break
+    record = {"obs": {k: np.stack(v) for k, v in rows.items()}, "actions": env_to_actions(np.stack(actions)),
+              "states": np.stack(states), "rewards": np.asarray(rewards), "attrs": env.episode}
+    return success, record
+
+
+def _worker(task: str, tilt_deg: float, n_points: int, env_kwargs: dict, seeds: list[int], queue) -> None:
+    import sdp  # noqa: F401  - sets MUJOCO_GL before MuJoCo loads
+    from sdp.envs import make_env
+
+    env = make_env(task, tilt_deg, n_points, **env_kwargs)
+    try:
+        for s in seeds:
+            ok, rec = rollout_expert(env, s)
+            queue.put((s, ok, rec if ok else None))
+    finally:
+        env.close()
+        queue.put(None)
+
+
+def collect_demos(task: str, episodes: int, tilt_deg: float, out: str | Path, seed: int = 0, workers: int = 1,
+                  n_points: int = 1024, overwrite: bool = False, resume: bool = False, max_attempts: int | None = None,
+                  compression: str | None = None, progress: bool = True, env_kwargs: dict | None = None) -> CollectResult:
+    """Collect ``episodes`` successful expert demos of ``task`` at tilt level ``tilt_deg`` into ``out``.
+
+    Args:
+        seed: seed of attempt 0 (attempt ``j`` uses ``seed + j``).
+        workers: worker processes (1: in this process).
+        max_attempts: give up after this many attempts (default ``2 * episodes + 20``).
+        resume: continue an interrupted file (same task, tilt, seed and ``n_points``) from the seed after its last demo.
+    """
+    from tqdm.auto import tqdm
+
+    from sdp.data.demos import DemoWriter
+
+    from . import make_env, task_info
+
+    info = task_info(task)  # validates the name
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    env_kwargs = dict(env_kwargs or {})
+    max_attempts = max_attempts or 2 * episodes + 20
+    t0 = time.perf_counter()
+    probe = make_env(task, tilt_deg, n_points, **env_kwargs)
+    cameras = probe.observer.intrinsics() if probe.observer is not None else {}
+    probe.close()
+    writer = DemoWriter(out, env_args_for(task, tilt_deg, seed, n_points),
+                        attrs={"cameras": cameras, "n_arms": info["n_arms"], "max_episode_steps": info["max_episode_steps"]},
+                        mode="a" if resume else "w", overwrite=overwrite, compression=compression)
+    start = 0
+    if writer.n_demos:
+        import h5py
+
+        with h5py.File(out, "r") as f:
+            start = max(int(f["data"][k].attrs["seed"]) for k in f["data"] if k.startswith("demo_")) + 1 - seed
+    need = episodes - writer.n_demos
+    attempts = failures = 0
+    bar = tqdm(total=episodes, initial=writer.n_demos, desc=f"collect {task} tilt {tilt_deg:g}", unit="demo",
+               disable=not progress)
+    seeds = [seed + start + j for j in range(max_attempts)]
+    try:
+        if need <= 0:
+            pass
+        elif workers <= 1:
+            env = make_env(task, tilt_deg, n_points, **env_kwargs)
+            try:
+                for s in seeds:
+                    ok, rec = rollout_expert(env, s)
+                    attempts += 1
+                    if ok:
+                        writer.add(rec["obs"], rec["actions"], rec["attrs"], rec["states"], rec["rewards"])
+                        bar.update(1)
+                        need -= 1
+                    else:
+                        failures += 1
+                    bar.set_postfix(failed=failures)
+                    if need <= 0:
+                        break
+            finally:
+                env.close()
+        else:
+            ctx = mp.get_context("spawn")
+            queue = ctx.Queue(maxsize=4 * workers)
+            procs = [ctx.Process(target=_worker, args=(task, tilt_deg, n_points, env_kwargs, seeds[w::workers], queue),
+                                 daemon=True) for w in range(workers)]
+            for p in procs:
+                p.start()
+            alive = workers
+            try:
+                while alive and need > 0:
+                    item = queue.get()
+                    if item is None:
+                        alive -= 1
+                        continue
+                    s, ok, rec = item
+                    attempts += 1
+                    if ok:
+                        writer.add(rec["obs"], rec["actions"], rec["attrs"], rec["states"], rec["rewards"])
+                        bar.update(1)
+                        need -= 1
+                    else:
+                        failures += 1
+                    bar.set_postfix(failed=failures)
+            finally:
+                for p in procs:
+                    p.terminate()
+                for p in procs:
+                    p.join(timeout=5)
+    finally:
+        bar.close()
+    if need > 0:
+        log.warning("only %d of %d demos after %d attempts", writer.n_demos, episodes, attempts)
+    writer.finish()
+    return CollectResult(writer.n_demos, attempts, failures, time.perf_counter() - t0, str(out))

@@ -1,0 +1,89 @@
+"""Pictures and rollout recordings: task pictures for the docs, GIFs and PNG strips of episodes (Pillow)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["save_gif", "save_strip", "task_picture"]
+
+
+def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 10.0) -> Path:
+    """Write ``frames`` (each ``(H, W, 3)`` uint8) as an animated GIF at ``fps`` frames per second."""
+    from PIL import Image
+
+    if not frames:
+        raise ValueError("no frames to write")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0)
+    return path
+
+
+def save_strip(frames: Sequence[np.ndarray], path: str | Path, n: int = 6) -> Path:
+    """Write ``n`` evenly spaced frames side by side as one PNG."""
+    from PIL import Image
+
+    if not frames:
+        raise ValueError("no frames to write")
+    idx = np.linspace(0, len(frames) - 1, min(n, len(frames))).round().astype(int)
+    strip = np.concatenate([np.asarray(frames[i], dtype=np.uint8) for i in idx], axis=1)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(strip).save(path)
+    return path
+
+
+def task_picture(task: str, out_dir: str | Path, tilt_deg: float = 30.0, seed: int = 1) -> Path:
+    """``out_dir/<task>.png``: the overview camera at the start, half-way and at the end of an expert episode, and the
+    point cloud of the half-way step seen from the side (a 2 x 2 panel)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from . import make_env, task_info
+
+    env = make_env(task, tilt_deg, render_mode="rgb_array", render_size=(480, 360))
+    try:
+        obs, _ = env.reset(seed=seed)
+        expert = env.make_expert()
+        frames, clouds = [env.render()], [obs["point_cloud"]]
+        for _ in range(env.max_episode_steps):
+            obs, _, term, trunc, info = env.step(expert.act())
+            frames.append(env.render())
+            clouds.append(obs["point_cloud"])
+            if term or trunc:
+                break
+        mid = len(frames) // 2
+        tilt = env.episode["tilt_deg"]
+    finally:
+        env.close()
+    fig = plt.figure(figsize=(10, 7.6))
+    for k, (i, title) in enumerate([(0, "start"), (mid, "mid-episode"), (len(frames) - 1, "end")]):
+        ax = fig.add_subplot(2, 2, k + 1)
+        ax.imshow(frames[i])
+        ax.set_title(title, fontsize=10)
+        ax.axis("off")
+    pc = clouds[mid]
+    ax = fig.add_subplot(2, 2, 4, projection="3d")
+    ax.scatter(pc[:, 0], pc[:, 1], pc[:, 2], c=np.clip(pc[:, 3:], 0, 1), s=1.5, depthshade=False)
+    c = pc[:, :3].mean(axis=0)
+    r = 0.25
+    ax.set_xlim(c[0] - r, c[0] + r)
+    ax.set_ylim(c[1] - r, c[1] + r)
+    ax.set_zlim(c[2] - r, c[2] + r)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_title(f"point cloud (N = {len(pc)}, world frame, m)", fontsize=10)
+    info = task_info(task)
+    fig.suptitle(f"{task}: {info['summary']} (table tilted {tilt:+.1f} deg, level {tilt_deg:g})", fontsize=11)
+    fig.tight_layout()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{task}.png"
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path

@@ -1,0 +1,54 @@
+"""The arm controller: absolute pose tracking, rotation projection, bounded speed, reach limits, gripper opening."""
+
+import numpy as np
+
+from sdp.data.rotations import rot_x, rot_z
+from sdp.envs import make_env
+
+
+def action(pos, R, g):
+    return np.concatenate([pos, R.T.reshape(-1), [g]])[None]
+
+
+def test_tracks_absolute_pose_and_projects_rotation():
+    env = make_env("lift", 0.0, point_cloud=False)
+    try:
+        obs, _ = env.reset(seed=0)
+        target = obs["ee_pos"][0] + np.array([0.05, -0.04, -0.06])
+        R = rot_z(0.6) @ rot_x(0.3) @ np.diag([1.0, -1.0, -1.0])
+        noisy = R * 1.3  # not a rotation: the env projects it back onto R
+        for _ in range(40):
+            obs, *_ = env.step(action(target, noisy, -1.0))
+        np.testing.assert_allclose(obs["ee_pos"][0], target, atol=2e-3)
+        np.testing.assert_allclose(obs["ee_rot"][0], R, atol=5e-3)
+        # closing with nothing between the fingers: opening goes to zero
+        for _ in range(10):
+            obs, *_ = env.step(action(target, R, 1.0))
+        assert obs["gripper"][0, 0] < 2e-3
+    finally:
+        env.close()
+
+
+def test_speed_is_bounded():
+    env = make_env("lift", 0.0, point_cloud=False)
+    try:
+        obs, _ = env.reset(seed=0)
+        p0 = obs["ee_pos"][0].copy()
+        obs, *_ = env.step(action(p0 + np.array([0.3, 0.0, 0.0]), obs["ee_rot"][0].astype(float), -1.0))
+        moved = np.linalg.norm(obs["ee_pos"][0] - p0)
+        assert 0.01 < moved <= 0.6 / 20 + 1e-3  # at most 0.6 m/s at 20 Hz
+    finally:
+        env.close()
+
+
+def test_handover_reach_limits():
+    env = make_env("bi-handover", 0.0, point_cloud=False)
+    try:
+        obs, _ = env.reset(seed=0)
+        R = obs["ee_rot"].astype(float)
+        far = np.stack([action(np.array([0.0, 0.3, 0.2]), R[0], -1.0)[0], action(np.array([0.0, -0.3, 0.2]), R[1], -1.0)[0]])
+        for _ in range(40):
+            obs, *_ = env.step(far)
+        assert obs["ee_pos"][0, 1] < 0.035 and obs["ee_pos"][1, 1] > -0.035
+    finally:
+        env.close()
