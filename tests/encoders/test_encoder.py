@@ -103,15 +103,17 @@ def test_colour_and_geometry_both_reach_the_output():
     assert y[..., 1:].abs().max() > 1e-3  # degrees l > 0 carry signal (geometry enters through the edge vectors)
 
 
-def test_gradients_reach_every_parameter_and_the_points():
+def test_gradients_reach_every_parameter_and_not_the_coordinates():
     enc = small("s2").float()
     xyz, rgb, q = scene(dtype=torch.float32)
     xyz.requires_grad_(True)
+    rgb.requires_grad_(True)
     y = enc(xyz, rgb, q)
     (y * torch.randn_like(y)).sum().backward()
     missing = [n for n, p in enc.named_parameters() if p.grad is None or not torch.isfinite(p.grad).all() or p.grad.abs().max() == 0]
     assert not missing, missing
-    assert torch.isfinite(xyz.grad).all() and xyz.grad.abs().max() > 0
+    assert torch.isfinite(rgb.grad).all() and rgb.grad.abs().max() > 0
+    assert xyz.grad is None  # geometry is a constant of the graph, like the FPS / kNN choices
 
 
 def test_duplicate_points_and_a_point_at_the_query_are_harmless():
@@ -119,10 +121,10 @@ def test_duplicate_points_and_a_point_at_the_query_are_harmless():
     xyz, rgb, q = scene(B=1)
     xyz[0, 5] = xyz[0, 9]
     xyz[0, 11] = q[0, 0]
-    xyz.requires_grad_(True)
     y = enc(xyz, rgb, q)
-    y.sum().backward()
-    assert torch.isfinite(y).all() and torch.isfinite(xyz.grad).all()
+    y.square().sum().backward()
+    assert torch.isfinite(y).all()
+    assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in enc.parameters())
 
 
 def test_rejects_bad_shapes_and_too_few_points():

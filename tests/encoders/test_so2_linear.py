@@ -6,7 +6,14 @@ import math
 import pytest
 import torch
 
-from sdp.encoders import SO2Linear, edge_frame_wigner, m_major_index, packed_degrees, to_edge_frame
+from sdp.encoders import (
+    SO2Linear,
+    edge_frame_wigner,
+    edge_frame_wigner_reference,
+    m_major_index,
+    packed_degrees,
+    to_edge_frame,
+)
 from sdp.so3 import edge_rotation, num_coeffs, wigner_D
 from sdp.so3.testing import assert_equivariant
 
@@ -107,3 +114,14 @@ def test_edge_frame_sees_the_edge_direction_at_m0_only():
     xe = to_edge_frame(x, edge_frame_wigner(r, 2, 2))  # (E, K', 1)
     assert torch.allclose(xe[:, 1, 0], r.norm(dim=-1), atol=1e-12)  # packed row 1 = (l=1, m=0)
     assert xe[:, [0, 2, 3, 4, 5, 6, 7, 8]].abs().max() < 1e-12
+
+
+@pytest.mark.parametrize("lmax,mmax", [(0, 0), (1, 1), (1, 0), (2, 2), (2, 1), (2, 0), (3, 3)])
+def test_fast_edge_wigner_matches_reference(lmax, mmax):
+    r = torch.randn(3, 40, 3, dtype=D64)
+    r[0, :3] = torch.tensor([[0.0, 1.0, 0.0], [0.0, -2.0, 0.0], [1e-3, 0.0, 0.0]], dtype=D64)  # poles, short edge
+    fast, ref = edge_frame_wigner(r, lmax, mmax), edge_frame_wigner_reference(r, lmax, mmax)
+    assert fast.shape == ref.shape == (3, 40, len(m_major_index(lmax, mmax)), num_coeffs(lmax))
+    assert torch.allclose(fast, ref, atol=1e-13)
+    r32 = r.float()
+    assert torch.allclose(edge_frame_wigner(r32, lmax, mmax), edge_frame_wigner_reference(r32, lmax, mmax), atol=2e-6)

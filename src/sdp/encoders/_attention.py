@@ -105,7 +105,8 @@ class SO2GraphAttention(nn.Module):
         self._check(h_src, s_tgt, r, idx, valid)
         B, T, k = idx.shape
         C, E = self.channels, B * T * k
-        r = torch.where(valid[..., None], r, r.new_tensor(SAFE_AXIS))
+        # geometry is a constant of the graph (as the discrete FPS / kNN choices are): no gradient to the coordinates
+        r = torch.where(valid[..., None], r.detach(), r.new_tensor(SAFE_AXIS))
         # radial weights (E, F) from edge length and the end points' degree-0 features (projected per node)
         src_term, tgt_term = self.radial.node_terms(h_src[..., 0], s_tgt if self.use_target else None)
         tgt_term = None if tgt_term is None else tgt_term[:, :, None]  # (B, T, 1, R)
@@ -115,13 +116,19 @@ class SO2GraphAttention(nn.Module):
         x = to_edge_frame(gather_points(h_src, idx).reshape(E, C, K), P.reshape(E, Kp, K))  # (E, K', C)
         z, extra = self.conv1.forward_blocks(self.conv1.split(x), rad)
         n_alpha = self.n_heads * self.alpha_channels
-        v, _ = self.conv2.forward_blocks(self._gate(z, extra[:, n_alpha:].reshape(E, self.lmax, C)))
+        v = self.conv2.forward_blocks(self._gate(z, extra[:, n_alpha:].reshape(E, self.lmax, C)))[0]
         attn = self._softmax(self._logits(extra[:, :n_alpha]).reshape(B, T, k, self.n_heads), valid[..., None], dim=2)
-        v = torch.cat(v, dim=1).view(B, T, k, Kp, self.n_heads, C // self.n_heads) * attn[:, :, :, None, :, None]
-        # rotate back and sum over neighbours in one product: (B T, K, k K') @ (B T, k K', C) -> (B T, K, C)
-        Pt = P.permute(0, 1, 4, 2, 3).reshape(B * T, K, k * Kp)
-        out = torch.bmm(Pt, v.reshape(B * T, k * Kp, C)).reshape(B, T, K, C)
-        return self.proj(out.transpose(-1, -2))
+        # per order block: weight by attention, then rotate back and sum over neighbours in one product,
+        # (B T, K, k rows) @ (B T, k rows, C) -> (B T, K, C), accumulated over the blocks
+        out, row = None, 0
+        for vb in v:
+            rows = vb.shape[1]
+            vb = vb.view(B, T, k, rows, self.n_heads, C // self.n_heads) * attn[:, :, :, None, :, None]
+            Pt = P[:, :, :, row: row + rows].permute(0, 1, 4, 2, 3).reshape(B * T, K, k * rows)
+            vb = vb.view(B * T, k * rows, C)
+            out = torch.bmm(Pt, vb) if out is None else torch.baddbmm(out, Pt, vb)
+            row += rows
+        return self.proj(out.view(B, T, K, C).transpose(-1, -2))
 
     def forward_reference(self, h_src: torch.Tensor, s_tgt: torch.Tensor | None, r: torch.Tensor, idx: torch.Tensor,
                           valid: torch.Tensor) -> torch.Tensor:

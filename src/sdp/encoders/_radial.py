@@ -38,7 +38,9 @@ class GaussianRBF(nn.Module):
 
     def forward(self, d: torch.Tensor) -> torch.Tensor:
         z = torch.log(d)[..., None] / self.sigma - self.offsets.to(d.dtype)  # (..., n)
-        return torch.exp(-0.5 * z.square())
+        if d.requires_grad:
+            return torch.exp(-0.5 * z.square())
+        return z.square_().mul_(-0.5).exp_()  # same, in place (no graph to keep)
 
 
 class RadialMLP(nn.Module):
