@@ -58,10 +58,13 @@ def records_from_result(result: Any, task: str, tilts: Sequence[float], episodes
     """Normalise a runner's result into one record per tilt level (in the order of ``tilts``).
 
     Accepted results: a list of dicts with ``tilt_deg`` (or ``tilt``) and ``success_rate`` or a ``successes`` list;
-    a dict ``{tilt: rate | [successes] | {...}}``; or a dict with a ``"results"``/``"records"`` list of the former kind.
-    Extra scalar fields of a record (mean episode length, wall time, ...) are kept.
+    a dict ``{tilt: rate | [successes] | {...}}``; or a dict with a ``"results"``/``"records"`` list of the former kind
+    (the benchmark runner's form), whose ``"episodes"`` list (per-episode seed, success, steps, sampled tilt) is kept
+    in each record as ``per_episode``. Extra scalar fields of a record (mean episode length, wall time, ...) are kept.
     """
+    per_episode = []
     if isinstance(result, dict) and isinstance(result.get("results", result.get("records")), list):
+        per_episode = [e for e in result.get("episodes", []) if isinstance(e, dict)]
         result = result.get("results", result.get("records"))
     by_tilt: dict[float, tuple[Any, dict]] = {}
     if isinstance(result, list):
@@ -84,6 +87,9 @@ def records_from_result(result: Any, task: str, tilts: Sequence[float], episodes
         rec = {k2: v2 for k2, v2 in extra.items() if isinstance(v2, (int, float, str, bool)) and k2 != "tilt"}
         rec.update(task=task, tilt_deg=float(tilt), episodes=int(n), success_rate=float(rate), seed=int(seed))
         rec["successes"] = int(round(rate * n)) if k is None else int(k)
+        eps = [e for e in per_episode if float(e.get("tilt_level_deg", e.get("tilt_deg", -1))) == float(tilt)]
+        if eps:
+            rec["per_episode"] = eps
         records.append(rec)
     return records
 

@@ -12,7 +12,7 @@ from sdp.cli import main
 from sdp.train import TrainConfig, train
 
 
-def scripted_runner(policy, task, tilts, episodes, seed, video=0, video_dir=None, steps=5):
+def scripted_runner(policy, task, tilts, episodes, seed, video=0, video_dir=None, steps=5, **runner_options):
     """A stand-in for the benchmark runner: drives ``policy`` through ``select_action`` on a toy scene (all episodes
     in one batch), then declares success for a fixed, seed-dependent set of episodes that shrinks with the tilt."""
     out = []
@@ -107,3 +107,19 @@ def test_format_table():
     lines = table.splitlines()
     assert "tilt    0" in lines[0] and "tilt   30" in lines[0]
     assert "62%" in lines[2] and "35%" in lines[2] and lines[2].startswith("sdp (a)")
+
+
+def test_sdp_eval_with_the_benchmark_runner(runs, capsys):
+    """The real runner on a real task: records carry the runner's per-episode results; videos on request."""
+    run = runs[0]
+    code = main(["eval", "--run", str(run), "--task", "lift", "--tilt", "0", "30", "--episodes", "2", "--n-envs", "2",
+                 "--video", "1", "--no-progress"])
+    assert code == 0
+    assert "lift" in capsys.readouterr().out
+    for t in (0, 30):
+        r = json.loads((run / "eval" / f"lift_tilt{t}.json").read_text())
+        assert r["episodes"] == 2 and r["seed"] == 0 and r["policy"] == "tiny" and "mean_steps" in r
+        assert [e["seed"] for e in r["per_episode"]] == [0, 1]
+        assert r["successes"] == sum(e["success"] for e in r["per_episode"])
+    assert sorted(p.suffix for p in (run / "eval" / "videos").glob("lift_*")) == [".gif", ".gif", ".png", ".png"]
+    assert (run / "eval" / "lift_success_vs_tilt.png").is_file()

@@ -25,6 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--device", default="cpu", help="torch device for the policy (default cpu)")
     a("--policy-dir", default="policy", help="sub-folder of the run with the policy (policy or policy_best)")
     a("--plot", metavar="PNG", help="also save the plot here")
+    a("--n-envs", type=int, help="environments stepped in lockstep, the policy's batch (default: the runner's, 10)")
+    a("--workers", type=int, default=0, help="worker processes stepping the environments (default 0: in this process)")
+    a("--no-progress", action="store_true", help="no progress bars")
 
 
 def run(args) -> int:
@@ -35,8 +38,12 @@ def run(args) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
     if args.episodes < 1:
         raise SystemExit(f"sdp eval: --episodes must be >= 1, got {args.episodes}")
+    runner_kwargs = {"workers": args.workers, "progress": not args.no_progress}
+    if args.n_envs:
+        runner_kwargs["n_envs"] = args.n_envs
     results, plots = evaluate_runs(args.run, args.task, args.tilt, args.episodes, args.seed, video=args.video,
-                                   device=args.device, plot_path=args.plot, policy_subdir=args.policy_dir)
+                                   device=args.device, plot_path=args.plot, policy_subdir=args.policy_dir,
+                                   **runner_kwargs)
     print(format_table(results))
     for p in plots:
         print(f"plot: {p}")

@@ -1,0 +1,68 @@
+"""``sdp quickstart``: collect demos at tilt 0-15, train the cpu-small SDP, evaluate at tilt 0 / 15 / 30, print a table.
+
+Everything goes into ``--out`` (default ``quickstart/``); running it again reuses the finished stages.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+COMMAND = "quickstart"
+HELP = "collect demos, train the cpu-small SDP and evaluate it under table tilts, in one command"
+DESCRIPTION = __doc__
+
+
+def _key_value(text: str) -> tuple[str, str]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    k, v = text.split("=", 1)
+    return k.strip(), v.strip()
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from sdp.quickstart import QuickstartConfig
+
+    d = QuickstartConfig()
+    a = parser.add_argument
+    a("--task", default=d.task, help=f"benchmark task (default {d.task}; see sdp tasks)")
+    a("--demos", type=int, default=d.demos, help=f"expert demos to collect (default {d.demos})")
+    a("--collect-tilt", type=float, default=d.collect_tilt, help=f"tilt level of the demos (default {d.collect_tilt:g})")
+    a("--steps", type=int, default=d.steps, help=f"training steps (default {d.steps})")
+    a("--batch-size", type=int, default=d.batch_size, help=f"training batch (default {d.batch_size})")
+    a("--lr", type=float, default=d.lr, help=f"learning rate (default {d.lr:g})")
+    a("--policy", default=d.policy, help=f"policy (default {d.policy})")
+    a("--preset", default=d.preset, help=f"policy preset (default {d.preset})")
+    a("--set", dest="policy_set", type=_key_value, action="append", metavar="KEY=VALUE",
+      help="override a policy config field (repeatable)")
+    a("--tilts", type=float, nargs="+", default=list(d.eval_tilts), help="evaluation tilt levels (default 0 15 30)")
+    a("--episodes", type=int, default=d.eval_episodes, help=f"evaluation episodes per tilt level (default {d.eval_episodes})")
+    a("--out", default=d.out, help=f"output folder (default {d.out}/)")
+    a("--seed", type=int, default=d.seed, help="seed of collection and training (default 0)")
+    a("--workers", type=int, default=d.workers, help="processes for collection and evaluation (default 1)")
+    a("--no-progress", action="store_true", help="no progress bars")
+
+
+def run(args) -> int:
+    import logging
+
+    from sdp.evaluate import format_table
+    from sdp.quickstart import QuickstartConfig, quickstart
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
+    config = QuickstartConfig(task=args.task, demos=args.demos, collect_tilt=args.collect_tilt, steps=args.steps,
+                              batch_size=args.batch_size, lr=args.lr, policy=args.policy, preset=args.preset,
+                              policy_overrides=dict(args.policy_set or []), eval_tilts=tuple(args.tilts),
+                              eval_episodes=args.episodes, out=args.out, seed=args.seed, workers=args.workers,
+                              progress=not args.no_progress)
+    res = quickstart(config)
+    label = f"{config.policy} ({config.preset or 'default'})"
+    print()
+    print(f"{config.task}: trained on {config.demos} demos at tilt <= {config.collect_tilt:g} deg, "
+          f"{config.steps} steps; {config.eval_episodes} evaluation episodes per tilt level")
+    print(format_table({label: res.records}))
+    s = res.seconds
+    print(f"time: collect {s['collect']:.0f} s, train {s['train']:.0f} s, evaluate {s['evaluate']:.0f} s, "
+          f"total {s['total'] / 60:.1f} min")
+    print(f"plot: {res.plot}")
+    print(f"run folder: {res.run_dir} (evaluate again: sdp eval --run {res.run_dir} --task {config.task})")
+    return 0

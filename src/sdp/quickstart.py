@@ -1,0 +1,141 @@
+"""The quickstart: collect demonstrations on a tilted table, train SDP, evaluate it at three tilt levels, print a table.
+
+``quickstart(QuickstartConfig())`` runs, in ``out/``::
+
+    1. collect   out/demos_{task}_tilt{T}.hdf5   scripted-expert demos at tilt level T (tables tilted within [-T, T])
+    2. train     out/run/                        the cpu-small SDP, through the same loop as ``sdp train``
+    3. evaluate  out/run/eval/                   success rate at tilt 0, 15 and 30 (JSON records and the plot)
+
+Each stage reuses what an earlier (interrupted) quickstart in the same folder finished: a demo file with enough demos
+is kept, a run is resumed from its checkpoint. Evaluation episodes use seeds far from the collection seeds, so every
+evaluation scene is unseen. The defaults are sized to finish in about 20 minutes on 2 CPU cores (docs/training.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["QuickstartConfig", "QuickstartResult", "quickstart"]
+
+log = logging.getLogger(__name__)
+
+EVAL_SEED = 100_000  # the benchmark runner's default: far from the collection seeds 0, 1, 2, ...
+
+
+@dataclasses.dataclass
+class QuickstartConfig:
+    """Settings of :func:`quickstart`.
+
+    Attributes:
+        task: benchmark task (``sdp tasks``); demos: successful expert demos to collect; collect_tilt: their tilt level.
+        steps, batch_size, lr: training length, batch and learning rate; policy, preset, policy_overrides: the model.
+        eval_tilts: tilt levels to evaluate at; eval_episodes: episodes per level; eval_envs: envs stepped in lockstep.
+        out: output folder; seed: collection and training seed; workers: processes for collection and evaluation.
+        progress: progress bars.
+    """
+
+    task: str = "lift"
+    demos: int = 40
+    collect_tilt: float = 15.0
+    steps: int = 300
+    batch_size: int = 8
+    lr: float = 1e-3
+    policy: str = "sdp"
+    preset: str | None = "cpu-small"
+    policy_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
+    eval_tilts: tuple[float, ...] = (0.0, 15.0, 30.0)
+    eval_episodes: int = 10
+    eval_envs: int = 10
+    out: str = "quickstart"
+    seed: int = 0
+    workers: int = 1
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        self.eval_tilts = tuple(float(t) for t in self.eval_tilts)
+        for name in ("demos", "steps", "batch_size", "eval_episodes", "eval_envs", "workers"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"QuickstartConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if not self.eval_tilts:
+            raise ValueError("QuickstartConfig.eval_tilts: give at least one tilt level")
+
+
+@dataclasses.dataclass
+class QuickstartResult:
+    """Records per tilt level, the plot, the run folder and the wall time of each stage (seconds)."""
+
+    records: list[dict[str, Any]]
+    plot: Path
+    run_dir: Path
+    data: Path
+    seconds: dict[str, float]
+
+
+def _count_demos(path: Path) -> int:
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            return sum(1 for k in f["data"] if k.startswith("demo"))
+    except (OSError, KeyError):
+        return 0
+
+
+def _collect(config: QuickstartConfig, n_points: int, path: Path) -> None:
+    from sdp.envs.collect import collect_demos
+
+    have = _count_demos(path) if path.exists() else 0
+    if have >= config.demos:
+        log.info("reusing %d demos in %s", have, path)
+        return
+    res = collect_demos(config.task, config.demos, config.collect_tilt, path, seed=config.seed, workers=config.workers,
+                        n_points=n_points, resume=path.exists() and have > 0, overwrite=path.exists() and have == 0,
+                        progress=config.progress)
+    if res.demos < config.demos:
+        raise RuntimeError(f"the expert produced only {res.demos} of {config.demos} demos of {config.task} "
+                           f"({res.attempts} attempts)")
+
+
+def quickstart(config: QuickstartConfig) -> QuickstartResult:
+    """Collect, train, evaluate (see the module docstring); returns the records and where everything is."""
+    from sdp.evaluate import evaluate_run, plot_success_vs_tilt
+    from sdp.policies import policy_class
+    from sdp.train import TrainConfig, train
+
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cls = policy_class(config.policy)
+    pcfg = cls.config_class.preset(config.preset) if config.preset else cls.config_class()
+    if config.policy_overrides:
+        pcfg = pcfg.with_overrides(config.policy_overrides)
+    seconds: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    data = out / f"demos_{config.task}_tilt{config.collect_tilt:g}.hdf5"
+    _collect(config, pcfg.n_points, data)
+    seconds["collect"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    run_dir = out / "run"
+    tcfg = TrainConfig(data=[str(data)], out=str(run_dir), policy=config.policy, preset=config.preset,
+                       policy_overrides=dict(config.policy_overrides), steps=config.steps, batch_size=config.batch_size,
+                       lr=config.lr, seed=config.seed, checkpoint_every=max(1, config.steps // 4),
+                       log_every=max(1, min(20, config.steps // 10)), progress=config.progress,
+                       max_demos=config.demos, resume=(run_dir / "checkpoints" / "last.pt").is_file())
+    train(tcfg)
+    seconds["train"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    records = evaluate_run(run_dir, config.task, config.eval_tilts, config.eval_episodes, seed=EVAL_SEED,
+                           n_envs=min(config.eval_envs, config.eval_episodes), workers=config.workers,
+                           progress=config.progress)
+    label = f"{config.policy} ({config.preset or 'default'}), {config.demos} demos at tilt <= {config.collect_tilt:g}"
+    plot = plot_success_vs_tilt({label: records}, run_dir / "eval" / f"{config.task}_success_vs_tilt.png",
+                                title=f"{config.task}: {config.eval_episodes} episodes per tilt level")
+    seconds["evaluate"] = time.perf_counter() - t0
+    seconds["total"] = sum(seconds.values())
+    return QuickstartResult(records=records, plot=plot, run_dir=run_dir, data=data, seconds=seconds)
