@@ -5,10 +5,11 @@ For every edge ``j -> i`` (source ``j``, target ``i``, ``r = x_j - x_i`` in metr
 1. rotate the source's features into the edge frame: ``x_e = D(Q) h_j``, ``Q = edge_rotation(r)``;
 2. ``z, a = SO2Linear_1(x_e, rad)`` with radial weights ``rad = RadialMLP(RBF(|r|), h_j^0, h_i^0)``; ``a`` are invariant
    extra ``m = 0`` outputs: per-head attention features and per-(channel, degree) gates;
-3. value ``v = SO2Linear_2(gate(z))`` with ``gate``: ``silu`` on degree 0, ``sigmoid(g_{c,l})`` scaling of every other
-   coefficient (SO(2) equivariant in the edge frame, so the whole map is exactly SO(3) equivariant);
-4. logits ``w_h . silu(LN(a_h))`` per head, softmax over the target's neighbours (invalid edges masked);
-5. ``out_i = proj( sum_j alpha_ij D(Q)^T v_ij )``.
+3. logits ``w_h . silu(LN(a_h))`` per head, softmax over the target's neighbours (invalid edges masked): ``alpha_hij``;
+4. value ``v = SO2Linear_2(alpha ⊙ gate(z))`` with ``gate``: ``silu`` on degree 0, ``sigmoid(g_{c,l})`` scaling of every
+   other coefficient (SO(2) equivariant in the edge frame, so the whole map is exactly SO(3) equivariant); head ``h``
+   owns the hidden channels ``h C/H .. (h+1) C/H`` and its weights scale them (fused with the gate: no extra pass);
+5. ``out_i = proj( sum_j D(Q)^T v_ij )``.
 
 Every edge-frame operation commutes with rotations about ``y``, so the roll of ``Q`` about the edge axis (which is
 arbitrary) drops out, and rotating the scene rotates the output by its Wigner-D matrix.
@@ -77,13 +78,15 @@ class SO2GraphAttention(nn.Module):
         if s_tgt is not None and s_tgt.shape != (B, r.shape[1], self.channels):
             raise ValueError(f"s_tgt must be (B, T, {self.channels}), got {tuple(s_tgt.shape)}")
 
-    def _gate(self, blocks: list[torch.Tensor], g: torch.Tensor) -> list[torch.Tensor]:
-        """Order blocks ``[(E, rows_m, C)]``, gate logits ``g (E, L, C)`` -> gated blocks: ``silu`` on degree 0, every
-        coefficient of degree ``l > 0`` times ``sigmoid(g_l)`` (one factor per channel and degree: SO(2) equivariant)."""
+    def _gate(self, blocks: list[torch.Tensor], g: torch.Tensor, weight: torch.Tensor) -> list[torch.Tensor]:
+        """Order blocks ``[(E, rows_m, C)]``, gate logits ``g (E, L, C)``, attention weights per channel ``weight (E, C)``
+        -> ``weight * gate(z)``: ``silu`` on degree 0, every coefficient of degree ``l > 0`` times ``sigmoid(g_l)``. One
+        factor per channel and degree (SO(2) equivariant); the attention weights ride along for free."""
         E, C, L = g.shape[0], self.channels, self.lmax
-        s = torch.sigmoid(g)  # (E, L, C)
+        w = weight[:, None, :]  # (E, 1, C)
+        s = torch.sigmoid(g) * w  # (E, L, C)
         z0 = blocks[0]
-        out = [torch.cat([nn.functional.silu(z0[:, :1]), z0[:, 1:] * s], dim=1)]
+        out = [torch.cat([nn.functional.silu(z0[:, :1]) * w, z0[:, 1:] * s], dim=1)]
         for m, z in enumerate(blocks[1:], start=1):  # rows (-m, l = m..L), (+m, l = m..L)
             out.append((z.view(E, 2, L - m + 1, C) * s[:, None, m - 1:]).view(E, -1, C))
         return out
@@ -116,14 +119,15 @@ class SO2GraphAttention(nn.Module):
         x = to_edge_frame(gather_points(h_src, idx).reshape(E, C, K), P.reshape(E, Kp, K))  # (E, K', C)
         z, extra = self.conv1.forward_blocks(self.conv1.split(x), rad)
         n_alpha = self.n_heads * self.alpha_channels
-        v = self.conv2.forward_blocks(self._gate(z, extra[:, n_alpha:].reshape(E, self.lmax, C)))[0]
         attn = self._softmax(self._logits(extra[:, :n_alpha]).reshape(B, T, k, self.n_heads), valid[..., None], dim=2)
-        # per order block: weight by attention, then rotate back and sum over neighbours in one product,
+        # heads own groups of C / n_heads hidden channels: their weights scale the gated features before SO2Linear_2
+        weight = attn.reshape(E, self.n_heads).repeat_interleave(C // self.n_heads, dim=1)  # (E, C)
+        v = self.conv2.forward_blocks(self._gate(z, extra[:, n_alpha:].reshape(E, self.lmax, C), weight))[0]
+        # per order block: rotate back and sum over neighbours in one product,
         # (B T, K, k rows) @ (B T, k rows, C) -> (B T, K, C), accumulated over the blocks
         out, row = None, 0
         for vb in v:
             rows = vb.shape[1]
-            vb = vb.view(B, T, k, rows, self.n_heads, C // self.n_heads) * attn[:, :, :, None, :, None]
             Pt = P[:, :, :, row: row + rows].permute(0, 1, 4, 2, 3).reshape(B * T, K, k * rows)
             vb = vb.view(B * T, k * rows, C)
             out = torch.bmm(Pt, vb) if out is None else torch.baddbmm(out, Pt, vb)
@@ -158,8 +162,8 @@ class SO2GraphAttention(nn.Module):
                 gated[:, :, 0] = nn.functional.silu(z[:, :, 0])
                 for c in range(1, K):
                     gated[:, :, c] = z[:, :, c] * g[:, deg[c] - 1]
-                v, _ = self.conv2.forward_reference(gated)  # (n, C, K)
                 attn = torch.softmax(self._logits(extra[:, :n_alpha]), dim=0)  # (n, heads)
-                v = v.reshape(-1, self.n_heads, C // self.n_heads, K) * attn[:, :, None, None]
-                out[b, t] = (v.reshape(-1, C, K) @ D).sum(0)  # D^T per channel, summed over neighbours
+                gated = (gated.reshape(-1, self.n_heads, C // self.n_heads, K) * attn[:, :, None, None]).reshape(-1, C, K)
+                v, _ = self.conv2.forward_reference(gated)  # (n, C, K)
+                out[b, t] = (v @ D).sum(0)  # D^T per channel, summed over neighbours
         return self.proj(out)

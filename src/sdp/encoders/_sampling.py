@@ -22,8 +22,9 @@ __all__ = ["farthest_point_sampling", "farthest_point_sampling_reference", "knn"
 
 def gather_points(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     """Rows of ``x (B, N, ...)`` at ``idx (B, *I)`` (long, values in ``[0, N)``) -> ``(B, *I, ...)``."""
-    b = torch.arange(x.shape[0], device=x.device).view(-1, *([1] * (idx.dim() - 1)))
-    return x[b, idx]
+    B, N = x.shape[:2]
+    flat = (idx + (torch.arange(B, device=x.device) * N).view(-1, *([1] * (idx.dim() - 1)))).reshape(-1)
+    return x.reshape(B * N, -1).index_select(0, flat).view(*idx.shape, *x.shape[2:])
 
 
 @torch.no_grad()
@@ -44,11 +45,13 @@ def farthest_point_sampling(xyz: torch.Tensor, m: int) -> torch.Tensor:
     cur = (xyz - centroid).pow(2).sum(-1).argmax(-1)  # (B,)
     out = torch.empty(B, m, dtype=torch.long, device=xyz.device)
     dist = torch.full((B, N), float("inf"), dtype=xyz.dtype, device=xyz.device)
-    rows = torch.arange(B, device=xyz.device)
+    planar = xyz.transpose(1, 2).contiguous()  # (B, 3, N): the per-pick distance is three contiguous row operations
+    diff = torch.empty_like(planar)
     for i in range(m):
         out[:, i] = cur
-        d = (xyz - xyz[rows, cur][:, None, :]).pow(2).sum(-1)  # (B, N)
-        torch.minimum(dist, d, out=dist)
+        picked = planar.gather(2, cur.view(B, 1, 1).expand(B, 3, 1))  # (B, 3, 1)
+        torch.sub(planar, picked, out=diff)
+        torch.minimum(dist, diff.square_().sum(1), out=dist)  # (B, N) squared distance to the picked set
         cur = dist.argmax(-1)
     return out
 
@@ -88,8 +91,9 @@ def knn(
         raise ValueError(f"knn expects (B, T, 3) and (B, S, 3), got {tuple(targets.shape)} and {tuple(sources.shape)}")
     S = sources.shape[1]
     k = min(k, S)
-    # squared distances (B, T, S) through |t|^2 + |s|^2 - 2 t.s: one matmul, no (B, T, S, 3) intermediate
-    d2 = targets.pow(2).sum(-1)[:, :, None] + sources.pow(2).sum(-1)[:, None, :] - 2 * targets @ sources.transpose(1, 2)
+    # ranking key |s|^2 - 2 t.s (B, T, S) = squared distance minus the row constant |t|^2: one batched product, no
+    # (B, T, S, 3) intermediate
+    d2 = torch.baddbmm(sources.pow(2).sum(-1)[:, None, :], targets, sources.transpose(1, 2), alpha=-2.0)
     if self_index is not None:
         d2.scatter_(2, self_index[:, :, None], float("inf"))
     d2k, idx = d2.topk(k, dim=-1, largest=False)  # (B, T, k)
