@@ -9,7 +9,8 @@ runs the benchmark's runner (:func:`sdp.envs.runner.evaluate`) and writes one JS
 
 ``evaluate_runs`` does that for several runs and draws success rate against tilt, one line per run
 (``RUN_DIR/eval/{task}_success_vs_tilt.png``). Episode ``e`` of every tilt level starts from seed ``seed + e``, so
-different policies meet the same scenes.
+different policies meet the same scenes; the default ``seed`` (:data:`EVAL_SEED`) keeps them away from the seeds
+demonstrations are collected with.
 """
 
 from __future__ import annotations
@@ -23,10 +24,12 @@ from typing import Any
 
 from sdp.policies.base import atomic_write_bytes
 
-__all__ = ["run_benchmark", "records_from_result", "evaluate_run", "evaluate_runs", "plot_success_vs_tilt",
+__all__ = ["EVAL_SEED", "run_benchmark", "records_from_result", "evaluate_run", "evaluate_runs", "plot_success_vs_tilt",
            "format_table", "record_path"]
 
 log = logging.getLogger(__name__)
+
+EVAL_SEED = 100_000  # default seed of episode 0: far from the collection seeds 0, 1, 2, ..., so the scenes are unseen
 
 
 def _runner() -> Callable:
@@ -139,7 +142,7 @@ def _checkpoint_step(run_dir: Path) -> int | None:
 
 
 def evaluate_run(run_dir: str | Path, task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), episodes: int = 50,
-                 seed: int = 0, video: int = 0, device: str = "cpu", runner: Callable | None = None,
+                 seed: int = EVAL_SEED, video: int = 0, device: str = "cpu", runner: Callable | None = None,
                  policy_subdir: str = "policy", **runner_kwargs: Any) -> list[dict[str, Any]]:
     """Load ``RUN_DIR/policy``, evaluate it, write the records into ``RUN_DIR/eval/`` and return them."""
     from sdp.policies import load_policy
@@ -193,7 +196,7 @@ def _labels(run_dirs: Sequence[Path], names: Sequence[str]) -> list[str]:
 
 
 def evaluate_runs(run_dirs: Sequence[str | Path], task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0),
-                  episodes: int = 50, seed: int = 0, video: int = 0, device: str = "cpu",
+                  episodes: int = 50, seed: int = EVAL_SEED, video: int = 0, device: str = "cpu",
                   runner: Callable | None = None, plot_path: str | Path | None = None, policy_subdir: str = "policy",
                   **runner_kwargs: Any) -> tuple[dict[str, list[dict[str, Any]]], list[Path]]:
     """Evaluate every run on the same seeds; returns ``({label: records}, [plot paths])``.

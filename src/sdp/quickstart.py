@@ -23,8 +23,6 @@ __all__ = ["QuickstartConfig", "QuickstartResult", "quickstart"]
 
 log = logging.getLogger(__name__)
 
-EVAL_SEED = 100_000  # the benchmark runner's default: far from the collection seeds 0, 1, 2, ...
-
 
 @dataclasses.dataclass
 class QuickstartConfig:
@@ -102,7 +100,7 @@ def _collect(config: QuickstartConfig, n_points: int, path: Path) -> None:
 
 def quickstart(config: QuickstartConfig) -> QuickstartResult:
     """Collect, train, evaluate (see the module docstring); returns the records and where everything is."""
-    from sdp.evaluate import evaluate_run, plot_success_vs_tilt
+    from sdp.evaluate import EVAL_SEED, evaluate_run, plot_success_vs_tilt
     from sdp.policies import policy_class
     from sdp.train import TrainConfig, train
 

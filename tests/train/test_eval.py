@@ -118,8 +118,8 @@ def test_sdp_eval_with_the_benchmark_runner(runs, capsys):
     assert "lift" in capsys.readouterr().out
     for t in (0, 30):
         r = json.loads((run / "eval" / f"lift_tilt{t}.json").read_text())
-        assert r["episodes"] == 2 and r["seed"] == 0 and r["policy"] == "tiny" and "mean_steps" in r
-        assert [e["seed"] for e in r["per_episode"]] == [0, 1]
+        assert r["episodes"] == 2 and r["seed"] == 100_000 and r["policy"] == "tiny" and "mean_steps" in r
+        assert [e["seed"] for e in r["per_episode"]] == [100_000, 100_001]
         assert r["successes"] == sum(e["success"] for e in r["per_episode"])
     assert sorted(p.suffix for p in (run / "eval" / "videos").glob("lift_*")) == [".gif", ".gif", ".png", ".png"]
     assert (run / "eval" / "lift_success_vs_tilt.png").is_file()

@@ -20,7 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--tilt", type=float, nargs="+", default=[0.0, 15.0, 30.0], metavar="DEG",
       help="tilt levels in degrees (default 0 15 30)")
     a("--episodes", type=int, default=50, help="episodes per tilt level (default 50)")
-    a("--seed", type=int, default=0, help="seed of the first episode (default 0)")
+    a("--seed", type=int, default=100_000,
+      help="seed of episode 0; episode e uses seed + e (default 100000, far from the collection seeds 0, 1, ...)")
     a("--video", type=int, default=0, metavar="N", help="record N episodes per tilt level into RUN_DIR/eval/videos")
     a("--device", default="cpu", help="torch device for the policy (default cpu)")
     a("--policy-dir", default="policy", help="sub-folder of the run with the policy (policy or policy_best)")
