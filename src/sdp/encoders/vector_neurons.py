@@ -8,8 +8,8 @@ acts on every vector: ``V -> V R^T``. Everything here commutes with that action 
   is removed (leaky: kept with weight ``negative_slope``);
 - :class:`VNLayerNorm`: divides by the RMS of the channel norms (an invariant), times a per-channel gain;
 - :class:`VNInvariant`: invariant scalars ``<a, b / |b|>`` of two learned linear combinations ``a = A V``, ``b = B V``;
-- :func:`vn_max_pool` (:class:`VNMaxPool`): per channel, the vector whose projection on a learned direction is largest;
-  :func:`vn_mean_pool`.
+- :func:`vn_max_pool` (:class:`VNMaxPool`): per channel, the vector whose projection on a direction (the channel's
+  mean) is largest; :func:`vn_mean_pool`.
 
 These are the degree-1 analogues of :mod:`sdp.so3` layers; the SDP paper's point is what degrees ``l >= 2`` add.
 """
@@ -121,15 +121,18 @@ def vn_max_pool(v: torch.Tensor, direction: torch.Tensor, dim: int) -> torch.Ten
 
 
 class VNMaxPool(nn.Module):
-    """:func:`vn_max_pool` with the direction ``k = U v`` learned: ``(B, N, C, 3) -> (B, C, 3)`` over the points ``N``."""
+    """:func:`vn_max_pool` over the points of ``(B, N, C, 3) -> (B, C, 3)``; each channel's direction is its mean over N.
+
+    The direction is not learned: a hard pick passes no gradient to whatever chooses it (a learned direction, as in
+    the VN paper, would stay at its initial value), while the channel mean is an equivariant, data-dependent choice.
+    """
 
     def __init__(self, channels: int):
         super().__init__()
         self.channels = channels
-        self.direction = VNLinear(channels, channels)
 
     def forward(self, v: torch.Tensor) -> torch.Tensor:
         check_vectors(v, self.channels, "VNMaxPool")
         if v.dim() != 4:
             raise ValueError(f"VNMaxPool: expected (B, N, C, 3), got {tuple(v.shape)}")
-        return vn_max_pool(v, self.direction(v), dim=1)
+        return vn_max_pool(v, v.mean(dim=1, keepdim=True).expand_as(v), dim=1)

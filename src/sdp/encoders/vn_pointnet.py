@@ -8,7 +8,8 @@
    :class:`VNLeakyReLU`, averaged over the valid neighbours -> ``(B, N, C_0, 3)``.
 2. Per-point VN layers (linear, layer norm, leaky ReLU); before the last one each point's feature is concatenated with
    the mean over all points (the global context of PointNet's segmentation head).
-3. A VN max-pool (or mean) over the points and a final :class:`VNLinear`.
+3. A VN max-pool (the point with the largest projection on the channel mean) or a mean over the points, and a final
+   :class:`VNLinear`.
 
 Colour is not used: vector neurons carry only geometry (EquiBot uses xyz too).
 """
@@ -46,7 +47,7 @@ class VNPointNetEncoder(nn.Module):
         hidden: vector channels of the edge layer and the per-point layers (at least two entries).
         out_channels: output vector channels ``C_out``.
         k: neighbours per point of the edge layer.
-        pool: ``max`` (learned-direction VN max-pool) or ``mean``.
+        pool: ``max`` (:class:`VNMaxPool`) or ``mean``.
         negative_slope: of every :class:`VNLeakyReLU`.
     """
 
