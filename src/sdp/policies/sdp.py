@@ -180,7 +180,7 @@ class SphericalDiffusionPolicy(Policy):
     # ---- the interface ----------------------------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """Epsilon-prediction MSE on a training batch (keys of docs/interfaces.md, ``action (B, H, A, 13)`` world)."""
-        validate_batch(batch, self.config, with_action=True)
+        batch = validate_batch(batch, self.config, with_action=True)
         can = self._canonical(batch)
         x0 = self._to_internal(batch["action"], can["current"])
         noise = torch.randn_like(x0)
@@ -198,7 +198,7 @@ class SphericalDiffusionPolicy(Policy):
         ``initial_noise (B, H, A, 13)`` is in the internal layout ``[p / s, r0, r1, r2, g~]`` (gripper-relative), so a
         caller can rotate it; with DDIM (``eta = 0``) the result is then a deterministic, equivariant function.
         """
-        validate_batch(obs, self.config, with_action=False)
+        obs = validate_batch(obs, self.config, with_action=False)
         c = self.config
         can = self._canonical(obs)
         b = obs["ee_pos"].shape[0]
@@ -210,4 +210,7 @@ class SphericalDiffusionPolicy(Policy):
         projected = self.denoiser.project_condition(self._scene_condition(can))  # once per chunk
         x = self.scheduler.sample(lambda x, t: self._denoise(x, t, projected), initial_noise, c.num_inference_steps,
                                   c.sampler, generator=generator)
-        return {"action": self._to_world(x, can["current"])}
+        action = self._to_world(x, can["current"])
+        if not torch.isfinite(action).all():
+            raise FloatingPointError("SDP produced NaN/inf actions; refusing to return them (check the checkpoint)")
+        return {"action": action}

@@ -1,0 +1,151 @@
+"""SphericalDiffusionPolicy: end-to-end SE(3) equivariance, training signal, save/load, API contracts."""
+
+import copy
+
+import pytest
+import torch
+from policy_fixtures import make_batch, make_obs
+
+from sdp import SDPConfig, SphericalDiffusionPolicy
+from sdp.policies import load_policy, make_policy
+from sdp.policies.equivariance import assert_policy_equivariant, policy_equivariance_error
+
+D64 = torch.float64
+
+
+def build(tiny_sdp_kwargs, arms=1, activation="gate", **kw):
+    torch.manual_seed(0)
+    cfg = SDPConfig(n_arms=arms, encoder_activation=activation, unet_activation=activation, **{**tiny_sdp_kwargs, **kw})
+    policy = SphericalDiffusionPolicy(cfg).double().eval()
+    policy.fit_normalizer(make_batch(b=16, horizon=cfg.horizon, arms=arms))
+    return policy
+
+
+def train_briefly(policy, steps=3):
+    opt = torch.optim.Adam(policy.parameters(), lr=1e-2)
+    batch = make_batch(b=4, horizon=policy.config.horizon, arms=policy.config.n_arms)
+    policy.train()
+    for _ in range(steps):
+        opt.zero_grad()
+        policy.compute_loss(batch).backward()
+        opt.step()
+    return policy.eval()
+
+
+def noise_for(policy, b=2):
+    return torch.randn(b, policy.config.horizon, policy.config.n_arms, 13, dtype=D64)
+
+
+@pytest.mark.parametrize("arms", [1, 2])
+@pytest.mark.parametrize("trained", [False, True])
+def test_exact_se3_equivariance_with_gate_activation(tiny_sdp_kwargs, arms, trained):
+    policy = build(tiny_sdp_kwargs, arms)
+    if trained:
+        train_briefly(policy)
+    obs = make_obs(arms=arms)
+    err = assert_policy_equivariant(policy, obs, noise_for(policy), tol=1e-6)
+    assert err < 1e-9, err  # measured about 1e-12 in float64
+
+
+@pytest.mark.parametrize("arms", [1, 2])
+def test_s2_activation_equivariance_error_is_bounded(tiny_sdp_kwargs, arms):
+    policy = train_briefly(build(tiny_sdp_kwargs, arms, activation="s2", encoder_s2_res=(16, 32), unet_s2_res=(16, 32)))
+    err = policy_equivariance_error(policy, make_obs(arms=arms), noise_for(policy))
+    assert err < 1e-5, err
+
+
+def test_translation_invariance_is_exact_with_s2_grid(tiny_sdp_kwargs):
+    policy = build(tiny_sdp_kwargs, 2, activation="s2", encoder_s2_res=(8, 16), unet_s2_res=(8, 16))
+    err = policy_equivariance_error(policy, make_obs(arms=2), noise_for(policy), rotate=False)
+    assert err < 1e-12, err
+
+
+def test_absolute_action_ablation_is_rotation_equivariant_not_translation(tiny_sdp_kwargs):
+    policy = build(tiny_sdp_kwargs, relative_actions=False)
+    obs, noise = make_obs(), noise_for(policy)
+    assert policy_equivariance_error(policy, obs, noise, translate=False) < 1e-9
+    assert policy_equivariance_error(policy, obs, noise, rotate=False) > 1e-4
+
+
+def test_actions_are_world_frame_rotations(tiny_sdp_kwargs):
+    policy = build(tiny_sdp_kwargs, 2)
+    a = policy.predict_action(make_obs(arms=2))["action"]
+    assert a.shape == (2, 8, 2, 13)
+    R = a[..., 3:12].unflatten(-1, (3, 3)).transpose(-1, -2)
+    assert torch.allclose(R @ R.transpose(-1, -2), torch.eye(3, dtype=D64).expand_as(R), atol=1e-10)
+    assert torch.allclose(torch.linalg.det(R), torch.ones(R.shape[:-2], dtype=D64), atol=1e-10)
+
+
+def test_compute_loss_does_not_mutate_batch(tiny_sdp_kwargs):
+    policy = build(tiny_sdp_kwargs)
+    batch = make_batch(horizon=8)
+    before = copy.deepcopy(batch)
+    policy.compute_loss(batch).backward()
+    assert all(torch.equal(batch[k], before[k]) for k in batch)
+
+
+def test_tiny_overfit_loss_falls_tenfold(tiny_sdp_kwargs):
+    torch.manual_seed(0)
+    cfg = SDPConfig(**{**tiny_sdp_kwargs, "encoder_activation": "gate", "unet_activation": "gate"})
+    policy = SphericalDiffusionPolicy(cfg)
+    batch = {k: v.float() for k, v in make_batch(b=4, horizon=8).items()}
+    policy.fit_normalizer(batch)
+    opt = torch.optim.AdamW(policy.parameters(), lr=3e-3)
+    losses = []
+    for step in range(300):
+        torch.manual_seed(step % 4)  # a handful of fixed noise draws and timesteps, so the target is learnable
+        loss = policy.compute_loss(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    first, last = sum(losses[:8]) / 8, sum(losses[-8:]) / 8
+    assert last < first / 10, (first, last)
+
+
+def test_save_load_round_trip_gives_identical_actions(tiny_sdp_kwargs, tmp_path):
+    policy = train_briefly(build(tiny_sdp_kwargs, 2))
+    obs, noise = make_obs(arms=2), noise_for(policy)
+    policy.save_pretrained(tmp_path / "p")
+    loaded = load_policy(tmp_path / "p").double().eval()
+    assert loaded.config == policy.config
+    a = policy.predict_action(obs, initial_noise=noise)["action"]
+    b = loaded.predict_action(obs, initial_noise=noise)["action"]
+    assert torch.equal(a, b)
+    assert bool(loaded.normalizer.fitted)
+
+
+def test_presets_and_config_json_round_trip():
+    for name in ["paper", "cpu-small"]:
+        cfg = SDPConfig.preset(name, n_arms=2)
+        assert SDPConfig.from_dict(cfg.to_dict()) == cfg
+    assert SDPConfig.preset("paper").unet_dims == (200, 400, 800)
+    assert SDPConfig.preset("paper").encoder_channels == (16, 32, 64, 128, 256)
+    with pytest.raises(ValueError, match="unknown preset"):
+        SDPConfig.preset("huge")
+    with pytest.raises(ValueError, match="unknown SDPConfig keys"):
+        SDPConfig().with_overrides({"unet_dimz": "1"})
+    assert SDPConfig().with_overrides({"unet_dims": "16,32", "sampler": "ddpm"}).unet_dims == (16, 32)
+
+
+def test_make_policy_and_select_action_queue(tiny_sdp_kwargs):
+    policy = make_policy("sdp", **tiny_sdp_kwargs).eval()
+    policy.fit_normalizer({k: v.float() for k, v in make_batch(b=8, horizon=8).items()})
+    obs = {k: v[:, -1].float() for k, v in make_obs().items()}
+    policy.reset()
+    first = policy.select_action(obs)
+    assert first.shape == (2, 1, 13)
+    assert len(policy._action_queue) == policy.config.n_action_steps - 1
+
+
+def test_bad_inputs_name_the_key(tiny_sdp_kwargs):
+    policy = build(tiny_sdp_kwargs)
+    obs = make_obs()
+    with pytest.raises(KeyError, match="ee_rot"):
+        policy.predict_action({k: v for k, v in obs.items() if k != "ee_rot"})
+    with pytest.raises(ValueError, match="gripper"):
+        policy.predict_action({**obs, "gripper": obs["gripper"][..., :0]})
+    with pytest.raises(ValueError, match="point_cloud.*NaN"):
+        bad = obs["point_cloud"].clone()
+        bad[0, 0, 0, 0] = float("nan")
+        policy.predict_action({**obs, "point_cloud": bad})

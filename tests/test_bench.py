@@ -1,0 +1,40 @@
+import json
+
+import torch
+
+from sdp.bench import benchmark_policy, format_results, peak_memory
+from sdp.cli import main
+from sdp.policies import make_policy
+
+TINY = dict(n_points=32, horizon=8, n_action_steps=4, encoder_channels=(8, 16), encoder_out_channels=8, encoder_heads=2,
+            encoder_k=8, unet_dims=(8, 16), time_channels=8)
+
+
+def test_benchmark_policy_reports_every_field():
+    r = benchmark_policy(make_policy("sdp", **TINY), "tiny", ddim_steps=2, train_batch=2, repeats=1, warmup=0)
+    assert r.policy == "sdp" and r.batch == 1 and r.ddim_steps == 2
+    assert r.chunk_latency_s > 0 and r.train_step_s > 0 and r.params > 0
+    assert r.gflop_per_chunk is None or r.gflop_per_chunk > 0
+    assert "sdp" in format_results([r])
+
+
+def test_peak_memory_sees_a_large_allocation():
+    with peak_memory(torch.device("cpu")) as m:
+        x = torch.ones(64, 1024, 1024)  # 256 MB
+        del x
+    assert m.mb > 100, m.mb
+
+
+def test_cli_writes_documented_json(tmp_path):
+    out = tmp_path / "bench.json"
+    sets = [f"{k}={','.join(map(str, v)) if isinstance(v, tuple) else v}" for k, v in TINY.items()]
+    code = main(["bench", "--policies", "sdp", "--ddim-steps", "2", "--repeats", "1", "--train-batch", "2",
+                 "--json", str(out), "--set", *sets])
+    assert code == 0
+    data = json.loads(out.read_text())
+    assert isinstance(data["device"], str)
+    rec = data["results"][0]
+    for key, typ in [("policy", str), ("preset", str), ("batch", int), ("ddim_steps", int), ("chunk_latency_s", float),
+                     ("peak_mem_mb", float), ("params", int)]:
+        assert isinstance(rec[key], typ), key
+    assert rec["train_step_s"] is None or isinstance(rec["train_step_s"], float)
