@@ -25,7 +25,8 @@ import subprocess
 import sys
 import time
 
-PRESET_N_POINTS = {"paper": 1024, "cpu-small": 512}
+from sdp.encoders import PRESET_N_POINTS
+
 MALLOC_ENV = {"MALLOC_MMAP_THRESHOLD_": str(1 << 34), "MALLOC_TRIM_THRESHOLD_": str(1 << 34)}
 
 

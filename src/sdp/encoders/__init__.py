@@ -2,13 +2,13 @@
 
 Pieces, each with a plain reference path: :func:`farthest_point_sampling`, :func:`knn` (geometric sampling and graphs),
 :class:`SO2Linear` (edge-frame SO(2) convolution), :class:`SO2GraphAttention`, :class:`EncoderBlock`.
-Presets: :data:`ENCODER_PRESETS` (``"paper"``, ``"cpu-small"``), :func:`encoder_preset`.
+Presets: :data:`ENCODER_PRESETS` (``"paper"``, ``"cpu-small"``), :func:`encoder_preset`, :data:`PRESET_N_POINTS`.
 """
 
 from ._attention import SO2GraphAttention
 from ._block import EncoderBlock, FeedForward
 from ._edge_frame import edge_frame_wigner, edge_frame_wigner_reference, from_edge_frame, to_edge_frame
-from ._presets import ENCODER_PRESETS, encoder_preset
+from ._presets import ENCODER_PRESETS, PRESET_N_POINTS, encoder_preset
 from ._radial import GaussianRBF, RadialMLP
 from ._s2_chunked import ChunkedS2Activation
 from ._sampling import farthest_point_sampling, farthest_point_sampling_reference, gather_points, knn, knn_reference
@@ -19,6 +19,7 @@ __all__ = [
     "SphericalEncoder",
     "ENCODER_PRESETS",
     "encoder_preset",
+    "PRESET_N_POINTS",
     "EncoderBlock",
     "FeedForward",
     "SO2GraphAttention",

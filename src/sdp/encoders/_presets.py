@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["ENCODER_PRESETS", "encoder_preset"]
+__all__ = ["ENCODER_PRESETS", "PRESET_N_POINTS", "encoder_preset"]
 
 ENCODER_PRESETS: dict[str, dict[str, Any]] = {
     # the published network: 1024 -> 512 -> 256 -> 128 -> 64 -> query, widths 16..256, 128 out, lmax = mmax = 2
@@ -16,6 +16,7 @@ ENCODER_PRESETS: dict[str, dict[str, Any]] = {
 }
 
 PRESET_N_POINTS = {"paper": 1024, "cpu-small": 512}
+"""Input points each preset is meant for (the encoder itself takes any ``N`` that leaves 2 points at the last level)."""
 
 
 def encoder_preset(name: str) -> dict[str, Any]:

@@ -56,7 +56,8 @@ class ChunkedS2Activation(nn.Module):
         res: grid ``(res_beta, res_alpha)`` (see :func:`sdp.so3.s2_grid_matrices`).
         act: pointwise function name (``silu``, ``gelu``, ...).
         separable: degree 0 through ``act`` directly, degrees ``l > 0`` through the grid.
-        chunk_values: grid values per chunk (rows per chunk = ``chunk_values // G``).
+        chunk_values: grid values per chunk on the CPU (rows per chunk = ``chunk_values // G``; 64 times more on an
+            accelerator).
 
     Shapes: ``x (..., C, K) -> (..., C, K)``.
     """
@@ -89,7 +90,8 @@ class ChunkedS2Activation(nn.Module):
         self._check(x)
         A, B = self._mats(x)
         flat = x.reshape(-1, x.shape[-1])
-        return _ChunkedS2.apply(flat, A, B, self.act, self.separable, self.rows).view(x.shape)
+        rows = self.rows if x.device.type == "cpu" else 64 * self.rows  # accelerators: fewer, larger launches
+        return _ChunkedS2.apply(flat, A, B, self.act, self.separable, rows).view(x.shape)
 
     def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
         """Plain, unchunked path (autograd stores the grid values); equals :meth:`forward`."""
