@@ -19,10 +19,12 @@ class RunLogger:
         enabled: ``False`` on non-main processes (every call is then a no-op).
         wandb_project: log to this wandb project too (``None``: no wandb); wandb_config: the run's settings;
             wandb_id: resume this wandb run.
+        purge_step: on resume, the step the run continues from: TensorBoard hides the events at and after it that
+            the interrupted run wrote after its last checkpoint.
     """
 
     def __init__(self, directory: str | Path, enabled: bool = True, wandb_project: str | None = None,
-                 wandb_config: dict[str, Any] | None = None, wandb_id: str | None = None):
+                 wandb_config: dict[str, Any] | None = None, wandb_id: str | None = None, purge_step: int | None = None):
         self.enabled = enabled
         self._tb = None
         self._wandb = None
@@ -30,7 +32,7 @@ class RunLogger:
             return
         from torch.utils.tensorboard import SummaryWriter
 
-        self._tb = SummaryWriter(log_dir=str(directory))
+        self._tb = SummaryWriter(log_dir=str(directory), purge_step=purge_step)
         if wandb_project:
             try:
                 import wandb

@@ -186,7 +186,7 @@ def train(config: TrainConfig, policy: Policy | None = None, dataset: DemoDatase
 
     module, optimizer = accelerator.prepare(_LossModule(policy), optimizer)
     logger = RunLogger(out / "tb", enabled=main, wandb_project=config.wandb_project if config.wandb else None,
-                       wandb_config=config.to_dict(), wandb_id=wandb_id)
+                       wandb_config=config.to_dict(), wandb_id=wandb_id, purge_step=start + 1 if start else None)
     if main:
         n_params = sum(p.numel() for p in policy.parameters())
         log.info("training %s (%.2f M parameters) on %s x %d, %s", policy.name, n_params / 1e6, device, world,
