@@ -32,6 +32,19 @@ ACTION_KEY = "action"
 _LOW_DIM = ("ee_pos", "ee_rot", "gripper", "action")
 
 
+def _concatenate_and_release(episodes: list[Episode]) -> np.ndarray:
+    """Point clouds of all episodes in one ``(F, N, 6)`` array, dropping each episode's copy once it is moved, so
+    that loading peaks near one copy of the data instead of two."""
+    first = episodes[0].point_cloud
+    out = np.empty((sum(len(e) for e in episodes), *first.shape[1:]), dtype=first.dtype)
+    i = 0
+    for e in episodes:
+        out[i: i + len(e)] = e.point_cloud
+        i += len(e)
+        e.point_cloud = None
+    return out
+
+
 class DemoDataset(torch.utils.data.Dataset):
     """Sequence windows over the demonstrations of one or more hdf5 files (all held in memory).
 
@@ -84,7 +97,7 @@ class DemoDataset(torch.utils.data.Dataset):
             if len(counts) > 1:
                 raise ValueError(f"point clouds have different point counts {sorted(counts)} across demos; "
                                  f"set n_points to resample them to one count")
-            self.arrays["point_cloud"] = np.concatenate([e.point_cloud for e in episodes])
+            self.arrays["point_cloud"] = _concatenate_and_release(episodes)
         del episodes
         self.n_points = self.arrays["point_cloud"].shape[1] if with_point_cloud else n_points
         self.starts = window_starts(self.lengths, horizon, self.pad_before, self.pad_after)
