@@ -52,3 +52,28 @@ def test_handover_reach_limits():
         assert obs["ee_pos"][0, 1] < 0.035 and obs["ee_pos"][1, 1] > -0.035
     finally:
         env.close()
+
+
+def test_physics_error_is_recovered(monkeypatch):
+    """A MuJoCo collision error inside a step restores the state, nudges the objects and runs the step again."""
+    import mujoco
+
+    env = make_env("stack", 0.0, point_cloud=False)
+    try:
+        obs, _ = env.reset(seed=0)
+        real_step, calls = mujoco.mj_step, []
+
+        def flaky(m, d, nstep=1):
+            calls.append(d.time)
+            if len(calls) == 2:
+                d.qpos[:] += 0.5  # garbage that the recovery must undo
+                raise mujoco.FatalError("mj_narrowphase: collision function returned 9 contacts")
+            return real_step(m, d, nstep=nstep)
+
+        monkeypatch.setattr(mujoco, "mj_step", flaky)
+        a = np.concatenate([obs["ee_pos"][0], obs["ee_rot"][0].T.reshape(-1), [-1.0]])[None]
+        obs2, _, _, _, info = env.step(a)
+        assert info["physics_recoveries"] == 1 and calls[1] == calls[2]  # the failed chunk was re-run from its start
+        np.testing.assert_allclose(obs2["ee_pos"], obs["ee_pos"], atol=1e-3)
+    finally:
+        env.close()

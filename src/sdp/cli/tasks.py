@@ -11,6 +11,10 @@ def add_arguments(parser):
     parser.add_argument("--tilt", type=float, default=30.0, help="tilt level of the pictures in degrees (default 30)")
     parser.add_argument("--seed", type=int, default=1, help="episode seed of the pictures (default 1)")
     parser.add_argument("--json", action="store_true", help="print the task list as JSON")
+    parser.add_argument("--check-experts", type=int, metavar="E", default=0,
+                        help="run the scripted experts for E episodes per task and tilt level (0, 15, 30; seeds 0..E-1) "
+                             "through the evaluation runner and print their success rates")
+    parser.add_argument("--task", action="append", help="restrict --check-experts/--pictures to this task (repeatable)")
 
 
 def run(args) -> int:
@@ -27,10 +31,24 @@ def run(args) -> int:
         for i in infos:
             print(f"{i['name']:<{w}}  {i['n_arms']:>4}  {i['max_episode_steps']:>5}  {i['success']}")
         print(f"\n{len(infos)} tasks; control at 20 Hz; gymnasium ids SDP/<Name>-v0; tilt levels 0, 15, 30 degrees")
+    selected = args.task or list(TASKS)
+    if args.check_experts:
+        from sdp.envs.experts.policy import ExpertPolicy
+        from sdp.envs.runner import evaluate
+
+        rows = []
+        for t in selected:
+            res = evaluate(ExpertPolicy(task_info(t)["n_arms"]), t, tilts=(0.0, 15.0, 30.0), episodes=args.check_experts,
+                           seed=0, env_kwargs={"point_cloud": False}, progress=False)
+            rates = [r["success_rate"] for r in res["results"]]
+            steps = [r["mean_steps"] for r in res["results"]]
+            rows.append((t, rates, steps))
+            print(f"{t:<12} expert success " + " / ".join(f"{100 * r:5.1f} %" for r in rates)
+                  + "  at tilt 0 / 15 / 30;  mean steps " + " / ".join(f"{s:.0f}" for s in steps), flush=True)
     if args.pictures:
         from sdp.envs.recording import task_picture
 
-        for t in TASKS:
+        for t in selected:
             path = task_picture(t, args.pictures, tilt_deg=args.tilt, seed=args.seed)
             print(f"wrote {path}")
     return 0

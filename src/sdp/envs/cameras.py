@@ -36,10 +36,10 @@ class CameraRenderer:
     """Renders ``(rgb, depth)`` of fixed cameras of one model at ``width x height``.
 
     ``rgb``: ``(H, W, 3)`` uint8; ``depth``: ``(H, W)`` float32 metres along the optical axis, ``inf`` where nothing was
-    hit (beyond the far plane). Row 0 is the top of the image.
+    hit (beyond the far plane). Row 0 is the top of the image. ``skybox`` draws the sky (for pictures, not for depth).
     """
 
-    def __init__(self, model: mujoco.MjModel, width: int = 320, height: int = 240):
+    def __init__(self, model: mujoco.MjModel, width: int = 320, height: int = 240, skybox: bool = False):
         if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
             raise ValueError(f"{width}x{height} exceeds the model's offscreen buffer "
                              f"{model.vis.global_.offwidth}x{model.vis.global_.offheight}")
@@ -52,6 +52,7 @@ class CameraRenderer:
         self._scene = mujoco.MjvScene(model, maxgeom=2000)
         for flag in ("mjRND_SHADOW", "mjRND_REFLECTION", "mjRND_SKYBOX", "mjRND_FOG", "mjRND_HAZE"):
             self._scene.flags[getattr(mujoco.mjtRndFlag, flag)] = 0
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = int(skybox)  # pictures only; depth is never taken then
         self._option = mujoco.MjvOption()
         self._camera = mujoco.MjvCamera()
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED

@@ -148,7 +148,7 @@ class TiltedTableEnv(gym.Env):
         from .cameras import CameraRenderer
 
         if self._overview is None:
-            self._overview = CameraRenderer(self.sim.model, *self._render_size)
+            self._overview = CameraRenderer(self.sim.model, *self._render_size, skybox=True)
         rgb, _ = self._overview.render(self.sim.data, self._overview.camera_id(name), depth=False)
         return rgb
 
@@ -189,4 +189,5 @@ class TiltedTableEnv(gym.Env):
         return obs
 
     def _info(self, success: bool) -> dict:
-        return {"success": success, "step": self._steps, **self._episode, **self.task.metrics(self.sim)}
+        return {"success": success, "step": self._steps, **self._episode, **self.task.metrics(self.sim),
+                "physics_recoveries": self.sim.recoveries}

@@ -12,7 +12,8 @@ Per control step (all in the world frame, metres):
    an even thinning of the raw points to at most ``fps_candidates`` (default 2048) that bounds the FPS cost.
 
 The result is ``point_cloud (N, 6)`` float32: xyz, then rgb in [0, 1]. :attr:`PointCloudObserver.timings` keeps the
-seconds spent in each stage of the last call (for ``benchmarks/bench_obs.py``).
+wall-clock seconds spent in each stage of the last call (``render``, ``points``, ``fps``, ``total``) and the process
+CPU seconds of the whole call (``cpu``), for ``benchmarks/bench_obs.py``.
 """
 
 from __future__ import annotations
@@ -100,11 +101,13 @@ class PointCloudObserver:
 
     def observe(self) -> np.ndarray:
         """The point cloud ``(n_points, 6)`` float32 of the current state (see the module docstring)."""
+        c0 = time.process_time()
         cloud = self.raw_points()
         t0 = time.perf_counter()
         out = sample_points(cloud, self.n_points, self.fps_candidates)
         self.timings["fps"] = time.perf_counter() - t0
-        self.timings["total"] = sum(v for k, v in self.timings.items() if k != "total")
+        self.timings["total"] = self.timings["render"] + self.timings["points"] + self.timings["fps"]
+        self.timings["cpu"] = time.process_time() - c0  # CPU time of this process (all threads), less sensitive to load
         return out
 
     def close(self) -> None:

@@ -39,7 +39,8 @@ def save_strip(frames: Sequence[np.ndarray], path: str | Path, n: int = 6) -> Pa
 
 def task_picture(task: str, out_dir: str | Path, tilt_deg: float = 30.0, seed: int = 1) -> Path:
     """``out_dir/<task>.png``: the overview camera at the start, half-way and at the end of an expert episode, and the
-    point cloud of the half-way step seen from the side (a 2 x 2 panel)."""
+    point cloud of the half-way step (a 2 x 2 panel). The episode is the first from ``seed`` on whose table is tilted
+    by at least 60 % of ``tilt_deg`` (so that the picture shows a tilt)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -49,7 +50,10 @@ def task_picture(task: str, out_dir: str | Path, tilt_deg: float = 30.0, seed: i
 
     env = make_env(task, tilt_deg, render_mode="rgb_array", render_size=(480, 360))
     try:
-        obs, _ = env.reset(seed=seed)
+        for s in range(seed, seed + 100):
+            obs, info = env.reset(seed=s)
+            if abs(info["tilt_deg"]) >= 0.6 * tilt_deg:
+                break
         expert = env.make_expert()
         frames, clouds = [env.render()], [obs["point_cloud"]]
         for _ in range(env.max_episode_steps):
@@ -79,7 +83,7 @@ def task_picture(task: str, out_dir: str | Path, tilt_deg: float = 30.0, seed: i
     ax.set_box_aspect((1, 1, 1))
     ax.set_title(f"point cloud (N = {len(pc)}, world frame, m)", fontsize=10)
     info = task_info(task)
-    fig.suptitle(f"{task}: {info['summary']} (table tilted {tilt:+.1f} deg, level {tilt_deg:g})", fontsize=11)
+    fig.suptitle(f"{task}: {info['summary']}\n(table tilted {tilt:+.1f} deg; tilt level {tilt_deg:g}; seed {s})", fontsize=11)
     fig.tight_layout()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -43,7 +43,7 @@ DEFAULT_CAMERAS: tuple[CameraSpec, ...] = (
     CameraSpec("cam_right", (0.30, 0.62, 0.78)),
 )
 # For pictures and videos only; never part of the observation.
-OVERVIEW_CAMERA = CameraSpec("overview", (0.95, -0.55, 0.75), (0.0, 0.0, 0.05), 45.0)
+OVERVIEW_CAMERA = CameraSpec("overview", (0.72, -0.52, 0.5), (0.0, 0.0, 0.1), 45.0)
 
 
 def look_at_xyaxes(pos, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
@@ -105,6 +105,7 @@ def build_scene_xml(*, n_arms: int, arm_homes, assets: str = "", table_children:
     <default class="visual"><geom contype="0" conaffinity="0" group="1"/></default>
   </default>
   <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.72 0.78 0.85" rgb2="0.25 0.28 0.33" width="64" height="64"/>
     <material name="floor" rgba="0.42 0.44 0.47 1"/>
     <material name="table" rgba="0.74 0.66 0.55 1" specular="0.1"/>
     <material name="stand" rgba="0.25 0.25 0.27 1"/>

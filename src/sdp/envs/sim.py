@@ -59,6 +59,12 @@ class Sim:
         self.gripper_geoms = [self.subtree_geoms(f"gripper{i}") for i in range(n_arms)]
         self.table = TableTilt(0.0, 0.0, np.eye(3), np.zeros(3))
         self.workspace = [(np.full(3, -np.inf), np.full(3, np.inf)) for _ in range(n_arms)]
+        gripper_free = {m.joint(f"gripper{i}_free").id for i in range(n_arms)}
+        self._object_qadr = [int(m.jnt_qposadr[j]) for j in range(m.njnt)
+                             if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE and j not in gripper_free]
+        self._state_spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        self._state = np.empty(mujoco.mj_stateSize(m, self._state_spec))
+        self.recoveries = 0  # physics steps re-run after a MuJoCo collision error (see _step)
         self._cmd_pos = np.zeros((n_arms, 3))
         self._cmd_rot = np.tile(np.eye(3), (n_arms, 1, 1))
 
@@ -175,10 +181,33 @@ class Sim:
                 R_cmd = start_R[i] @ axis_angle_to_matrix(s * step_w[i])
                 self._cmd_pos[i], self._cmd_rot[i] = p_cmd, R_cmd
                 self._set_mocap(i, p_cmd, R_cmd)
-            mujoco.mj_step(self.model, self.data, nstep=per_chunk)
+            self._step(per_chunk)
         rest = self.substeps - per_chunk * _INTERP_CHUNKS
         if rest:
-            mujoco.mj_step(self.model, self.data, nstep=rest)
+            self._step(rest)
+
+    def _step(self, n: int) -> None:
+        """``n`` physics steps, recovering from MuJoCo's rare box-box collision error.
+
+        MuJoCo 3.9's box-box collider can report more contacts than it may (``mj_narrowphase: collision function
+        returned 9 contacts ...``), a fatal error, for nearly coplanar resting boxes (seen once in some ten thousand stacking
+        steps). The state is then restored, the free objects are shifted by a few micrometres (deterministically, each
+        by a different amount) and the steps are run again.
+        """
+        m, d = self.model, self.data
+        mujoco.mj_getState(m, d, self._state, self._state_spec)
+        for attempt in range(1, 6):
+            try:
+                mujoco.mj_step(m, d, nstep=n)
+                return
+            except mujoco.FatalError:
+                self.recoveries += 1
+                mujoco.mj_resetData(m, d)  # frees the arena the failed step left allocated
+                mujoco.mj_setState(m, d, self._state, self._state_spec)
+                for k, a in enumerate(self._object_qadr):  # a different shift per object changes their relative pose
+                    d.qpos[a] += 1e-5 * attempt * (-1) ** k
+                    d.qpos[a + 2] += 2e-5 * attempt * (k + 1)
+        mujoco.mj_step(m, d, nstep=n)
 
     def _set_mocap(self, arm: int, p_cmd: np.ndarray, R_cmd: np.ndarray) -> None:
         """Mocap target = command, kept within the tracking limits of the gripper's actual pose."""
