@@ -38,6 +38,20 @@ def test_exactly_equivariant_with_gate_activation():
     assert errs["output"] < 1e-10
 
 
+@pytest.mark.parametrize("lmax", [0, 1, 3])
+def test_other_degrees_are_equivariant_too(lmax):
+    enc = small("gate", lmax=lmax, channels=(8, 16))
+    out = enc(*scene())
+    assert out.shape == (2, 2, 8, (lmax + 1) ** 2)
+    assert_equivariant(enc, scene(), TYPES, "sph", tol=1e-10)
+
+
+@pytest.mark.parametrize("activation", ["gate", "s2"])
+def test_float32_error_is_at_float32_precision(activation):
+    errs = assert_equivariant(small(activation).float(), scene(dtype=torch.float32), TYPES, "sph")  # tol 1e-4
+    assert errs["output"] < 1e-5  # measured about 6e-7
+
+
 @pytest.mark.parametrize("activation", ["s2", "separable"])
 def test_s2_activation_error_is_bounded_and_shrinks_with_the_grid(activation):
     errs = {res: equivariance_error(small(activation, s2_res=res), scene(), TYPES, "sph", trials=2)["output"]

@@ -85,8 +85,8 @@ class SO2GraphAttention(nn.Module):
         E, C, L = g.shape[0], self.channels, self.lmax
         w = weight[:, None, :]  # (E, 1, C)
         s = torch.sigmoid(g) * w  # (E, L, C)
-        z0 = blocks[0]
-        out = [torch.cat([nn.functional.silu(z0[:, :1]) * w, z0[:, 1:] * s], dim=1)]
+        z00, z0l = torch.split(blocks[0], [1, L], dim=1)  # degree 0, and the m = 0 coefficients of l = 1..L
+        out = [torch.cat([nn.functional.silu(z00) * w, z0l * s], dim=1)]
         for m, z in enumerate(blocks[1:], start=1):  # rows (-m, l = m..L), (+m, l = m..L)
             out.append((z.view(E, 2, L - m + 1, C) * s[:, None, m - 1:]).view(E, -1, C))
         return out
@@ -118,11 +118,11 @@ class SO2GraphAttention(nn.Module):
         Kp, K = P.shape[-2:]
         x = to_edge_frame(gather_points(h_src, idx).reshape(E, C, K), P.reshape(E, Kp, K))  # (E, K', C)
         z, extra = self.conv1.forward_blocks(self.conv1.split(x), rad)
-        n_alpha = self.n_heads * self.alpha_channels
-        attn = self._softmax(self._logits(extra[:, :n_alpha]).reshape(B, T, k, self.n_heads), valid[..., None], dim=2)
+        alpha, gates = torch.split(extra, [self.n_heads * self.alpha_channels, C * self.lmax], dim=1)
+        attn = self._softmax(self._logits(alpha).reshape(B, T, k, self.n_heads), valid[..., None], dim=2)
         # heads own groups of C / n_heads hidden channels: their weights scale the gated features before SO2Linear_2
         weight = attn.reshape(E, self.n_heads).repeat_interleave(C // self.n_heads, dim=1)  # (E, C)
-        v = self.conv2.forward_blocks(self._gate(z, extra[:, n_alpha:].reshape(E, self.lmax, C), weight))[0]
+        v = self.conv2.forward_blocks(self._gate(z, gates.reshape(E, self.lmax, C), weight))[0]
         # per order block: rotate back and sum over neighbours in one product,
         # (B T, K, k rows) @ (B T, k rows, C) -> (B T, K, C), accumulated over the blocks
         out, row = None, 0

@@ -126,22 +126,22 @@ class SO2Linear(nn.Module):
         if rad is not None and rad.shape != (E, self.radial_size):
             raise ValueError(f"radial weights must have shape ({E}, {self.radial_size}), got {tuple(rad.shape)}")
         weights = self.dense_weights()
-        outs, rpos, extra = [], 0, None
+        # torch.split (not slicing): its backward is one concatenation instead of a zero-filled copy per slice
+        rads = torch.split(rad, [(self.lmax - m + 1) * ci for m in range(self.mmax + 1)], dim=1) if rad is not None else None
+        outs, extra = [], None
         for m, (xb, w) in enumerate(zip(blocks, weights)):
             n = self.lmax - m + 1
-            if rad is not None:  # (E, rows, C_in) * (E, 1 or 2 shared, n C_in): one factor for +m and -m
-                r = rad[:, rpos: rpos + n * ci]
-                xb = (xb.reshape(E, -1, n * ci) * r[:, None]).reshape(E, -1)
+            if rads is not None:  # (E, 1 or 2 = (-m, +m), n C_in) * (E, 1, n C_in): one factor for +m and -m
+                xb = (xb.reshape(E, -1, n * ci) * rads[m][:, None]).reshape(E, -1)
             else:
                 xb = xb.reshape(E, -1)
-            rpos += n * ci
             if m == 0 and self.bias is not None:
                 b = torch.cat([self.bias[:co], self.bias.new_zeros(self.lmax * co), self.bias[co:]])
                 y = torch.addmm(b, xb, w)  # (E, (L+1) C_out + extra)
             else:
                 y = xb @ w  # (E, rows C_in) @ (rows C_in, rows C_out [+ extra]) -> (E, rows C_out [+ extra])
             if m == 0:
-                y, extra = y[:, : n0 * co], y[:, n0 * co:]
+                y, extra = torch.split(y, [n0 * co, self.extra_m0], dim=1)
             outs.append(y.view(E, -1, co))
         return outs, extra
 
