@@ -79,9 +79,8 @@ def validate_batch(batch: dict[str, torch.Tensor], config: PolicyConfig, with_ac
         raise TypeError(f"{kind} must be a dict of tensors, got {type(batch).__name__}")
     if "ee_pos" not in batch:
         raise KeyError(f"{kind} is missing key 'ee_pos' (expected shape (B, To, A, 3))")
-    ee = batch["ee_pos"]
-    b = ee.shape[0] if isinstance(ee, torch.Tensor) and ee.dim() > 0 else -1
-    for key, shape in expected_shapes(config, b, with_action).items():
+    shapes = expected_shapes(config, -1, with_action)
+    for key, shape in shapes.items():
         if key not in batch:
             raise KeyError(f"{kind} is missing key {key!r} (expected shape {_fmt(shape)})")
         x = batch[key]
@@ -89,6 +88,9 @@ def validate_batch(batch: dict[str, torch.Tensor], config: PolicyConfig, with_ac
             raise TypeError(f"{key!r} must be a torch.Tensor, got {type(x).__name__}")
         if not x.is_floating_point():
             raise TypeError(f"{key!r} must be a floating-point tensor, got {x.dtype}")
+    b = batch["ee_pos"].shape[0] if batch["ee_pos"].dim() > 0 else -1
+    for key, shape in expected_shapes(config, b, with_action).items():
+        x = batch[key]
         if x.dim() != len(shape) or any(s is not None and s != d for s, d in zip(shape, x.shape)):
             raise ValueError(f"{key!r} must have shape {_fmt(shape)}, got {tuple(x.shape)}")
         if not torch.isfinite(x).all():
