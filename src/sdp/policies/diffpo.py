@@ -216,7 +216,7 @@ class DiffusionPolicyC(Policy):
     # ---- the interface ----------------------------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """Diffusion loss (MSE to the noise or the clean sample) on a training batch of docs/interfaces.md."""
-        validate_batch(batch, self.config, with_action=True)
+        batch = validate_batch(batch, self.config, with_action=True)  # checked, repaired on a copy
         origin, axes = self._frame(batch)
         x0 = self._to_internal(batch["action"], origin, axes).flatten(2)  # (B, H, 10 A)
         noise = torch.randn_like(x0)
@@ -231,7 +231,7 @@ class DiffusionPolicyC(Policy):
 
         ``initial_noise (B, H, A, 10)`` is in the internal layout ``[p~, r0, r1, g~]`` of the policy's frame.
         """
-        validate_batch(obs, self.config, with_action=False)
+        obs = validate_batch(obs, self.config, with_action=False)
         c = self.config
         origin, axes = self._frame(obs)
         b = obs["ee_pos"].shape[0]
@@ -248,4 +248,7 @@ class DiffusionPolicyC(Policy):
             return clip_prediction(self.scheduler, pred, x, t, lambda x0: x0.clamp(-1, 1)) if c.clip_sample else pred
 
         x = self.scheduler.sample(denoise, initial_noise.flatten(2), c.num_inference_steps, c.sampler, generator=generator)
-        return {"action": self._to_world(x.unflatten(2, (c.n_arms, INTERNAL_PER_ARM)), origin, axes)}
+        action = self._to_world(x.unflatten(2, (c.n_arms, INTERNAL_PER_ARM)), origin, axes)
+        if not torch.isfinite(action).all():
+            raise FloatingPointError(f"{self.name} produced NaN/inf actions; refusing to return them (check the checkpoint)")
+        return {"action": action}

@@ -89,8 +89,9 @@ class EquiBotConfig(PolicyConfig):
 
     PRESETS: ClassVar[dict] = {
         "paper": {},
-        "cpu-small": dict(n_points=256, encoder_channels=(16, 32, 64), encoder_out_channels=32, unet_dims=(32, 64, 128),
-                          time_channels=32, cond_invariants=32, sampler="ddim", num_inference_steps=8),
+        "cpu-small": dict(n_points=256, encoder_channels=(16, 32, 64), encoder_out_channels=32, encoder_k=8,
+                          unet_dims=(32, 64, 128), time_channels=32, cond_invariants=32, sampler="ddim",
+                          num_inference_steps=8),
     }
 
     def __post_init__(self) -> None:
@@ -194,7 +195,7 @@ class EquiBotPolicy(Policy):
     # ---- the interface ----------------------------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """Epsilon-prediction MSE on a training batch (keys of docs/interfaces.md, ``action (B, H, A, 13)`` world)."""
-        validate_batch(batch, self.config, with_action=True)
+        batch = validate_batch(batch, self.config, with_action=True)  # checked, repaired on a copy
         can = self._canonical(batch)
         x0 = self._to_internal(batch["action"], can["current"])
         noise = torch.randn_like(x0)
@@ -210,7 +211,7 @@ class EquiBotPolicy(Policy):
         ``initial_noise (B, H, A, 13)`` is in the internal layout ``[p / s, r0, r1, r2, g~]``; rotate its vectors with
         the scene and, with DDIM (eta 0), the output rotates the same way.
         """
-        validate_batch(obs, self.config, with_action=False)
+        obs = validate_batch(obs, self.config, with_action=False)
         c = self.config
         can = self._canonical(obs)
         shape = (obs["ee_pos"].shape[0], c.horizon, c.n_arms, 13)
@@ -225,4 +226,7 @@ class EquiBotPolicy(Policy):
             return clip_prediction(self.scheduler, pred, x, t, clip_by_norm) if c.clip_sample else pred
 
         x = self.scheduler.sample(denoise, initial_noise, c.num_inference_steps, c.sampler, generator=generator)
-        return {"action": self._to_world(x, can["current"])}
+        action = self._to_world(x, can["current"])
+        if not torch.isfinite(action).all():
+            raise FloatingPointError("equibot produced NaN/inf actions; refusing to return them (check the checkpoint)")
+        return {"action": action}
