@@ -85,3 +85,20 @@ def test_attention_weights_sum_to_one_over_valid_neighbours():
     sums = a.sum(2)  # (3, 5, 2)
     assert torch.allclose(sums[rows], torch.ones_like(sums[rows])) and torch.count_nonzero(sums[~rows]) == 0
     assert torch.count_nonzero(a[~valid.expand_as(a)]) == 0
+
+
+def test_scalar_input_path_equals_the_general_path_on_degree_zero_inputs():
+    general = make(mmax=0)
+    torch.manual_seed(3)
+    scalar = SO2GraphAttention(8, L, n_heads=2, alpha_channels=4, n_rbf=8, radial_hidden=8, scalar_input=True).double()
+    state = dict(general.state_dict())
+    for key in ("radial.lin_out.weight", "radial.lin_out.bias"):
+        state[key] = state[key][:8]  # radial weights of the degree-0 inputs; the others multiply zeros
+    scalar.load_state_dict(state)
+    h, s_tgt, r, idx, valid = graph()
+    h[..., 1:] = 0.0  # degree 0 only, as at the first level
+    out = scalar(h, s_tgt, r, idx, valid)
+    assert torch.allclose(out, general(h, s_tgt, r, idx, valid), atol=1e-12)
+    assert torch.allclose(out, scalar.forward_reference(h, s_tgt, r, idx, valid), atol=1e-12)
+    assert out[..., 1:].abs().max() > 1e-3  # geometry creates l > 0 from scalars
+    assert_equivariant(scalar, (h, s_tgt, r, idx, valid), ("sph", "scalar", "vec", None, None), "sph")

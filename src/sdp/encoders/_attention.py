@@ -45,21 +45,25 @@ class SO2GraphAttention(nn.Module):
         radial_range: ``(r_min, r_max)`` of the radial basis, metres.
         radial_hidden: hidden width of the radial MLP.
         use_target: feed the target's degree-0 features into the radial MLP (targets that have features).
+        scalar_input: the sources carry degree 0 only (the first level): then the edge frame holds one coefficient per
+            channel, no rotation of the inputs is needed and only ``m = 0`` exists (``mmax`` is set to 0). Same function
+            as the general path on such inputs, at a fraction of the cost.
     """
 
     def __init__(self, channels: int, lmax: int, mmax: int | None = None, n_heads: int = 4, alpha_channels: int = 8,
                  n_rbf: int = 32, radial_range: tuple[float, float] = (0.005, 2.0), radial_hidden: int = 32,
-                 use_target: bool = True):
+                 use_target: bool = True, scalar_input: bool = False):
         super().__init__()
-        mmax = lmax if mmax is None else mmax
+        mmax = 0 if scalar_input else (lmax if mmax is None else mmax)
         if channels % n_heads:
             raise ValueError(f"n_heads={n_heads} must divide channels={channels}")
         self.channels, self.lmax, self.mmax, self.n_heads, self.alpha_channels = channels, lmax, mmax, n_heads, alpha_channels
-        self.use_target = use_target
+        self.use_target, self.scalar_input = use_target, scalar_input
         self.conv1 = SO2Linear(channels, channels, lmax, mmax, extra_m0=n_heads * alpha_channels + channels * lmax)
         self.conv2 = SO2Linear(channels, channels, lmax, mmax, bias=False)
         self.rbf = GaussianRBF(n_rbf, *radial_range)
-        self.radial = RadialMLP(n_rbf, channels, radial_hidden, self.conv1.radial_size, use_target=use_target)
+        radial_size = channels if scalar_input else self.conv1.radial_size
+        self.radial = RadialMLP(n_rbf, channels, radial_hidden, radial_size, use_target=use_target)
         self.alpha_norm = nn.LayerNorm(alpha_channels)
         self.alpha_dot = nn.Parameter(torch.randn(n_heads, alpha_channels) / alpha_channels**0.5)
         self.proj = SO3Linear(channels, channels, lmax)
@@ -116,8 +120,11 @@ class SO2GraphAttention(nn.Module):
         rad = self.radial(self.rbf(r.norm(dim=-1)), gather_points(src_term, idx), tgt_term).reshape(E, -1)
         P = edge_frame_wigner(r, self.lmax, self.mmax)  # (B, T, k, K', K)
         Kp, K = P.shape[-2:]
-        x = to_edge_frame(gather_points(h_src, idx).reshape(E, C, K), P.reshape(E, Kp, K))  # (E, K', C)
-        z, extra = self.conv1.forward_blocks(self.conv1.split(x), rad)
+        if self.scalar_input:  # D(Q) leaves degree 0 alone: the edge frame holds h_j^0 at (l, m) = (0, 0), zeros elsewhere
+            z, extra = self.conv1.forward_scalar(gather_points(h_src[..., 0], idx).reshape(E, C), rad)
+        else:
+            x = to_edge_frame(gather_points(h_src, idx).reshape(E, C, K), P.reshape(E, Kp, K))  # (E, K', C)
+            z, extra = self.conv1.forward_blocks(self.conv1.split(x), rad)
         alpha, gates = torch.split(extra, [self.n_heads * self.alpha_channels, C * self.lmax], dim=1)
         attn = self._softmax(self._logits(alpha).reshape(B, T, k, self.n_heads), valid[..., None], dim=2)
         # heads own groups of C / n_heads hidden channels: their weights scale the gated features before SO2Linear_2
@@ -154,6 +161,8 @@ class SO2GraphAttention(nn.Module):
                 if self.use_target and s_tgt is not None:
                     tgt = self.radial.lin_tgt(s_tgt[b, t])
                 rad = self.radial(self.rbf(rv.norm(dim=-1)), self.radial.lin_src(h_src[b, idx[b, t, js], :, 0]), tgt)
+                if self.scalar_input:  # weights for the degree-0 input only; the other inputs are zero
+                    rad = torch.cat([rad, rad.new_zeros(rad.shape[0], self.conv1.radial_size - C)], dim=1)
                 D = wigner_D_reference(edge_rotation(rv), L)  # (n, K, K)
                 x = h_src[b, idx[b, t, js]] @ D.transpose(-1, -2)  # (n, C, K) in the edge frame
                 z, extra = self.conv1.forward_reference(x, rad)

@@ -57,19 +57,20 @@ class EncoderBlock(nn.Module):
         activation, s2_res, act: feed-forward nonlinearity kind, S2 grid ``(res_beta, res_alpha)``, pointwise function.
         targets_have_features: false for query targets (origin convolution): no residual from the target, no target
             term in the radial MLP.
+        scalar_input: the sources carry degree 0 only (first level); see :class:`SO2GraphAttention`.
     """
 
     def __init__(self, in_channels: int, out_channels: int, lmax: int, mmax: int | None = None, n_heads: int = 4,
                  alpha_channels: int = 8, n_rbf: int = 32, radial_range: tuple[float, float] = (0.005, 2.0),
                  radial_hidden: int = 32,
                  ffn_ratio: float = 2.0, activation: str = "s2", s2_res: tuple[int, int] = (10, 20), act: str = "silu",
-                 targets_have_features: bool = True):
+                 targets_have_features: bool = True, scalar_input: bool = False):
         super().__init__()
         self.in_channels, self.out_channels, self.lmax = in_channels, out_channels, lmax
         self.targets_have_features = targets_have_features
         self.norm1 = SO3RMSNorm(in_channels, lmax)
         self.attn = SO2GraphAttention(in_channels, lmax, mmax, n_heads, alpha_channels, n_rbf, radial_range, radial_hidden,
-                                      use_target=targets_have_features)
+                                      use_target=targets_have_features, scalar_input=scalar_input)
         self.norm2 = SO3RMSNorm(in_channels, lmax)
         hidden = max(1, int(round(ffn_ratio * in_channels)))
         self.ffn = FeedForward(in_channels, hidden, out_channels, lmax, activation, s2_res, act)

@@ -145,6 +145,23 @@ class SO2Linear(nn.Module):
             outs.append(y.view(E, -1, co))
         return outs, extra
 
+    def forward_scalar(self, x0: torch.Tensor, rad0: torch.Tensor | None = None) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """Special case of :meth:`forward_blocks` for inputs with degree 0 only: ``x0 (E, C_in)`` is the (l = 0, m = 0)
+        coefficient (the only non-zero one in any edge frame), ``rad0 (E, C_in)`` its radial weights. Returns the single
+        ``m = 0`` output block ``(E, L+1, C_out)`` (all other orders are exactly zero) and ``extra``."""
+        E, ci, co, n0 = x0.shape[0], self.in_channels, self.out_channels, self.lmax + 1
+        if x0.shape != (E, ci) or (rad0 is not None and rad0.shape != (E, ci)):
+            raise ValueError(f"forward_scalar expects x0 and rad0 of shape (E, {ci}), got {tuple(x0.shape)}")
+        x0 = x0 if rad0 is None else x0 * rad0
+        w = self.weight_m0[:ci]  # rows of input degree 0
+        if self.bias is not None:
+            b = torch.cat([self.bias[:co], self.bias.new_zeros(self.lmax * co), self.bias[co:]])
+            y = torch.addmm(b, x0, w)  # (E, C_in) @ (C_in, (L+1) C_out + extra)
+        else:
+            y = x0 @ w
+        y, extra = torch.split(y, [n0 * co, self.extra_m0], dim=1)
+        return [y.view(E, n0, co)], extra
+
     def forward(self, x: torch.Tensor, rad: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         self._check(x, rad)
         blocks, extra = self.forward_blocks(self.split(x), rad)

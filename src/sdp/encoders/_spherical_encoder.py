@@ -72,11 +72,12 @@ class SphericalEncoder(nn.Module):
         self.embed = nn.Linear(in_channels, channels[0])
 
         def block(c_in: int, c_out: int, has_target: bool, first: bool) -> EncoderBlock:
-            # the first block reads degree-0 features only: in the edge frame they have m = 0 alone, so its orders
-            # m > 0 would carry exact zeros; building it with mmax = 0 computes the same function at a third of the cost
-            return EncoderBlock(c_in, c_out, lmax, 0 if first else self.mmax, n_heads, alpha_channels=max(4, c_in // n_heads),
+            # the first block reads degree-0 features only: in the edge frame they sit at (l, m) = (0, 0) alone, so the
+            # general path would rotate and multiply exact zeros; its scalar-input path computes the same function
+            return EncoderBlock(c_in, c_out, lmax, self.mmax, n_heads, alpha_channels=max(4, c_in // n_heads),
                                 n_rbf=n_rbf, radial_range=tuple(radial_range), radial_hidden=max(8, c_in // 2), ffn_ratio=ffn_ratio,
-                                activation=activation, s2_res=s2_res, act=act, targets_have_features=has_target)
+                                activation=activation, s2_res=s2_res, act=act, targets_have_features=has_target,
+                                scalar_input=first)
 
         self.blocks = nn.ModuleList(block(a, b, True, n == 0) for n, (a, b) in enumerate(zip(channels[:-1], channels[1:])))
         self.origin = block(channels[-1], out_channels, False, len(channels) == 1)
