@@ -4,7 +4,7 @@ invariance, shapes for one and two arms, agreement with the slow reference path,
 import pytest
 import torch
 
-from sdp.encoders import ENCODER_PRESETS, SphericalEncoder, encoder_preset
+from sdp.encoders import ENCODER_PRESETS, PRESET_N_POINTS, SphericalEncoder, encoder_preset
 from sdp.so3 import rand_rotation, wigner_D
 from sdp.so3.testing import assert_equivariant, equivariance_error
 
@@ -157,9 +157,11 @@ def test_rejects_bad_shapes_and_too_few_points():
 @pytest.mark.parametrize("name", sorted(ENCODER_PRESETS))
 def test_presets_build_and_run(name):
     enc = SphericalEncoder(**encoder_preset(name))
-    n = {"paper": 1024, "cpu-small": 512}[name]
+    n = PRESET_N_POINTS[name]
     xyz, rgb, q = scene(B=1, N=n, Q=2, dtype=torch.float32)
     with torch.no_grad():
         out = enc(xyz, rgb, q)
     assert out.shape == (1, 2, enc.out_channels, 9) and torch.isfinite(out).all()
     assert len(enc.level_sizes(n)) == len(enc.channels)
+    if name == "paper":  # as published: 1024 -> 512 -> 256 -> 128 -> 64 -> the query
+        assert enc.level_sizes(n) == [1024, 512, 256, 128, 64]

@@ -10,12 +10,12 @@ ENCODER_PRESETS: dict[str, dict[str, Any]] = {
     # the published network: 1024 -> 512 -> 256 -> 128 -> 64 -> query, widths 16..256, 128 out, lmax = mmax = 2
     "paper": dict(lmax=2, channels=(16, 32, 64, 128, 256), out_channels=128, k=16, n_heads=8, activation="s2",
                   s2_res=(10, 20), n_rbf=32),
-    # lean: 512 -> 256 -> 128 -> 64 -> query, widths 8..64, 64 out
+    # lean: 256 -> 128 -> 64 -> 32 -> query, widths 8..64, 64 out (about 6x cheaper than 'paper' per point cloud)
     "cpu-small": dict(lmax=2, channels=(8, 16, 32, 64), out_channels=64, k=16, n_heads=4, activation="s2",
                       s2_res=(10, 20), n_rbf=32),
 }
 
-PRESET_N_POINTS = {"paper": 1024, "cpu-small": 512}
+PRESET_N_POINTS = {"paper": 1024, "cpu-small": 256}
 """Input points each preset is meant for (the encoder itself takes any ``N`` that leaves 2 points at the last level)."""
 
 

@@ -134,7 +134,8 @@ class SphericalEncoder(nn.Module):
             find = knn_reference if reference else knn
             idx, valid = find(tgt, src, self.k, tgt_idx, _EPS)  # (B, T, k)
             r = gather_points(src, idx) - tgt[:, :, None]  # (B, T, k, 3) source minus target, metres
-            x = block(x, gather_points(x, tgt_idx), r, idx, valid, reference=reference)
+            x_tgt = x[:, :T] if (n > 0 and not reference) else gather_points(x, tgt_idx)  # later levels: a prefix
+            x = block(x, x_tgt, r, idx, valid, reference=reference)
             src = tgt
         P = src.shape[1]
         r = src[:, None] - query[:, :, None]  # (B, Q, P, 3): every remaining point onto every query
