@@ -76,6 +76,8 @@ def test_table_matches_the_papers_layout():
                         "average 15° | average 30° |")
     assert lines[2] == "| sdp | **60** | **50** | **40** | 20 | **20** | **10** | **40** | **35** | **25** |"
     assert lines[3] == "| diffpo | 30 | 10 | 0 | **40** | 0 | 0 | 35 | 5 | 0 |"
+    ties = [{**r, "success_rate": 0.0} for r in fake_records()]
+    assert "**" not in results_table(ties)  # nothing is best when every value is the same
     assert len(lines) == 4
     partial = results_table(fake_records()[:6], labels=["sdp", "diffpo"], tasks=["lift"])
     assert partial.splitlines()[-1] == "| diffpo | - | - | - |"
@@ -122,7 +124,7 @@ def test_compare_trains_every_policy_on_the_same_data_and_seeds(tmp_path):
         calls["eval"].append((str(run_dir), task, tuple(tilts), episodes, seed, kw["n_envs"]))
         base = 0.5 if "dp" in str(run_dir) else 0.2
         return [{"task": task, "tilt_deg": float(t), "episodes": episodes, "successes": 1, "seed": seed,
-                 "success_rate": base - t / 100} for t in tilts]
+                 "success_rate": max(0.0, base - t / 100)} for t in tilts]
 
     from sdp.train import train
 
@@ -150,6 +152,7 @@ def test_compare_trains_every_policy_on_the_same_data_and_seeds(tmp_path):
     assert len(result.records) == 2 * 2 * 2
     text = result.markdown.read_text()
     assert "| dp | **50** | **20** | **50** | **20** | **50** | **20** |" in text and "sdp compare ..." in text
+    assert "| eb | 20 | 0 | 20 | 0 | 20 | 0 |" in text
     assert json.loads(result.json.read_text()) == result.records
     assert result.plot.is_file()
     # a second run in the same folder reuses the trained policies and the evaluation records

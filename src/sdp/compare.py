@@ -106,6 +106,8 @@ class CompareConfig:
         batch_size, lr: training batch and learning rate (the same for every policy).
         seeds: training seeds (the table averages over them); eval_seed: seed of evaluation episode 0.
         n_envs: environments stepped in lockstep during evaluation; workers: processes for collection and evaluation.
+        threads: torch CPU threads for the whole comparison (process-wide ``torch.set_num_threads``; ``None`` leaves
+            it). On a shared 2-core machine 1 thread trained the cpu-small DiffPo-C 10-20x faster than 2.
         out: output folder; command: the command line, recorded in the report; progress: progress bars.
     """
 
@@ -128,6 +130,7 @@ class CompareConfig:
     eval_seed: int = EVAL_SEED
     n_envs: int = 10
     workers: int = 1
+    threads: int | None = None
     out: str = "compare"
     command: str = ""
     progress: bool = True
@@ -144,6 +147,8 @@ class CompareConfig:
         for name in ("demos", "episodes", "batch_size", "n_envs", "workers", "min_steps", "min_episodes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"CompareConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if self.threads is not None and self.threads < 1:
+            raise ValueError(f"CompareConfig.threads must be >= 1 or None, got {self.threads}")
         if self.steps is not None and self.steps < 1:
             raise ValueError(f"CompareConfig.steps must be >= 1 or None, got {self.steps}")
         if self.budget_minutes is not None and self.budget_minutes <= 0:
@@ -241,7 +246,8 @@ def results_table(records: Sequence[dict[str, Any]], labels: Sequence[str] | Non
                   tasks: Sequence[str] | None = None, tilts: Sequence[float] | None = None) -> str:
     """Markdown table like the paper's: one row per label, success rate (%) per task and tilt, then the task average.
 
-    Cells without a record read ``-``; the best value of each column is bold (ties: all of them).
+    Cells without a record read ``-``; the best value of each column is bold (ties: all of them; none where every
+    value is the same).
     """
     mean = aggregate(records)
     labels = list(labels or _ordered([r["label"] for r in records]))
@@ -270,9 +276,10 @@ def results_table(records: Sequence[dict[str, Any]], labels: Sequence[str] | Non
             if v is None:
                 cells.append("-")
                 continue
-            best = max(x for x in col if x is not None)
+            shown = [round(100 * x) for x in col if x is not None]
             text = f"{100 * v:.0f}"
-            cells.append(f"**{text}**" if len(labels) > 1 and round(100 * v) == round(100 * best) else text)
+            bold = len(set(shown)) > 1 and round(100 * v) == max(shown)  # no bold where every value ties
+            cells.append(f"**{text}**" if bold else text)
         rows.append(f"| {lab} | " + " | ".join(cells) + " |")
     return "\n".join(rows)
 
@@ -406,7 +413,7 @@ def measure_env_step(task: str, tilt: float, n_points: int, steps: int = 20) -> 
 
 def _fingerprint(config: CompareConfig) -> dict[str, Any]:
     keep = ("policies", "tasks", "tilts", "demo_tilt", "demos", "preset", "steps", "episodes", "budget_minutes",
-            "batch_size", "lr", "seeds", "eval_seed")
+            "batch_size", "lr", "seeds", "eval_seed", "n_envs", "threads")
     return {k: (list(v) if isinstance(v := getattr(config, k), tuple) else v) for k in keep}
 
 
@@ -488,16 +495,18 @@ def _report(config: CompareConfig, records: list[dict[str, Any]], plan: Plan, co
               f"±{config.demo_tilt:g}°), the same files for every policy. Training: {plan.steps} steps, batch "
               f"{config.batch_size}, lr {config.lr:g}, seeds {list(config.seeds)}, preset {config.preset or 'defaults'}. "
               f"Evaluation: {plan.episodes} episodes per task and tilt level from seed {config.eval_seed} "
-              f"(the same scenes for every policy).", "",
+              f"(the same scenes for every policy). Torch threads: {config.threads or 'default'}.", "",
               "Success rate (%), mean over training seeds; best of each column in bold:", "", table, ""]
     info = ["| policy | parameters | train step (ms) | chunk, batch 1 (ms) | train time per run (min) |",
             "|---|---:|---:|---:|---:|"]
     for spec in config.specs:
         c = costs.get(spec.label, {})
         runs = [r["train_s"] for r in records if r["label"] == spec.label and r["tilt_deg"] == config.tilts[0]]
-        t_run = sum(runs) / len(runs) / 60 if runs else float("nan")
-        info.append(f"| {spec.label} | {c.get('params', float('nan')) / 1e6:.2f} M | {1e3 * c.get('step_s', float('nan')):.0f} "
-                    f"| {1e3 * c.get('chunk1_s', float('nan')):.0f} | {t_run:.1f} |")
+        t_run = sum(runs) / len(runs) / 60 if runs else 0.0
+        cells = [f"{c['params'] / 1e6:.2f} M" if "params" in c else "-",
+                 *(f"{1e3 * c[k]:.0f}" if k in c else "-" for k in ("step_s", "chunk1_s")),
+                 f"{t_run:.1f}" if runs else "-"]
+        info.append(f"| {spec.label} | " + " | ".join(cells) + " |")
     lines += ["Cost per policy on this machine (measured before training):", "", *info, ""]
     if plan.notes:
         lines += ["Plan notes: " + "; ".join(plan.notes), ""]
@@ -513,6 +522,10 @@ def compare(config: CompareConfig, train_fn: Callable | None = None, evaluate_fn
     and the benchmark's expert collection; ``plan`` skips the measuring (tests and fixed-size runs).
     """
     t_start = time.perf_counter()
+    if config.threads is not None:
+        import torch
+
+        torch.set_num_threads(config.threads)
     if train_fn is None:
         from sdp.train import train as train_fn
     if evaluate_fn is None:

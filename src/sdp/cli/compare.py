@@ -35,6 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--seeds", type=int, nargs="+", default=[0], help="training seeds (default 0)")
     a("--n-envs", type=int, default=10, help="environments stepped in lockstep during evaluation (default 10)")
     a("--workers", type=int, default=1, help="processes for collection and evaluation (default 1)")
+    a("--threads", type=int, default=1, help="torch CPU threads (default 1: on a shared CPU more threads can be slower)")
     a("--out", default="compare", help="output folder (default ./compare)")
     a("--from-results", metavar="JSON", help="only redraw the table and plot from a results.json")
     a("--no-progress", action="store_true", help="no progress bars")
@@ -58,7 +59,7 @@ def run(args) -> int:
             policies=args.policies, tasks=args.tasks, tilts=args.tilts, demo_tilt=args.demo_tilt, demos=args.demos,
             preset=None if args.preset.lower() == "none" else args.preset, steps=args.steps, episodes=args.episodes,
             budget_minutes=args.budget, batch_size=args.batch_size, lr=args.lr, seeds=args.seeds, n_envs=args.n_envs,
-            workers=args.workers, out=args.out, progress=not args.no_progress,
+            workers=args.workers, threads=args.threads, out=args.out, progress=not args.no_progress,
             command="sdp " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["compare"] else "")
     except ValueError as e:
         raise SystemExit(f"sdp compare: {e}") from e
