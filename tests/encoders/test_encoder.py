@@ -165,3 +165,22 @@ def test_presets_build_and_run(name):
     assert len(enc.level_sizes(n)) == len(enc.channels)
     if name == "paper":  # as published: 1024 -> 512 -> 256 -> 128 -> 64 -> the query
         assert enc.level_sizes(n) == [1024, 512, 256, 128, 64]
+
+
+def test_samples_of_a_batch_do_not_mix():
+    enc = small("s2")
+    xyz, rgb, q = scene(B=3)
+    both = enc(xyz, rgb, q)
+    for b in range(3):
+        assert torch.allclose(both[b:b + 1], enc(xyz[b:b + 1], rgb[b:b + 1], q[b:b + 1]), atol=1e-13)
+
+
+def test_state_dict_round_trip_gives_identical_outputs():
+    enc = small("s2")
+    torch.manual_seed(123)
+    other = SphericalEncoder(lmax=2, channels=(8, 16, 16), out_channels=8, k=8, n_heads=4, activation="s2",
+                             s2_res=(10, 20), n_rbf=16).double()
+    args = scene()
+    assert not torch.allclose(other(*args), enc(*args))
+    other.load_state_dict(enc.state_dict())
+    assert torch.equal(other(*args), enc(*args))
