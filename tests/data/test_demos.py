@@ -77,3 +77,23 @@ def test_refuses_to_overwrite_and_resumes(tmp_path):
         w2.add({"point_cloud": obs["point_cloud"][:3]}, env_to_actions(a))
     DemoWriter(path, args, overwrite=True)
     assert list_demos(path) == []
+
+
+def test_writer_waits_for_a_reader_in_another_process(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "locked.hdf5"
+    w = DemoWriter(path, {"task": "lift"})
+    code = f"import h5py, time; f = h5py.File({str(path)!r}, 'r'); print('open', flush=True); time.sleep(0.8); f.close()"
+    reader = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE)
+    try:
+        assert reader.stdout.readline().strip() == b"open"
+        t = time.monotonic()
+        obs, a = fake_demo(np.random.default_rng(0), A=1)
+        w.add(obs, env_to_actions(a))
+        assert time.monotonic() - t > 0.2  # it waited for the reader's lock instead of failing
+    finally:
+        reader.wait()
+    assert list_demos(path) == ["demo_0"]

@@ -16,7 +16,8 @@ Layout written by :class:`DemoWriter` (``A`` arms, ``T`` steps, ``N`` points; wo
 
 Crash safety: the file is closed after every demo (and reopened for the next), so between demos it is always a
 complete, consistent hdf5 file; a process killed at any time loses at most the demo being written. A demo's group is
-created, filled and flushed in one short step.
+created, filled and flushed in one short step. Readers may open the file while a collection runs: the writer waits
+for their (shared) hdf5 lock before it appends.
 """
 
 from __future__ import annotations
@@ -36,6 +37,22 @@ def _attr_value(v: Any):
     if isinstance(v, (bool, int, float, str, np.integer, np.floating, np.bool_)):
         return v
     return json.dumps(v)
+
+
+def _open(path: Path, mode: str, timeout: float = 30.0):
+    """``h5py.File(path, mode)``, waiting while another process (a reader looking at a running collection) holds its lock."""
+    import time
+
+    import h5py
+
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return h5py.File(path, mode)
+        except OSError as e:
+            if "lock" not in str(e).lower() or time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
 
 
 def env_to_actions(env_actions: np.ndarray) -> np.ndarray:
@@ -94,7 +111,7 @@ class DemoWriter:
                     raise ValueError(f"{self.path} was collected with env_args {old}, not {self.env_args}")
                 self.n_demos = len([k for k in f["data"] if k.startswith("demo_")])
                 self.total = int(f["data"].attrs.get("total", 0))
-            with h5py.File(self.path, "a") as f:
+            with _open(self.path, "a") as f:
                 f["data"].attrs["complete"] = False
             return
         with h5py.File(self.path, "w") as f:
@@ -109,15 +126,13 @@ class DemoWriter:
     def add(self, obs: Mapping[str, np.ndarray], actions: np.ndarray, attrs: Mapping[str, Any] | None = None,
             states: np.ndarray | None = None, rewards: np.ndarray | None = None) -> str:
         """Write one demo (``obs`` keys as in the module docstring, each with ``T`` rows; ``actions (T, 7 A)``); returns its name."""
-        import h5py
-
         actions = np.asarray(actions, dtype=np.float64)
         T = actions.shape[0]
         for k, v in obs.items():
             if np.asarray(v).shape[0] != T:
                 raise ValueError(f"obs[{k!r}] has {np.asarray(v).shape[0]} rows, actions have {T}")
         name = f"demo_{self.n_demos}"
-        with h5py.File(self.path, "a") as f:
+        with _open(self.path, "a") as f:
             g = f["data"].create_group(name)
             og = g.create_group("obs")
             for k, v in obs.items():
@@ -147,9 +162,7 @@ class DemoWriter:
 
     def finish(self) -> None:
         """Mark the collection complete."""
-        import h5py
-
-        with h5py.File(self.path, "a") as f:
+        with _open(self.path, "a") as f:
             f["data"].attrs["complete"] = True
             f["data"].attrs["total"] = self.total
 

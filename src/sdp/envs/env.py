@@ -17,6 +17,7 @@ is off); ``truncated`` is set at ``max_episode_steps``. Reward: 1 on success, el
 from __future__ import annotations
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 
 from sdp.data.rotations import project_to_rotation
@@ -99,8 +100,6 @@ class TiltedTableEnv(gym.Env):
         rng = self.np_random
         options = options or {}
         sim = self.sim
-        import mujoco
-
         mujoco.mj_resetData(sim.model, sim.data)
         tilt = sample_tilt(rng, self.tilt_deg)
         if "tilt" in options:
