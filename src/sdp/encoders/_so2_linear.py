@@ -109,7 +109,8 @@ class SO2Linear(nn.Module):
 
     def dense_weights(self) -> list[torch.Tensor]:
         """Per-order matrices acting on flattened blocks: ``W_0 ((L+1) C_in, (L+1) C_out + extra)`` and, for ``m > 0``,
-        ``[[W_1, W_2], [-W_2, W_1]] (2 n_m C_in, 2 n_m C_out)`` on ``[x_{-m} | x_{+m}]``. Same cost as the two-row trick."""
+        ``[[W_1, W_2], [-W_2, W_1]] (2 n_m C_in, 2 n_m C_out)`` on ``[x_{-m} | x_{+m}]`` (as many multiplies as
+        EquiformerV2's two-row form)."""
         out = [self.weight_m0]
         for m, w in enumerate(self.weight_m, start=1):
             half = (self.lmax - m + 1) * self.out_channels
