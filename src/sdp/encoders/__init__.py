@@ -10,7 +10,6 @@ from ._block import EncoderBlock, FeedForward
 from ._edge_frame import edge_frame_wigner, edge_frame_wigner_reference, from_edge_frame, to_edge_frame
 from ._presets import ENCODER_PRESETS, PRESET_N_POINTS, encoder_preset
 from ._radial import GaussianRBF, RadialMLP
-from ._s2_chunked import ChunkedS2Activation
 from ._sampling import farthest_point_sampling, farthest_point_sampling_reference, gather_points, knn, knn_reference
 from ._so2_linear import SO2Linear, m_major_index, packed_degrees
 from ._spherical_encoder import SphericalEncoder
@@ -30,7 +29,6 @@ __all__ = [
     "edge_frame_wigner_reference",
     "to_edge_frame",
     "from_edge_frame",
-    "ChunkedS2Activation",
     "GaussianRBF",
     "RadialMLP",
     "farthest_point_sampling",

@@ -18,7 +18,6 @@ from torch import nn
 from sdp.so3 import SO3Linear, SO3RMSNorm, make_activation, num_coeffs
 
 from ._attention import SO2GraphAttention
-from ._s2_chunked import ChunkedS2Activation
 
 __all__ = ["FeedForward", "EncoderBlock"]
 
@@ -26,19 +25,15 @@ __all__ = ["FeedForward", "EncoderBlock"]
 class FeedForward(nn.Module):
     """``W_2 act(W_1 x)`` with per-degree linear maps. Shapes: ``(..., C_in, K) -> (..., C_out, K)``.
 
-    ``activation``: ``"s2"`` / ``"separable"`` run the grid activation chunked with recomputation
-    (:class:`~sdp.encoders._s2_chunked.ChunkedS2Activation`, same function as :mod:`sdp.so3`'s); ``"gate"`` is
-    :class:`sdp.so3.GatedActivation`.
+    ``activation``: any kind of :func:`sdp.so3.make_activation` (``"s2"`` / ``"separable"`` grid activations, chunked
+    with recomputation, or the exact ``"gate"``).
     """
 
     def __init__(self, in_channels: int, hidden_channels: int, out_channels: int, lmax: int, activation: str = "s2",
                  s2_res: tuple[int, int] = (10, 20), act: str = "silu"):
         super().__init__()
         self.lin1 = SO3Linear(in_channels, hidden_channels, lmax)
-        if activation in ("s2", "separable"):
-            self.act = ChunkedS2Activation(lmax, tuple(s2_res), act, separable=activation == "separable")
-        else:
-            self.act = make_activation(activation, hidden_channels, lmax, tuple(s2_res), act)
+        self.act = make_activation(activation, hidden_channels, lmax, tuple(s2_res), act)
         self.lin2 = SO3Linear(hidden_channels, out_channels, lmax)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

@@ -9,6 +9,7 @@ Layers: :class:`SO3Linear`, :class:`SO3RMSNorm`, :class:`S2Activation`, :class:`
 from ._activation import ACTIVATIONS, GatedActivation, S2Activation, SeparableS2Activation, make_activation
 from ._film import SphericalFiLM, spherical_film
 from ._layout import (
+    add_to_degree0,
     block_norms,
     degree_block,
     degree_of_coeff,
@@ -34,6 +35,7 @@ __all__ = [
     "make_activation",
     "SphericalFiLM",
     "spherical_film",
+    "add_to_degree0",
     "block_norms",
     "degree_block",
     "degree_of_coeff",

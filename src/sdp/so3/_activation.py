@@ -24,6 +24,44 @@ def _act(name: str) -> nn.Module:
     return ACTIVATIONS[name]()
 
 
+def _grid_apply(x: torch.Tensor, A: torch.Tensor, B: torch.Tensor, act: nn.Module, separable: bool) -> torch.Tensor:
+    """Rows ``x (M, K)`` -> ``(M, K)``: ``act(x @ A) @ B``; separable: degree 0 is ``act(x_0)`` instead."""
+    y = act(x @ A) @ B  # (M, K) @ (K, G) -> (M, G) -> (M, K)
+    if separable:
+        y = torch.cat([act(x[:, :1]), y[:, 1:]], dim=1)
+    return y
+
+
+class _ChunkedGrid(torch.autograd.Function):
+    """The grid activation chunk by chunk; the backward pass recomputes each chunk's grid values instead of storing them.
+
+    The grid values ``(M, G)`` are ``G / K`` times larger than the features (22x at (10, 20), 57x at (16, 32)): the plain
+    path streams them through memory several times and autograd keeps two copies. Chunks of about a megabyte stay in
+    cache, and training stores only the input.
+    """
+
+    @staticmethod
+    def forward(ctx, x, A, B, act, separable, rows):  # x (M, K)
+        y = torch.empty_like(x)
+        for i in range(0, x.shape[0], rows):
+            y[i: i + rows] = _grid_apply(x[i: i + rows], A, B, act, separable)
+        ctx.save_for_backward(x, A, B)
+        ctx.act, ctx.separable, ctx.rows = act, separable, rows
+        return y
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, gy):
+        x, A, B = ctx.saved_tensors
+        gx = torch.empty_like(x)
+        with torch.enable_grad():
+            for i in range(0, x.shape[0], ctx.rows):
+                xc = x[i: i + ctx.rows].detach().requires_grad_(True)
+                (gx[i: i + ctx.rows],) = torch.autograd.grad(_grid_apply(xc, A, B, ctx.act, ctx.separable), xc,
+                                                             gy[i: i + ctx.rows])
+        return gx, None, None, None, None, None
+
+
 class S2Activation(nn.Module):
     """S2 activation ``act(x @ A) @ B`` with precomputed to-grid ``A (K, G)`` and from-grid ``B (G, K)`` matrices.
 
@@ -34,47 +72,70 @@ class S2Activation(nn.Module):
         act: pointwise function name (``silu``, ``gelu``, ``mish``, ``relu``, ``tanh``).
         quadrature: ``"gauss"`` (Gauss-Legendre polar nodes) or ``"soft"`` (e3nn's equispaced grid); see
             :func:`~sdp.so3.s2_grid_matrices`.
+        chunk_values: grid values per chunk of the fast path on the CPU (64 times more on an accelerator).
 
     Shapes: ``x (..., C, K) -> (..., C, K)``. Every output degree, degree 0 included, depends on every input degree.
+    :meth:`forward` is chunked with recomputation (see :class:`_ChunkedGrid`); :meth:`forward_reference` is the plain
+    path, equal to it.
     """
 
-    def __init__(self, lmax: int, res: tuple[int, int] = (16, 32), act: str = "silu", quadrature: str = "gauss"):
+    separable = False
+
+    def __init__(self, lmax: int, res: tuple[int, int] = (16, 32), act: str = "silu", quadrature: str = "gauss",
+                 chunk_values: int = 1 << 18):
         super().__init__()
         self.lmax, self.res, self.act_name, self.quadrature = lmax, tuple(res), act, quadrature
         self.act = _act(act)
         A, B = s2_grid_matrices(lmax, self.res, quadrature=quadrature)
         self.register_buffer("to_grid", A.float(), persistent=False)  # (K, G)
         self.register_buffer("from_grid", B.float(), persistent=False)  # (G, K)
+        self.rows = max(1, chunk_values // A.shape[1])
 
     def extra_repr(self) -> str:
-        return f"lmax={self.lmax}, res={self.res}, act={self.act_name}, quadrature={self.quadrature}"
+        return (f"lmax={self.lmax}, res={self.res}, act={self.act_name}, quadrature={self.quadrature}, "
+                f"separable={self.separable}")
 
     def _mats(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if x.dtype == torch.float64:  # buffers are stored in float32; use the float64 originals
             return s2_grid_matrices(self.lmax, self.res, torch.float64, x.device, self.quadrature)
         return self.to_grid.to(x.dtype), self.from_grid.to(x.dtype)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def _check(self, x: torch.Tensor) -> None:
         if x.shape[-1] != num_coeffs(self.lmax):
-            raise ValueError(f"S2Activation(lmax={self.lmax}) expects (..., C, {num_coeffs(self.lmax)}), got {tuple(x.shape)}")
+            raise ValueError(f"{type(self).__name__}(lmax={self.lmax}) expects (..., C, {num_coeffs(self.lmax)}), "
+                             f"got {tuple(x.shape)}")
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self._check(x)
         A, B = self._mats(x)
-        return self.act(x @ A) @ B
+        flat = x.reshape(-1, x.shape[-1])
+        rows = self.rows if x.device.type == "cpu" else 64 * self.rows  # accelerators: fewer, larger launches
+        return _ChunkedGrid.apply(flat, A, B, self.act, self.separable, rows).view(x.shape)
+
+    def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
+        """Plain, unchunked path (autograd stores the grid values); equals :meth:`forward`."""
+        self._check(x)
+        A, B = self._mats(x)
+        return _grid_apply(x.reshape(-1, x.shape[-1]), A, B, self.act, self.separable).view(x.shape)
 
 
 class SeparableS2Activation(S2Activation):
     """EquiformerV2's separable S2 activation: degree 0 through ``act`` directly, degrees ``l > 0`` through the grid.
 
     ``forward(x, scalars=None)``: degree-0 output is ``act(scalars)`` (``scalars (..., C)``, default: ``x``'s own
-    degree 0); degrees ``l > 0`` come from the grid activation of the whole of ``x``. Note: with this variant nothing of
-    degree ``>= 1`` reaches the degree-0 output (see DESIGN.md rule 10).
+    degree 0); degrees ``l > 0`` come from the grid activation of the whole of ``x``. Degree 0 of the output gets no
+    information from degrees ``>= 1`` here (see DESIGN.md rule 10).
     """
+
+    separable = True
 
     def forward(self, x: torch.Tensor, scalars: torch.Tensor | None = None) -> torch.Tensor:
         y = super().forward(x)
-        s = x[..., 0] if scalars is None else scalars
-        if s.shape != x.shape[:-1]:
-            raise ValueError(f"scalars must have shape {tuple(x.shape[:-1])}, got {tuple(s.shape)}")
-        return torch.cat([self.act(s)[..., None], y[..., 1:]], dim=-1)
+        if scalars is None:
+            return y
+        if scalars.shape != x.shape[:-1]:
+            raise ValueError(f"scalars must have shape {tuple(x.shape[:-1])}, got {tuple(scalars.shape)}")
+        return torch.cat([self.act(scalars)[..., None], y[..., 1:]], dim=-1)
 
 
 class GatedActivation(nn.Module):

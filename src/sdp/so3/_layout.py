@@ -27,6 +27,7 @@ __all__ = [
     "embed_vectors",
     "degree_block",
     "block_norms",
+    "add_to_degree0",
 ]
 
 
@@ -99,3 +100,8 @@ def block_norms(x: torch.Tensor, eps: float = 0.0) -> torch.Tensor:
     lmax = lmax_from_coeffs(x.shape[-1])
     sq = torch.stack([x[..., degree_slice(l)].pow(2).sum(-1) for l in range(lmax + 1)], dim=-1)
     return (sq + eps * eps).sqrt()
+
+
+def add_to_degree0(x: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """``x (..., C, K)`` plus ``bias (C,)`` on degree 0 only, as one broadcast add (no copy of ``x`` by concatenation)."""
+    return x + torch.nn.functional.pad(bias[:, None], (0, x.shape[-1] - 1))

@@ -7,7 +7,7 @@ import math
 import torch
 from torch import nn
 
-from ._layout import degree_of_coeff, degree_slice, num_coeffs
+from ._layout import add_to_degree0, degree_of_coeff, degree_slice, num_coeffs
 
 __all__ = ["SO3Linear"]
 
@@ -51,7 +51,7 @@ class SO3Linear(nn.Module):
         y = torch.cat([xt[..., degree_slice(l), :] @ self.weight[l].t() for l in range(self.lmax + 1)], dim=-2)
         y = y.transpose(-1, -2)  # (..., C_out, K): one GEMM per degree, no per-order copy of the weights
         if with_bias and self.bias is not None:
-            y = torch.cat([y[..., :1] + self.bias[:, None], y[..., 1:]], dim=-1)
+            y = add_to_degree0(y, self.bias)
         return y
 
     def forward_reference(self, x: torch.Tensor) -> torch.Tensor:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from ._layout import degree_of_coeff, num_coeffs
+from ._layout import add_to_degree0, degree_of_coeff, num_coeffs
 
 __all__ = ["SO3RMSNorm"]
 
@@ -45,5 +45,5 @@ class SO3RMSNorm(nn.Module):
         y = x * torch.rsqrt(ms + self.eps)[..., None, None]
         if self.weight is not None:
             y = y * self.weight.t()[:, self.degree_index]  # (C, K) per-degree per-channel scale
-            y = torch.cat([y[..., :1] + self.bias[:, None], y[..., 1:]], dim=-1)
+            y = add_to_degree0(y, self.bias)
         return y

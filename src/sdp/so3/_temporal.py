@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ._layout import degree_slice, num_coeffs
+from ._layout import add_to_degree0, degree_slice, num_coeffs
 
 __all__ = ["SphericalConv1d", "SphericalDownsample1d", "SphericalUpsample1d"]
 
@@ -95,7 +95,7 @@ class SphericalConv1d(nn.Module):
             outs.append(xl @ w)  # (B, T', 2l+1, C_out)
         y = torch.cat(outs, dim=2).transpose(2, 3)  # (B, T', C_out, K)
         if self.bias is not None:
-            y = torch.cat([y[..., :1] + self.bias[:, None], y[..., 1:]], dim=-1)
+            y = add_to_degree0(y, self.bias)
         return y
 
     def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
