@@ -60,26 +60,28 @@ class SDPConfig(PolicyConfig):
     encoder_channels: tuple[int, ...] = (16, 32, 64, 128, 256)
     encoder_out_channels: int = 128
     encoder_k: int = 16
-    encoder_heads: int = 4
+    encoder_heads: int = 8
     encoder_activation: str = "s2"
-    encoder_s2_res: tuple[int, int] = (16, 32)
+    encoder_s2_res: tuple[int, int] = (10, 20)
     n_cloud_steps: int = 1
     unet_dims: tuple[int, ...] = (200, 400, 800)
     kernel_size: int = 5
     time_channels: int = 128
     unet_activation: str = "s2"
-    unet_s2_res: tuple[int, int] = (16, 32)
+    unet_s2_res: tuple[int, int] = (12, 24)
     num_train_timesteps: int = 100
     beta_schedule: str = "squaredcos_cap_v2"
     num_inference_steps: int = 8
     sampler: str = "ddim"
     relative_actions: bool = True
 
+    # end-to-end equivariance error (float64, DDIM, untrained / briefly trained): cpu-small 1e-7 / 5e-10 with the
+    # (10, 20) grids; the exact "gate" activation gives 6e-16.
     PRESETS: ClassVar[dict] = {
         "paper": {"n_cloud_steps": 2},
         "cpu-small": dict(
-            n_points=256, encoder_channels=(16, 32, 64), encoder_out_channels=32, encoder_heads=2,
-            unet_dims=(32, 64, 128), time_channels=32, encoder_s2_res=(12, 24), unet_s2_res=(12, 24),
+            n_points=256, encoder_channels=(8, 16, 32, 64), encoder_out_channels=64, encoder_heads=4,
+            unet_dims=(32, 64, 128), time_channels=32, encoder_s2_res=(10, 20), unet_s2_res=(10, 20),
         ),
     }
 
