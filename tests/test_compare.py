@@ -67,6 +67,8 @@ def test_plan_without_budget_and_with_budget():
     assert low.steps == 50 and any("minimum" in n for n in low.notes)
     fixed = plan_budget(3600, step_s, episode_s, n_tilts=3, n_seeds=1, steps=123, episodes=10)
     assert fixed.steps == 123
+    careful = plan_budget(3600, step_s, episode_s, n_tilts=3, n_seeds=1, steps=None, episodes=10, safety=1.5)
+    assert careful.eval_s == pytest.approx(360) and careful.steps == int((3600 - 360) // 3.3)
 
 
 def test_table_matches_the_papers_layout():

@@ -103,6 +103,8 @@ class CompareConfig:
         budget_minutes: wall-clock budget of the whole comparison, collection included (``None``: no budget).
         eval_fraction: at most this share of the budget goes to evaluation.
         min_steps, max_steps, min_episodes: bounds of what the budget may choose.
+        budget_safety: the measured costs are multiplied by this when planning (1.5: a 2-core machine shared with
+            other jobs ran the SDP training steps about 1.4-1.8x slower than measured a minute before).
         batch_size, lr: training batch and learning rate (the same for every policy).
         seeds: training seeds (the table averages over them); eval_seed: seed of evaluation episode 0.
         n_envs: environments stepped in lockstep during evaluation; workers: processes for collection and evaluation.
@@ -121,6 +123,7 @@ class CompareConfig:
     episodes: int = 10
     budget_minutes: float | None = None
     eval_fraction: float = 0.4
+    budget_safety: float = 1.5
     min_steps: int = 20
     max_steps: int = 20000
     min_episodes: int = 2
@@ -153,6 +156,8 @@ class CompareConfig:
             raise ValueError(f"CompareConfig.steps must be >= 1 or None, got {self.steps}")
         if self.budget_minutes is not None and self.budget_minutes <= 0:
             raise ValueError(f"CompareConfig.budget_minutes must be > 0, got {self.budget_minutes}")
+        if self.budget_safety < 1.0:
+            raise ValueError(f"CompareConfig.budget_safety must be >= 1, got {self.budget_safety}")
         if not 0.0 < self.eval_fraction < 1.0:
             raise ValueError(f"CompareConfig.eval_fraction must be in (0, 1), got {self.eval_fraction}")
         if self.max_steps < self.min_steps:
@@ -176,7 +181,8 @@ class Plan:
 
 def plan_budget(budget_s: float | None, step_s: dict[str, float], episode_s: dict[tuple[str, str], float],
                 n_tilts: int, n_seeds: int, steps: int | None, episodes: int, eval_fraction: float = 0.4,
-                min_steps: int = 20, max_steps: int = 20000, min_episodes: int = 2, run_overhead_s: float = 0.0) -> Plan:
+                min_steps: int = 20, max_steps: int = 20000, min_episodes: int = 2, run_overhead_s: float = 0.0,
+                safety: float = 1.0) -> Plan:
     """Choose training steps (the same for every policy) and episodes that fit ``budget_s`` seconds.
 
     Args:
@@ -187,7 +193,11 @@ def plan_budget(budget_s: float | None, step_s: dict[str, float], episode_s: dic
         n_tilts, n_seeds: tilt levels and training seeds.
         steps, episodes: what the user asked for; a given ``steps`` is kept, ``episodes`` is an upper bound.
         eval_fraction: at most this share of the budget for evaluation; run_overhead_s: fixed seconds per run.
+        safety: every measured cost is multiplied by this (room for a busier machine and the training loop's own
+            work: EMA, logging, checkpoints).
     """
+    step_s = {k: safety * v for k, v in step_s.items()}
+    episode_s = {k: safety * v for k, v in episode_s.items()}
     tasks = sorted({t for _, t in episode_s})
     n_runs = len(step_s) * len(tasks) * n_seeds
     eval_per_episode = n_seeds * n_tilts * sum(episode_s.values())  # one more episode in every setting
@@ -348,14 +358,13 @@ def _collect(config: CompareConfig, task: str, n_points: int, path: Path) -> Non
 
 
 def _time(fn: Callable[[], Any], repeats: int) -> float:
-    """Best of ``repeats`` timed calls after one warm-up call, in seconds."""
+    """Mean of ``repeats`` timed calls after one warm-up call, in seconds (a mean, not the best: the plan needs what
+    the calls will cost on a machine shared with other jobs)."""
     fn()
-    best = math.inf
+    t0 = time.perf_counter()
     for _ in range(repeats):
-        t0 = time.perf_counter()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+    return (time.perf_counter() - t0) / repeats
 
 
 def measure_policy(spec: PolicySpec, preset: str | None, data: Path, batch_size: int, n_envs: int) -> dict[str, float]:
@@ -381,10 +390,10 @@ def measure_policy(spec: PolicySpec, preset: str | None, data: Path, batch_size:
         opt.step()
 
     policy.train()
-    step_s = _time(step, 2)
+    step_s = _time(step, 3)
     policy.eval()
     obs = {k: v[:1] for k, v in batch.items() if k != "action"}
-    chunk1 = _time(lambda: policy.predict_action(obs), 1)
+    chunk1 = _time(lambda: policy.predict_action(obs), 2)
     obs_n = {k: v.expand(n_envs, *v.shape[1:]).contiguous() for k, v in obs.items()}
     chunk_n = _time(lambda: policy.predict_action(obs_n), 1)
     return {"params": float(sum(p.numel() for p in policy.parameters())), "step_s": step_s, "chunk1_s": chunk1,
@@ -413,7 +422,8 @@ def measure_env_step(task: str, tilt: float, n_points: int, steps: int = 20) -> 
 
 def _fingerprint(config: CompareConfig) -> dict[str, Any]:
     keep = ("policies", "tasks", "tilts", "demo_tilt", "demos", "preset", "steps", "episodes", "budget_minutes",
-            "batch_size", "lr", "seeds", "eval_seed", "n_envs", "threads")
+            "batch_size", "lr", "seeds", "eval_seed", "n_envs", "threads",
+            "budget_safety", "eval_fraction")
     return {k: (list(v) if isinstance(v := getattr(config, k), tuple) else v) for k in keep}
 
 
@@ -446,7 +456,7 @@ def _plan(config: CompareConfig, data: dict[str, Path], budget_left_s: float | N
     overhead = max(c["load_s"] for c in costs.values() if "load_s" in c) * config.demos / 4 + 5.0
     plan = plan_budget(budget_left_s, {s.label: costs[s.label]["step_s"] for s in specs}, episode_s, len(config.tilts),
                        len(config.seeds), config.steps, config.episodes, config.eval_fraction, config.min_steps,
-                       config.max_steps, config.min_episodes, run_overhead_s=overhead)
+                       config.max_steps, config.min_episodes, run_overhead_s=overhead, safety=config.budget_safety)
     atomic_write_bytes(path, json.dumps({"config": _fingerprint(config), "plan": dataclasses.asdict(plan),
                                          "costs": costs}, indent=2).encode())
     return plan, costs

@@ -28,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--demos", type=int, default=40, help="demos per task (default 40)")
     a("--preset", default="cpu-small", help="config preset of every policy (default cpu-small; 'none' for defaults)")
     a("--budget", type=float, metavar="MINUTES", help="wall-clock budget of the whole comparison")
+    a("--budget-safety", type=float, default=1.5, metavar="X",
+      help="multiply the measured costs by X when planning for --budget (default 1.5, room for a busy machine)")
     a("--steps", type=int, help="training steps of every run (default: from --budget, else 300)")
     a("--episodes", type=int, default=10, help="evaluation episodes per task and tilt level (at most; default 10)")
     a("--batch-size", type=int, default=8, help="training batch (default 8)")
@@ -58,7 +60,8 @@ def run(args) -> int:
         config = CompareConfig(
             policies=args.policies, tasks=args.tasks, tilts=args.tilts, demo_tilt=args.demo_tilt, demos=args.demos,
             preset=None if args.preset.lower() == "none" else args.preset, steps=args.steps, episodes=args.episodes,
-            budget_minutes=args.budget, batch_size=args.batch_size, lr=args.lr, seeds=args.seeds, n_envs=args.n_envs,
+            budget_minutes=args.budget, budget_safety=args.budget_safety, batch_size=args.batch_size, lr=args.lr,
+            seeds=args.seeds, n_envs=args.n_envs,
             workers=args.workers, threads=args.threads, out=args.out, progress=not args.no_progress,
             command="sdp " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["compare"] else "")
     except ValueError as e:
