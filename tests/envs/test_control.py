@@ -77,3 +77,24 @@ def test_physics_error_is_recovered(monkeypatch):
         np.testing.assert_allclose(obs2["ee_pos"], obs["ee_pos"], atol=1e-3)
     finally:
         env.close()
+
+
+def test_random_actions_stay_physical():
+    """Arbitrary targets (as an untrained policy sends) never blow the simulation up: finite, bounded velocities."""
+    from sdp.data.rotations import axis_angle_to_matrix
+
+    rng = np.random.default_rng(0)
+    for task in ("stack", "bi-lift"):
+        env = make_env(task, 30.0, point_cloud=False)
+        try:
+            obs, _ = env.reset(seed=1)
+            A = env.n_arms
+            for _ in range(60):
+                p = obs["ee_pos"] + rng.normal(scale=0.1, size=(A, 3))
+                R = np.stack([axis_angle_to_matrix(rng.normal(size=3)) for _ in range(A)])
+                a = np.concatenate([p, np.swapaxes(R, -1, -2).reshape(A, 9), rng.uniform(-1, 1, (A, 1))], axis=1)
+                obs, *_ = env.step(a)
+                assert all(np.isfinite(v).all() for v in obs.values())
+                assert np.abs(env.sim.data.qvel).max() < 50.0
+        finally:
+            env.close()

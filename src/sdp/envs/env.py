@@ -85,7 +85,7 @@ class TiltedTableEnv(gym.Env):
             "point_cloud": gym.spaces.Box(-np.inf, np.inf, (N, 6), np.float32),
             "ee_pos": gym.spaces.Box(-np.inf, np.inf, (A, 3), np.float32),
             "ee_rot": gym.spaces.Box(-1.0, 1.0, (A, 3, 3), np.float32),
-            "gripper": gym.spaces.Box(0.0, MAX_OPENING + 0.01, (A, 1), np.float32),
+            "gripper": gym.spaces.Box(-0.01, MAX_OPENING + 0.01, (A, 1), np.float32),
         })
         low = np.tile(np.array([-1.5] * 3 + [-1.0] * 9 + [-1.0], dtype=np.float32), (A, 1))
         self.action_space = gym.spaces.Box(low, -low, (A, 13), np.float32)
