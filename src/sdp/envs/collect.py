@@ -62,7 +62,7 @@ def rollout_expert(env, seed: int) -> tuple[bool, dict]:
     A = env.n_arms
     rows: dict[str, list] = {"point_cloud": []}
     for i in range(A):
-        for k in ("eef_pos", "eef_quat", "gripper_qpos"):
+        for k in ("eef_pos", "eef_rot", "gripper_qpos"):
             rows[f"robot{i}_{k}"] = []
     actions, states, rewards = [], [], []
     success = False
@@ -72,7 +72,7 @@ def rollout_expert(env, seed: int) -> tuple[bool, dict]:
         q = env.finger_qpos()
         for i in range(A):
             rows[f"robot{i}_eef_pos"].append(obs["ee_pos"][i].astype(np.float64))
-            rows[f"robot{i}_eef_quat"].append(matrix_to_quat(obs["ee_rot"][i].astype(np.float64)))
+            rows[f"robot{i}_eef_rot"].append(obs["ee_rot"][i].astype(np.float64))
             rows[f"robot{i}_gripper_qpos"].append(q[i])
         states.append(np.concatenate([sim.data.qpos, sim.data.qvel]))
         action = expert.act()
@@ -84,7 +84,10 @@ def rollout_expert(env, seed: int) -> tuple[bool, dict]:
             break
         if terminated or truncated:
             break
-    record = {"obs": {k: np.stack(v) for k, v in rows.items()}, "actions": env_to_actions(np.stack(actions)),
+    obs_rows = {k: np.stack(v) for k, v in rows.items()}
+    for i in range(A):  # rotation matrices -> robomimic quaternions (x, y, z, w), one batched conversion
+        obs_rows[f"robot{i}_eef_quat"] = matrix_to_quat(obs_rows.pop(f"robot{i}_eef_rot"))
+    record = {"obs": obs_rows, "actions": env_to_actions(np.stack(actions)),
               "states": np.stack(states), "rewards": np.asarray(rewards), "attrs": env.episode}
     return success, record
 

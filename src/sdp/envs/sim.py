@@ -14,7 +14,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from sdp.data.rotations import axis_angle_to_matrix, matrix_to_axis_angle, matrix_to_quat, quat_to_matrix
+from sdp.data.rotations import matrix_to_quat, quat_to_matrix
 
 from .gripper import MAX_OPENING, command_to_opening
 from .scene import CONTROL_HZ, PHYSICS_DT
@@ -27,6 +27,38 @@ MAX_ANGULAR_SPEED = 3.0  # rad/s of the commanded TCP
 MAX_TRACKING_OFFSET = 0.03  # m between the mocap target and the gripper
 MAX_TRACKING_ANGLE = 0.35  # rad between the mocap target and the gripper
 _INTERP_CHUNKS = 5  # mocap updates per control step
+
+
+def _quat(R: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) -> unit quaternion (w, x, y, z), MuJoCo's C routine (fast for single rotations)."""
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).reshape(9))
+    return q
+
+
+def _mat(q: np.ndarray) -> np.ndarray:
+    """Quaternion (w, x, y, z) -> rotation matrix (3, 3)."""
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, np.asarray(q, dtype=np.float64))
+    return R.reshape(3, 3)
+
+
+def _log(q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray:
+    """Rotation vector ``w`` (3,), radians, in the frame of ``q_from``, with ``q_from * exp(w) = q_to``."""
+    w = np.empty(3)
+    mujoco.mju_subQuat(w, np.asarray(q_to, dtype=np.float64), np.asarray(q_from, dtype=np.float64))
+    return w
+
+
+def _exp_mul(q: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``q * exp(w)`` for a rotation vector ``w`` (3,) in the frame of ``q`` (w, x, y, z)."""
+    angle = float(np.linalg.norm(w))
+    if angle < 1e-12:
+        return np.array(q, dtype=np.float64)
+    dq, out = np.empty(4), np.empty(4)
+    mujoco.mju_axisAngle2Quat(dq, np.asarray(w, dtype=np.float64) / angle, angle)
+    mujoco.mju_mulQuat(out, np.asarray(q, dtype=np.float64), dq)
+    return out
 
 
 def _wxyz(R: np.ndarray) -> np.ndarray:
@@ -160,14 +192,15 @@ class Sim:
     def control(self, pos: np.ndarray, rot: np.ndarray, grip: np.ndarray) -> None:
         """One control step: TCP targets ``pos (A, 3)``, ``rot (A, 3, 3)`` (proper rotations), commands ``grip (A,)`` in [-1, 1]."""
         dt = 1.0 / CONTROL_HZ
-        start_p, start_R = self._cmd_pos.copy(), self._cmd_rot.copy()
+        start_p = self._cmd_pos.copy()
+        start_q = [_quat(self._cmd_rot[i]) for i in range(self.n_arms)]
         step_p, step_w = np.zeros((self.n_arms, 3)), np.zeros((self.n_arms, 3))
         for i in range(self.n_arms):
             lo, hi = self.workspace[i]
             dp = np.clip(pos[i], lo, hi) - start_p[i]
             n = np.linalg.norm(dp)
             step_p[i] = dp * min(1.0, MAX_LINEAR_SPEED * dt / max(n, 1e-12))
-            w = matrix_to_axis_angle(start_R[i].T @ rot[i])  # in the commanded frame
+            w = _log(start_q[i], _quat(rot[i]))  # rotation vector in the commanded frame
             a = np.linalg.norm(w)
             step_w[i] = w * min(1.0, MAX_ANGULAR_SPEED * dt / max(a, 1e-12))
             width = command_to_opening(grip[i]) / 2
@@ -178,9 +211,11 @@ class Sim:
             s = k / _INTERP_CHUNKS
             for i in range(self.n_arms):
                 p_cmd = start_p[i] + s * step_p[i]
-                R_cmd = start_R[i] @ axis_angle_to_matrix(s * step_w[i])
-                self._cmd_pos[i], self._cmd_rot[i] = p_cmd, R_cmd
-                self._set_mocap(i, p_cmd, R_cmd)
+                q_cmd = _exp_mul(start_q[i], s * step_w[i])
+                self._cmd_pos[i] = p_cmd
+                self._set_mocap(i, p_cmd, q_cmd)
+                if k == _INTERP_CHUNKS:
+                    self._cmd_rot[i] = _mat(q_cmd)
             self._step(per_chunk)
         rest = self.substeps - per_chunk * _INTERP_CHUNKS
         if rest:
@@ -209,19 +244,20 @@ class Sim:
                     d.qpos[a + 2] += 2e-5 * attempt * (k + 1)
         mujoco.mj_step(m, d, nstep=n)
 
-    def _set_mocap(self, arm: int, p_cmd: np.ndarray, R_cmd: np.ndarray) -> None:
-        """Mocap target = command, kept within the tracking limits of the gripper's actual pose."""
-        p_act, R_act = self.ee_pose(arm)
+    def _set_mocap(self, arm: int, p_cmd: np.ndarray, q_cmd: np.ndarray) -> None:
+        """Mocap target = command (position, quaternion w x y z), kept within the tracking limits of the actual pose."""
+        b = self.gripper_body[arm]
+        p_act, q_act = self.data.xpos[b], self.data.xquat[b]
         off = p_cmd - p_act
         n = np.linalg.norm(off)
         if n > MAX_TRACKING_OFFSET:
             off *= MAX_TRACKING_OFFSET / n
-        w = matrix_to_axis_angle(R_act.T @ R_cmd)
+        w = _log(q_act, q_cmd)
         a = np.linalg.norm(w)
         if a > MAX_TRACKING_ANGLE:
             w *= MAX_TRACKING_ANGLE / a
         self.data.mocap_pos[self.mocap[arm]] = p_act + off
-        self.data.mocap_quat[self.mocap[arm]] = _wxyz(R_act @ axis_angle_to_matrix(w))
+        self.data.mocap_quat[self.mocap[arm]] = _exp_mul(q_act, w)
 
     @property
     def command(self) -> tuple[np.ndarray, np.ndarray]:

@@ -121,6 +121,8 @@ class PhaseExpert:
                 pos, rot = ph.target(self.sim)
             self._goal = (np.asarray(pos, dtype=np.float64), np.asarray(rot, dtype=np.float64))
             self._grip = np.asarray(ph.grip, dtype=np.float64)
+            R0 = self._start[1]  # rotation vectors from the start to the goal, per arm, in the start frame
+            self._log = [matrix_to_axis_angle(R0[i].T @ self._goal[1][i]) for i in range(len(R0))]
         self._t += 1
         s = self._t / ph.steps if ph.linear else min_jerk(self._t / ph.steps)
         p0, R0 = self._start
@@ -129,7 +131,7 @@ class PhaseExpert:
             pos, rot = self._curve(s)
         else:
             pos = p0 + s * (p1 - p0)
-            rot = np.stack([R0[i] @ axis_angle_to_matrix(s * matrix_to_axis_angle(R0[i].T @ R1[i])) for i in range(len(p0))])
+            rot = R0 @ axis_angle_to_matrix(s * np.stack(self._log))  # (A, 3, 3)
         if self._t >= ph.steps:
             self._start, self._goal = (p1, R1), None
             self._k, self._t = self._k + 1, 0
