@@ -14,7 +14,7 @@ from __future__ import annotations
 from .registration import GYM_IDS, register_envs
 from .tasks import TASK_CLASSES
 
-__all__ = ["TASKS", "GYM_IDS", "make_env", "task_info"]
+__all__ = ["TASKS", "GYM_IDS", "make_env", "task_info", "TiltedTableEnv"]
 
 TASKS: tuple[str, ...] = tuple(TASK_CLASSES)
 
@@ -39,3 +39,11 @@ def task_info(task: str) -> dict:
     cls = TASK_CLASSES[task]
     return {"name": cls.name, "n_arms": cls.n_arms, "max_episode_steps": cls.max_episode_steps, "summary": cls.summary,
             "success": cls.success_text, "gym_id": GYM_IDS[task]}
+
+
+def __getattr__(name: str):
+    if name == "TiltedTableEnv":  # imports MuJoCo: only on first use
+        from .env import TiltedTableEnv
+
+        return TiltedTableEnv
+    raise AttributeError(f"module 'sdp.envs' has no attribute {name!r}")
