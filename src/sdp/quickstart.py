@@ -33,15 +33,17 @@ class QuickstartConfig:
         steps, batch_size, lr: training length, batch and learning rate; policy, preset, policy_overrides: the model.
         eval_tilts: tilt levels to evaluate at; eval_episodes: episodes per level; eval_envs: envs stepped in lockstep.
         out: output folder; seed: collection and training seed; workers: processes for collection and evaluation.
+        threads: torch CPU threads (``torch.set_num_threads``; ``None`` leaves torch's choice). One thread is the
+            default: on a 2-core machine shared with other work, 2 threads made SDP training steps 3 to 10 times slower.
         progress: progress bars.
     """
 
     task: str = "lift"
     demos: int = 40
     collect_tilt: float = 15.0
-    steps: int = 300
+    steps: int = 1000
     batch_size: int = 8
-    lr: float = 1e-3
+    lr: float = 3e-4
     policy: str = "sdp"
     preset: str | None = "cpu-small"
     policy_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
@@ -51,12 +53,13 @@ class QuickstartConfig:
     out: str = "quickstart"
     seed: int = 0
     workers: int = 1
+    threads: int | None = 1
     progress: bool = True
 
     def __post_init__(self) -> None:
         self.eval_tilts = tuple(float(t) for t in self.eval_tilts)
-        for name in ("demos", "steps", "batch_size", "eval_episodes", "eval_envs", "workers"):
-            if getattr(self, name) < 1:
+        for name in ("demos", "steps", "batch_size", "eval_episodes", "eval_envs", "workers", "threads"):
+            if getattr(self, name) is not None and getattr(self, name) < 1:
                 raise ValueError(f"QuickstartConfig.{name} must be >= 1, got {getattr(self, name)}")
         if not self.eval_tilts:
             raise ValueError("QuickstartConfig.eval_tilts: give at least one tilt level")
@@ -104,6 +107,10 @@ def quickstart(config: QuickstartConfig) -> QuickstartResult:
     from sdp.policies import policy_class
     from sdp.train import TrainConfig, train
 
+    if config.threads is not None:
+        import torch
+
+        torch.set_num_threads(config.threads)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     cls = policy_class(config.policy)

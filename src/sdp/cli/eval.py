@@ -29,6 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--n-envs", type=int, help="environments stepped in lockstep, the policy's batch (default: the runner's, 10)")
     a("--workers", type=int, default=0, help="worker processes stepping the environments (default 0: in this process)")
     a("--no-progress", action="store_true", help="no progress bars")
+    a("--threads", type=int, help="torch CPU threads per process (default: torch's choice; 1 is often fastest on a "
+      "shared CPU)")
 
 
 def run(args) -> int:
@@ -37,6 +39,10 @@ def run(args) -> int:
     from sdp.evaluate import evaluate_runs, format_table
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     if args.episodes < 1:
         raise SystemExit(f"sdp eval: --episodes must be >= 1, got {args.episodes}")
     runner_kwargs = {"workers": args.workers, "progress": not args.no_progress}

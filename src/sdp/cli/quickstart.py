@@ -39,6 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--out", default=d.out, help=f"output folder (default {d.out}/)")
     a("--seed", type=int, default=d.seed, help="seed of collection and training (default 0)")
     a("--workers", type=int, default=d.workers, help="processes for collection and evaluation (default 1)")
+    a("--threads", type=int, default=d.threads, help=f"torch CPU threads (default {d.threads}; 0: torch's choice)")
     a("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -53,7 +54,7 @@ def run(args) -> int:
                               batch_size=args.batch_size, lr=args.lr, policy=args.policy, preset=args.preset,
                               policy_overrides=dict(args.policy_set or []), eval_tilts=tuple(args.tilts),
                               eval_episodes=args.episodes, out=args.out, seed=args.seed, workers=args.workers,
-                              progress=not args.no_progress)
+                              threads=args.threads or None, progress=not args.no_progress)
     res = quickstart(config)
     label = f"{config.policy} ({config.preset or 'default'})"
     print()

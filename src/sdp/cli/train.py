@@ -50,6 +50,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--wandb", action="store_const", const=True, help="also log to Weights & Biases (pip install wandb)")
     a("--wandb-project", help="wandb project (default sdp)")
     a("--no-progress", dest="progress", action="store_const", const=False, help="no progress bar")
+    a("--threads", type=int, help="torch CPU threads per process (default: torch's choice; 1 is often fastest on a "
+      "shared CPU)")
     a("--train-set", dest="train_set", type=_key_value, action="append", metavar="KEY=VALUE",
       help="set any TrainConfig field (value parsed as JSON, else taken as a string), e.g. ema_power=0.5")
 
@@ -96,6 +98,10 @@ def run(args) -> int:
     from sdp.train import train
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
     config = config_from_args(args)
     result = train(config)
     from accelerate import PartialState
