@@ -1,6 +1,6 @@
 """Time the observation pipeline of every benchmark task, per control step, and print a table.
 
-    python benchmarks/bench_obs.py [--steps 150] [--tasks lift bi-lift] [--n-points 1024] [--width 320 --height 240]
+    python benchmarks/bench_obs.py [--steps 150] [--tasks lift bi-lift] [--n-points 1024] [--width 256 --height 192]
 
 Per task, the scripted expert runs ``--steps`` control steps (restarting episodes as needed, tilt level 30) and every
 step records: the render of the two cameras (colour + depth), back-projection + table removal + crop ("points"),
@@ -57,8 +57,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=150)
     ap.add_argument("--tasks", nargs="*", default=list(TASKS))
     ap.add_argument("--n-points", type=int, default=1024)
-    ap.add_argument("--width", type=int, default=320)
-    ap.add_argument("--height", type=int, default=240)
+    ap.add_argument("--width", type=int, default=256)
+    ap.add_argument("--height", type=int, default=192)
     ap.add_argument("--tilt", type=float, default=30.0)
     args = ap.parse_args()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")

@@ -50,7 +50,7 @@ def test_points_lie_on_object_and_gripper_surfaces(lift_env, tilt):
     on_cube = surface_distance(sim, pc[:, :3], lift_env.task.cube_geoms) < TOL
     assert on_cube.sum() > 50
     red = pc[on_cube, 3:]
-    assert np.all(red[:, 0] > red[:, 1] + 0.3), "cube points should be red"
+    assert np.all((red[:, 0] > 2 * red[:, 1]) & (red[:, 0] > 2 * red[:, 2]) & (red[:, 0] > 0.2)), "cube points should be red"
     assert np.all((pc[:, 3:] >= 0) & (pc[:, 3:] <= 1))
 
 
@@ -94,3 +94,18 @@ def test_two_arm_cloud_has_both_grippers():
         assert box.sum() > 100
     finally:
         env.close()
+
+
+def test_renders_headless_even_if_mujoco_was_imported_first(tmp_path):
+    """MuJoCo picks its GL backend at import; the renderer follows MUJOCO_GL (egl) even when MuJoCo came first."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import mujoco\nimport sdp\nfrom sdp.envs import make_env\n"
+            "env = make_env('lift', 0.0, n_points=64)\nobs, _ = env.reset(seed=0)\n"
+            "print(obs['point_cloud'].shape, float(abs(obs['point_cloud']).sum()) > 0)\nenv.close()\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().endswith("(64, 6) True")

@@ -8,6 +8,8 @@ reflections, skybox, fog and haze are off and multi-sampling is off in the model
 
 from __future__ import annotations
 
+import os
+
 import mujoco
 import numpy as np
 
@@ -17,6 +19,22 @@ __all__ = ["CameraRenderer", "camera_intrinsics", "camera_to_world"]
 
 # MuJoCo camera frame (x right, y up, looking along -z) -> OpenCV camera frame (x right, y down, looking along +z)
 _GL_TO_CV = np.diag([1.0, -1.0, -1.0])
+
+
+def _gl_context(width: int, height: int):
+    """An offscreen OpenGL context of the backend named by ``MUJOCO_GL`` now (``egl`` unless set).
+
+    ``mujoco.GLContext`` is fixed when MuJoCo is first imported; a program that imported MuJoCo before ``sdp`` set
+    ``MUJOCO_GL=egl`` would otherwise get GLFW, which fails without a display.
+    """
+    backend = os.environ.get("MUJOCO_GL", "egl").lower()
+    if backend == "egl":
+        from mujoco.egl import GLContext
+    elif backend == "osmesa":
+        from mujoco.osmesa import GLContext
+    else:
+        GLContext = mujoco.GLContext
+    return GLContext(width, height)
 
 
 def camera_intrinsics(model: mujoco.MjModel, cam_id: int, width: int, height: int) -> np.ndarray:
@@ -44,7 +62,7 @@ class CameraRenderer:
             raise ValueError(f"{width}x{height} exceeds the model's offscreen buffer "
                              f"{model.vis.global_.offwidth}x{model.vis.global_.offheight}")
         self.model, self.width, self.height = model, int(width), int(height)
-        self._gl = mujoco.GLContext(self.width, self.height)
+        self._gl = _gl_context(self.width, self.height)
         self._gl.make_current()
         self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)

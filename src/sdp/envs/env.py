@@ -53,7 +53,7 @@ class TiltedTableEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
 
     def __init__(self, task: str | Task = "lift", tilt_deg: float = 0.0, n_points: int = 1024, point_cloud: bool = True,
-                 cameras=None, image_size=(320, 240), render_mode: str | None = None, render_size=(480, 360),
+                 cameras=None, image_size=(256, 192), render_mode: str | None = None, render_size=(480, 360),
                  terminate_on_success: bool = True):
         super().__init__()
         self.task = get_task(task) if isinstance(task, str) else task

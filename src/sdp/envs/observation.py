@@ -9,7 +9,7 @@ Per control step (all in the world frame, metres):
 4. drop the table: points less than ``plane_threshold`` above the table-top plane, and everything below it
    (:func:`~sdp.data.pointcloud.remove_plane`);
 5. farthest point sampling to ``n_points`` with a deterministic start (:func:`sdp.data.pointcloud.sample_points`), after
-   an even thinning of the raw points to at most ``fps_candidates`` (default 2048) that bounds the FPS cost.
+   an even thinning of the raw points to at most ``fps_candidates`` (default 1536) that bounds the FPS cost.
 
 The result is ``point_cloud (N, 6)`` float32: xyz, then rgb in [0, 1]. :attr:`PointCloudObserver.timings` keeps the
 wall-clock seconds spent in each stage of the last call (``render``, ``points``, ``fps``, ``total``) and the process
@@ -57,8 +57,8 @@ class PointCloudObserver:
         fps_candidates: raw points kept (evenly, in pixel order) before farthest point sampling; ``None``: all.
     """
 
-    def __init__(self, sim: Sim, n_points: int = 1024, cameras=None, width: int = 320, height: int = 240,
-                 plane_threshold: float = 0.004, fps_candidates: int | None = 2048):
+    def __init__(self, sim: Sim, n_points: int = 1024, cameras=None, width: int = 256, height: int = 192,
+                 plane_threshold: float = 0.004, fps_candidates: int | None = 1536):
         if n_points < 1:
             raise ValueError(f"n_points must be >= 1, got {n_points}")
         self.sim, self.n_points, self.plane_threshold = sim, int(n_points), float(plane_threshold)
