@@ -38,7 +38,7 @@ class QuickstartConfig:
         progress: progress bars.
     """
 
-    task: str = "lift"
+    task: str = "push"
     demos: int = 40
     collect_tilt: float = 15.0
     steps: int = 1000
