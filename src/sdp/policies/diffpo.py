@@ -44,21 +44,8 @@ PREDICTION_TYPES = ("epsilon", "sample")
 
 def clip_prediction(scheduler: NoiseScheduler, pred: torch.Tensor, x: torch.Tensor, t: torch.Tensor,
                     clip: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
-    """Diffusion Policy's ``clip_sample``, done by the policy: clip the clean-sample estimate that ``pred`` implies.
-
-    ``x (B, ...)`` is the noisy sample at steps ``t (B,)`` and ``pred`` the network's output (noise or clean sample,
-    as ``scheduler.prediction_type``). With ``x0 = (x - sqrt(1 - abar) eps) / sqrt(abar)``, returns the prediction
-    whose clean estimate is ``clip(x0)`` (for ``epsilon``: ``(x - sqrt(abar) clip(x0)) / sqrt(1 - abar)``), which is
-    what diffusers' schedulers do with ``clip_sample=True``. It matters: the squaredcos_cap_v2 schedule caps the last
-    beta at 0.999, so ``abar`` of the noisiest step is about 2.4e-7 and an unclipped epsilon error there is amplified
-    about 2000-fold in the first DDIM step. ``clip`` must preserve what the policy preserves (per coordinate for
-    DiffPo / DP3; by vector norm for an equivariant policy, DESIGN.md rule 2).
-    """
-    if scheduler.prediction_type == "sample":
-        return clip(pred)
-    abar = scheduler.ddpm.alphas_cumprod.to(device=x.device, dtype=x.dtype)[t].reshape(-1, *([1] * (x.dim() - 1)))
-    x0 = (x - (1 - abar).sqrt() * pred) / abar.sqrt()
-    return (x - abar.sqrt() * clip(x0)) / (1 - abar).sqrt()
+    """Diffusion Policy's ``clip_sample``: see :meth:`sdp.policies.diffusion.NoiseScheduler.clip_prediction`."""
+    return scheduler.clip_prediction(pred, x, t, clip)
 
 
 @dataclasses.dataclass

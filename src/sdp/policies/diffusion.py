@@ -1,7 +1,14 @@
 """DDPM training and DDIM / DDPM sampling through ``diffusers`` schedulers, shared by every diffusion policy.
 
-Per-coordinate sample clipping is always off (DESIGN.md rule 2: it breaks rotation equivariance), and so is
-thresholding. Sampling is a plain loop ``x <- step(denoise(x, t), t, x)`` over the scheduler's timesteps.
+The schedulers' own per-coordinate ``clip_sample`` is always off (DESIGN.md rule 2: it breaks rotation equivariance),
+and so is thresholding. Sampling is a plain loop ``x <- step(denoise(x, t), t, x)`` over the scheduler's timesteps;
+clipping of the clean-sample estimate is done here instead, by a function the policy chooses
+(:meth:`NoiseScheduler.clip_prediction`): per coordinate for the non-equivariant baselines, by vector norm
+(:func:`clip_pose13`) for the equivariant policies.
+
+Why clip at all: squaredcos_cap_v2 caps the last beta at 0.999, so ``abar`` of the noisiest step is about 2.4e-7 and an
+epsilon error there is amplified about 2000-fold in the clean-sample estimate of the first step. Without clipping a
+trained policy's first DDIM step lands metres away.
 """
 
 from __future__ import annotations
@@ -10,9 +17,17 @@ from collections.abc import Callable
 
 import torch
 
-__all__ = ["NoiseScheduler", "SAMPLERS"]
+__all__ = ["NoiseScheduler", "SAMPLERS", "clip_pose13"]
 
 SAMPLERS = ("ddim", "ddpm")
+
+
+def clip_pose13(x: torch.Tensor, max_norm: float = 1.0) -> torch.Tensor:
+    """Equivariant clip of the ``(..., 13)`` layout ``[p, r0, r1, r2, g]``: every 3-vector scaled to norm ``<= max_norm``,
+    the gripper clamped to ``[-max_norm, max_norm]``. Commutes with rotations (norms are invariant)."""
+    v = x[..., :12].unflatten(-1, (4, 3))
+    scale = (max_norm / v.norm(dim=-1, keepdim=True).clamp_min(1e-12)).clamp(max=1.0)
+    return torch.cat([(v * scale).flatten(-2), x[..., 12:].clamp(-max_norm, max_norm)], dim=-1)
 
 
 class NoiseScheduler:
@@ -46,6 +61,20 @@ class NoiseScheduler:
         abar = abar.reshape(-1, *([1] * (x0.dim() - 1)))
         return abar.sqrt() * x0 + (1 - abar).sqrt() * noise
 
+    def clip_prediction(self, pred: torch.Tensor, x: torch.Tensor, t: torch.Tensor,
+                        clip: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
+        """The prediction whose clean-sample estimate is ``clip(x0)``, ``x0 = (x - sqrt(1 - abar) eps) / sqrt(abar)``.
+
+        ``x (B, ...)`` is the noisy sample at steps ``t (B,)``, ``pred`` the network output (noise or clean sample as
+        ``prediction_type``). For ``epsilon`` returns ``(x - sqrt(abar) clip(x0)) / sqrt(1 - abar)``, which is what
+        diffusers does internally with ``clip_sample=True``; ``clip`` decides what is preserved.
+        """
+        if self.prediction_type == "sample":
+            return clip(pred)
+        abar = self.ddpm.alphas_cumprod.to(device=x.device, dtype=x.dtype)[t].reshape(-1, *([1] * (x.dim() - 1)))
+        x0 = (x - (1 - abar).sqrt() * pred) / abar.sqrt()
+        return (x - abar.sqrt() * clip(x0)) / (1 - abar).sqrt()
+
     def target(self, x0: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
         """What the network regresses: the noise (``epsilon``) or the clean sample (``sample``)."""
         return noise if self.prediction_type == "epsilon" else x0
@@ -53,8 +82,11 @@ class NoiseScheduler:
     @torch.no_grad()
     def sample(self, denoise: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], initial_noise: torch.Tensor,
                num_inference_steps: int = 8, sampler: str = "ddim", eta: float = 0.0,
-               generator: torch.Generator | None = None) -> torch.Tensor:
+               generator: torch.Generator | None = None,
+               clip: Callable[[torch.Tensor], torch.Tensor] | None = None) -> torch.Tensor:
         """Run the reverse process from ``initial_noise (B, ...)``; ``denoise(x, t (B,)) -> prediction`` like ``x``.
+
+        ``clip``: applied to the clean-sample estimate of every step (:meth:`clip_prediction`); ``None`` disables it.
 
         ``ddim`` with ``eta = 0`` is deterministic given the initial noise (the equivariance tests rely on it); ``ddpm``
         draws fresh noise at every step from ``generator`` and always runs ``num_train_timesteps`` steps when
@@ -69,6 +101,8 @@ class NoiseScheduler:
         for t in sched.timesteps:
             tb = torch.full((b,), int(t), device=x.device, dtype=torch.long)
             pred = denoise(x, tb)
+            if clip is not None:
+                pred = self.clip_prediction(pred, x, tb, clip)
             if sampler == "ddim":
                 x = sched.step(pred, int(t), x, eta=eta, generator=generator).prev_sample
             else:

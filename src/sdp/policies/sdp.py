@@ -23,7 +23,7 @@ from sdp.denoisers import SDTU
 from .base import Policy
 from .canonical import actions_to_relative, actions_to_world, canonicalize_obs
 from .config import PolicyConfig
-from .diffusion import SAMPLERS, NoiseScheduler
+from .diffusion import SAMPLERS, NoiseScheduler, clip_pose13
 from .normalizer import Normalizer
 from .rotation import pose13_join, pose13_split, project_to_so3
 from .spherical_io import CHANNELS_PER_ARM, features_to_pose, pose_to_features
@@ -53,6 +53,9 @@ class SDPConfig(PolicyConfig):
         unet_s2_res: S2 grid of the SDTU activations.
         num_train_timesteps, beta_schedule: DDPM training schedule.
         num_inference_steps: denoising steps at inference; sampler: ``ddim`` (eta 0, deterministic) or ``ddpm``.
+        clip_sample: clip the clean-sample estimate of every denoising step by vector norm (positions to the unit ball
+            of the normalised data, rotation columns to norm 1, gripper to [-1, 1]); equivariant, and needed: without
+            it the first step (``abar`` about 2.4e-7) amplifies the noise-prediction error about 2000-fold.
         relative_actions: gripper-relative (translation-invariant) positions; ``False`` is the paper's absolute ablation.
     """
 
@@ -73,6 +76,7 @@ class SDPConfig(PolicyConfig):
     beta_schedule: str = "squaredcos_cap_v2"
     num_inference_steps: int = 8
     sampler: str = "ddim"
+    clip_sample: bool = True
     relative_actions: bool = True
 
     # end-to-end equivariance error (float64, DDIM, untrained / briefly trained): cpu-small 1e-7 / 5e-10 with the
@@ -211,7 +215,7 @@ class SphericalDiffusionPolicy(Policy):
             raise ValueError(f"initial_noise must have shape {shape}, got {tuple(initial_noise.shape)}")
         projected = self.denoiser.project_condition(self._scene_condition(can))  # once per chunk
         x = self.scheduler.sample(lambda x, t: self._denoise(x, t, projected), initial_noise, c.num_inference_steps,
-                                  c.sampler, generator=generator)
+                                  c.sampler, generator=generator, clip=clip_pose13 if c.clip_sample else None)
         action = self._to_world(x, can["current"])
         if not torch.isfinite(action).all():
             raise FloatingPointError("SDP produced NaN/inf actions; refusing to return them (check the checkpoint)")

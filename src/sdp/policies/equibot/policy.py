@@ -32,7 +32,7 @@ from ..base import Policy
 from ..canonical import actions_to_relative, actions_to_world, canonicalize_obs
 from ..config import PolicyConfig
 from ..diffpo import clip_prediction
-from ..diffusion import SAMPLERS, NoiseScheduler
+from ..diffusion import SAMPLERS, NoiseScheduler, clip_pose13
 from ..normalizer import Normalizer
 from ..rotation import pose13_join, pose13_split, project_to_so3
 from ..validation import validate_batch
@@ -41,14 +41,7 @@ from .vn_unet import VNUnet1D
 __all__ = ["EquiBotConfig", "EquiBotPolicy", "clip_by_norm"]
 
 
-def clip_by_norm(x: torch.Tensor, max_norm: float = 1.0) -> torch.Tensor:
-    """Internal layout ``(..., 13)``: each of the four 3-vectors scaled to norm <= ``max_norm``, the gripper clamped.
-
-    Commutes with rotations (norms are invariant), unlike per-coordinate clipping (DESIGN.md rule 2).
-    """
-    v = x[..., :12].unflatten(-1, (4, 3))
-    scale = (max_norm / v.norm(dim=-1, keepdim=True).clamp_min(1e-12)).clamp(max=1.0)
-    return torch.cat([(v * scale).flatten(-2), x[..., 12:].clamp(-max_norm, max_norm)], dim=-1)
+clip_by_norm = clip_pose13  # the shared equivariant clip of the 13-number layout
 
 
 @dataclasses.dataclass

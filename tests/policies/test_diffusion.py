@@ -1,0 +1,62 @@
+"""The shared noise scheduler: forward noising, clipping of the clean-sample estimate, deterministic DDIM."""
+
+import torch
+
+from sdp.policies.diffusion import NoiseScheduler, clip_pose13
+from sdp.policies.equivariance import noise_type
+from sdp.so3.testing import assert_equivariant
+
+D64 = torch.float64
+
+
+def test_add_noise_and_clip_prediction_are_consistent():
+    s = NoiseScheduler()
+    x0, eps = torch.randn(5, 16, 1, 13, dtype=D64), torch.randn(5, 16, 1, 13, dtype=D64)
+    t = torch.tensor([0, 10, 50, 90, 99])
+    xt = s.add_noise(x0, eps, t)
+    # the clipped prediction implies exactly the clipped clean sample
+    pred = s.clip_prediction(eps, xt, t, clip_pose13)
+    abar = s.ddpm.alphas_cumprod.to(D64)[t].reshape(-1, 1, 1, 1)
+    implied = (xt - (1 - abar).sqrt() * pred) / abar.sqrt()
+    assert torch.allclose(implied, clip_pose13(x0), atol=1e-6)
+    # without clipping (identity) the prediction is unchanged
+    assert torch.allclose(s.clip_prediction(eps, xt, t, lambda z: z), eps, atol=1e-6)
+
+
+def test_norm_clip_is_equivariant_and_bounds_every_vector():
+    x = 3 * torch.randn(4, 7, 2, 13, dtype=D64)
+    assert_equivariant(clip_pose13, (x,), (noise_type,), noise_type)
+    y = clip_pose13(x)
+    assert y[..., :12].unflatten(-1, (4, 3)).norm(dim=-1).max() <= 1 + 1e-12
+    assert y[..., 12].abs().max() <= 1
+    small = 0.1 * torch.randn(3, 13, dtype=D64)
+    small[:, 12] = small[:, 12].clamp(-1, 1)
+    assert torch.equal(clip_pose13(small), small)
+
+
+def test_clipping_keeps_a_biased_denoiser_in_range():
+    """A small constant error in the predicted noise explodes through the first step (abar ~ 2.4e-7) without clipping."""
+    s = NoiseScheduler()
+    noise = torch.randn(2, 16, 1, 13, dtype=D64)
+
+    def biased(x, t):
+        return torch.full_like(x, 0.05)  # the true noise is unknown to it: any bias is amplified
+
+    for sampler in ["ddim", "ddpm"]:
+        free = s.sample(biased, noise, 8 if sampler == "ddim" else 100, sampler, generator=torch.Generator().manual_seed(0))
+        clipped = s.sample(biased, noise, 8 if sampler == "ddim" else 100, sampler, clip=clip_pose13,
+                           generator=torch.Generator().manual_seed(0))
+        assert free.abs().max() > 10, sampler
+        assert clipped.abs().max() < 2, sampler
+
+
+def test_ddim_is_deterministic_given_the_noise():
+    s = NoiseScheduler()
+    noise = torch.randn(2, 8, 1, 13, dtype=D64)
+
+    def den(x, t):
+        return 0.1 * x
+
+    a = s.sample(den, noise, 8, "ddim", clip=clip_pose13)
+    b = s.sample(den, noise.clone(), 8, "ddim", clip=clip_pose13)
+    assert torch.equal(a, b)
