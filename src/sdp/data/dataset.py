@@ -24,12 +24,35 @@ import torch
 from .episodes import Episode, load_episodes
 from .resample import resample_point_clouds
 from .sequence import window_frames, window_starts
+from .validate import episode_quaternion_problems, open_demo_file, validate_file
 
 __all__ = ["DemoDataset", "OBS_KEYS", "ACTION_KEY"]
 
 OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")
 ACTION_KEY = "action"
 _LOW_DIM = ("ee_pos", "ee_rot", "gripper", "action")
+
+
+def _load_checked(path: Path, **kwargs: Any) -> list[Episode]:
+    """:func:`load_episodes` with clear errors for files that h5py cannot open or read (not hdf5, truncated, locked,
+    damaged: the error names the file, and the demo and key where a read failed), then a check that the quaternions
+    are stored ``(x, y, z, w)`` (:func:`sdp.data.validate.quaternion_convention`)."""
+    try:
+        episodes = load_episodes(path, **kwargs)
+    except FileNotFoundError:
+        raise
+    except OSError as e:
+        try:
+            open_demo_file(path).close()
+        except OSError as why:
+            raise why from e
+        unreadable = [m for m in validate_file(path).problems if "cannot be read" in m]
+        raise OSError(f"{path}:{unreadable[0]}" if unreadable else f"{path}: cannot be read ({e})") from e
+    problems = episode_quaternion_problems(episodes)
+    if problems:
+        more = f" (and {len(problems) - 1} more like it)" if len(problems) > 1 else ""
+        raise ValueError(problems[0] + more)
+    return episodes
 
 
 def _concatenate_and_release(episodes: list[Episode]) -> np.ndarray:
@@ -83,7 +106,7 @@ class DemoDataset(torch.utils.data.Dataset):
 
         episodes: list[Episode] = []
         for path in self.paths:
-            eps = load_episodes(path, n_arms=n_arms, with_point_cloud=with_point_cloud, max_demos=max_demos,
+            eps = _load_checked(path, n_arms=n_arms, with_point_cloud=with_point_cloud, max_demos=max_demos,
                                 resample=_resample)
             n_arms = eps[0].ee_pos.shape[1]
             episodes.extend(eps)

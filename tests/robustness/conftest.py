@@ -1,0 +1,30 @@
+"""Fixtures of the robustness tests: the hand-made demo files and the tiny policy of tests/train, a collected file."""
+
+import pathlib
+import sys
+
+import pytest
+
+HERE = pathlib.Path(__file__).resolve().parent
+for helpers in (HERE.parent / "train", HERE.parent / "policies"):  # _demo_files, _tiny_policy, _run_cli; policy_fixtures
+    if str(helpers) not in sys.path:
+        sys.path.insert(0, str(helpers))
+
+from sdp.policies import POLICIES  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def tiny_policy_registered(monkeypatch):
+    """Register the test policy of tests/train as ``"tiny"``."""
+    monkeypatch.setitem(POLICIES, "tiny", "_tiny_policy:TinyPolicy")
+    yield
+
+
+@pytest.fixture(scope="session")
+def collected_lift(tmp_path_factory):
+    """Three expert demos of ``lift`` at tilt level 15 (seeds 0, 1, 2; 64 points), collected with the simulator."""
+    from sdp.envs.collect import collect_demos
+
+    path = tmp_path_factory.mktemp("collected") / "lift.hdf5"
+    collect_demos("lift", 3, 15.0, path, seed=0, n_points=64, progress=False)
+    return path
