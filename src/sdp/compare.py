@@ -18,6 +18,7 @@ with an average over tasks; the best value of each column is bold.
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import logging
 import math
@@ -325,13 +326,11 @@ def plot_results(records: Sequence[dict[str, Any]], path: str | Path, title: str
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
     plt.close(fig)
-    tmp.replace(path)
-    return path
+    atomic_write_bytes(Path(path), buf.getvalue())  # temporary file + rename: a kill never leaves half a PNG
+    return Path(path)
 
 
 # ---- measuring, running, reporting ----------------------------------------------------------------------------------

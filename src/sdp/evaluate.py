@@ -15,6 +15,7 @@ demonstrations are collected with.
 
 from __future__ import annotations
 
+import io
 import json
 import logging
 import time
@@ -108,16 +109,26 @@ def run_benchmark(policy, task: str, tilts: Sequence[float], episodes: int, seed
         video: episodes per tilt level to record; video_dir: where to put them.
         runner: the runner to call (default :func:`sdp.envs.runner.evaluate`); runner_kwargs: passed to it.
     Returns one record per tilt level (see the module docstring), with ``wall_s`` the time of the whole call.
+
+    Torch's global generator (the policy's sampling noise) is seeded with ``seed`` for the call and restored after it,
+    so the same policy, seeds and settings give the same per-episode results in any process, at any point of it.
     """
     runner = runner or _runner()
     if video:
         runner_kwargs = {**runner_kwargs, "video": int(video), "video_dir": str(video_dir) if video_dir else None}
+    import torch
+
     t0 = time.perf_counter()
     was_training = getattr(policy, "training", False)
     if hasattr(policy, "eval"):
         policy.eval()
+    # the policy's sampling noise comes from torch's global generator: seed it from `seed` (and restore the caller's
+    # state afterwards), so an evaluation gives the same episodes whatever ran before it in the process
+    devices = list(range(torch.cuda.device_count())) if torch.cuda.is_available() else []
     try:
-        result = runner(policy, task=task, tilts=list(tilts), episodes=episodes, seed=seed, **runner_kwargs)
+        with torch.random.fork_rng(devices=devices):
+            torch.manual_seed(seed)
+            result = runner(policy, task=task, tilts=list(tilts), episodes=episodes, seed=seed, **runner_kwargs)
     finally:
         if was_training:
             policy.train()
@@ -179,13 +190,11 @@ def plot_success_vs_tilt(results: dict[str, list[dict[str, Any]]], path: str | P
     ax.set_title(title)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
     plt.close(fig)
-    tmp.replace(path)
-    return path
+    atomic_write_bytes(Path(path), buf.getvalue())  # temporary file + rename: a kill never leaves half a PNG
+    return Path(path)
 
 
 def _labels(run_dirs: Sequence[Path], names: Sequence[str]) -> list[str]:

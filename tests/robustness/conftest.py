@@ -13,11 +13,16 @@ for helpers in (HERE.parent / "train", HERE.parent / "policies"):  # _demo_files
 from sdp.policies import POLICIES  # noqa: E402
 
 
-@pytest.fixture(autouse=True)
-def tiny_policy_registered(monkeypatch):
-    """Register the test policy of tests/train as ``"tiny"``."""
-    monkeypatch.setitem(POLICIES, "tiny", "_tiny_policy:TinyPolicy")
+@pytest.fixture(scope="session", autouse=True)
+def tiny_policy_registered():
+    """Register the test policy of tests/train as ``"tiny"`` (for the whole session: module fixtures train with it)."""
+    had = POLICIES.get("tiny")
+    POLICIES["tiny"] = "_tiny_policy:TinyPolicy"
     yield
+    if had is None:
+        POLICIES.pop("tiny", None)
+    else:
+        POLICIES["tiny"] = had
 
 
 @pytest.fixture(scope="session")

@@ -2,7 +2,9 @@
 
 A checkpoint is one ``torch.save`` file, written to a temporary file in the same folder, flushed to disk and renamed
 over the previous one (``os.replace`` is atomic), so a kill at any moment leaves either the old or the new checkpoint,
-never a torn one. A small JSON sidecar (``last.json``: step, time) is written the same way after it.
+never a torn one. A small JSON sidecar (``last.json``: step, time) is written the same way after it (a kill between
+the two renames leaves it one checkpoint behind: ``last.pt`` is the truth). Temporary files that a kill left behind
+are deleted after the next complete write.
 
 Randomness: every training step reseeds torch, NumPy and Python from ``(seed, step, rank)`` (:func:`seed_step`), so
 the noise, timesteps and augmentation of step ``k`` do not depend on what ran before it; the generator states are also
@@ -58,13 +60,27 @@ def save_checkpoint(directory: str | os.PathLike, state: dict[str, Any]) -> Path
         raise
     info = {"step": int(state["step"]), "time": time.time(), "file": CHECKPOINT_NAME}
     fd, tmp = tempfile.mkstemp(dir=d, prefix=".last.json.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(info, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, d / "last.json")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(info, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, d / "last.json")
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
     _fsync_dir(d)
+    _remove_stale_temporaries(d)
     return path
+
+
+def _remove_stale_temporaries(directory: Path) -> None:
+    """Delete the temporary files of earlier writes that a kill interrupted (each as large as a checkpoint); called
+    after a complete write, when every temporary file left in the folder is stale (one writer per run folder)."""
+    for pattern in (f".{CHECKPOINT_NAME}.*.tmp", ".last.json.*.tmp"):
+        for p in directory.glob(pattern):
+            p.unlink(missing_ok=True)
 
 
 def load_checkpoint(directory: str | os.PathLike) -> dict[str, Any] | None:
