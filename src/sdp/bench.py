@@ -3,24 +3,32 @@
 Every number is measured in the same process and run, so ratios between policies are meaningful; nothing here is
 asserted by tests (they only check that the harness runs and writes the documented JSON).
 
+Wall times on a shared machine include other processes' work; every timing is therefore also taken as the process' CPU
+time (``time.process_time``: all its threads), which with one thread (``--threads 1``) is the robust measure of cost.
+The 1-minute load average is recorded before and after each policy.
+
 JSON layout (``sdp bench --json FILE``)::
 
-    {"device": str, "threads": int, "results": [{"policy": str, "preset": str, "batch": int, "ddim_steps": int,
+    {"device": str, "threads": int, "malloc_tuning": bool, "load_avg": [float, float],
+     "results": [{"policy": str, "preset": str, "batch": int, "ddim_steps": int,
       "chunk_latency_s": float, "train_step_s": float | null, "peak_mem_mb": float, "params": int,
-      "gflop_per_chunk": float | null}, ...]}
+      "gflop_per_chunk": float | null, "chunk_cpu_s": float, "train_step_cpu_s": float | null,
+      "overrides": {str: str}, "load_avg": float}, ...]}
 """
 
 from __future__ import annotations
 
 import ctypes
+import os
 import statistics
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import torch
 
-__all__ = ["BenchResult", "benchmark_policy", "synthetic_batch", "format_results", "tune_malloc", "peak_memory"]
+__all__ = ["BenchResult", "benchmark_policy", "synthetic_batch", "format_results", "tune_malloc", "peak_memory",
+           "count_parameters", "match_parameters", "load_average"]
 
 
 @dataclass
@@ -34,6 +42,10 @@ class BenchResult:
     peak_mem_mb: float
     params: int
     gflop_per_chunk: float | None
+    chunk_cpu_s: float | None = None
+    train_step_cpu_s: float | None = None
+    overrides: dict[str, str] = field(default_factory=dict)
+    load_avg: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -116,17 +128,47 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def _median_time(fn, repeats: int, warmup: int, device: torch.device) -> float:
+def load_average() -> float:
+    """The 1-minute load average (NaN where the OS has none)."""
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return float("nan")
+
+
+def _median_time(fn, repeats: int, warmup: int, device: torch.device) -> tuple[float, float]:
+    """Median wall time and median process CPU time (seconds) of ``fn`` over ``repeats`` calls after ``warmup``."""
     for _ in range(warmup):
         fn()
     _sync(device)
-    times = []
+    walls, cpus = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         fn()
         _sync(device)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return statistics.median(walls), statistics.median(cpus)
+
+
+def count_parameters(module: torch.nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
+
+
+def match_parameters(make, target: int, widths: tuple[int, ...], multiple: int = 8, limit: int = 4096) -> tuple[int, ...]:
+    """Widths ``w * widths / widths[0]`` (``w`` a multiple of ``multiple``) whose model ``make(widths)`` has the parameter
+    count closest to ``target``; used to compare a baseline with SDP at matched size. ``make`` builds the model."""
+    ratios = [d / widths[0] for d in widths]
+    best, best_err = tuple(widths), None
+    for w in range(multiple, limit + 1, multiple):
+        dims = tuple(int(round(w * r / multiple)) * multiple or multiple for r in ratios)
+        n = count_parameters(make(dims))
+        err = abs(n - target)
+        if best_err is None or err < best_err:
+            best, best_err = dims, err
+        if n > target:
+            break
+    return best
 
 
 def _flops(fn) -> float | None:
@@ -164,12 +206,13 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
             with torch.no_grad():
                 policy.predict_action(obs)
 
-        latency = _median_time(chunk, repeats, warmup, device)
+        load = load_average()
+        latency, latency_cpu = _median_time(chunk, repeats, warmup, device)
         gflop = _flops(chunk) if count_flops else None
         with peak_memory(device) as mem:
             chunk()
         peak = mem.mb
-        train_s = None
+        train_s = train_cpu = None
         if train_batch:
             batch = synthetic_batch(cfg, train_batch, device, seed=2)
             policy.train()
@@ -180,7 +223,7 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
                 policy.compute_loss(batch).backward()
                 opt.step()
 
-            train_s = _median_time(step, max(1, repeats // 2), 1, device)
+            train_s, train_cpu = _median_time(step, max(1, repeats // 2), 1, device)
             with peak_memory(device) as mem:
                 step()
             peak = max(peak, mem.mb)
@@ -189,20 +232,36 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
             cfg.num_inference_steps = saved[0]
         if saved[1] is not None:
             cfg.sampler = saved[1]
-    params = sum(p.numel() for p in policy.parameters())
-    return BenchResult(policy.name, preset, latency_batch, ddim_steps, latency, train_s, peak, params, gflop)
+    return BenchResult(policy.name, preset, latency_batch, ddim_steps, latency, train_s, peak, count_parameters(policy),
+                       gflop, latency_cpu, train_cpu, load_avg=load)
 
 
 def format_results(results: list[BenchResult], reference: str | None = "diffpo") -> str:
     """A table of results, plus the latency ratio of every policy to ``reference`` at the same DDIM steps."""
-    head = f"{'policy':<10} {'preset':<10} {'B':>3} {'K':>3} {'chunk ms':>9} {'train B s':>10} {'peak MB':>8} " \
-           f"{'params':>11} {'GFLOP':>7} {'ratio':>6}"
+    """A table of results, plus the latency ratio of every policy to ``reference`` at the same DDIM steps (wall time;
+    CPU time in brackets).
+
+    Columns: ``chunk ms`` (wall) and ``cpu`` (process CPU time) per action chunk; ``train s`` and ``cpu`` per training
+    step at the training batch; ``load`` the 1-minute load average when the policy's measurement started.
+    """
+    head = f"{'policy':<10} {'preset':<10} {'B':>3} {'K':>3} {'chunk ms':>9} {'cpu ms':>8} {'train s':>8} {'cpu s':>7} " \
+           f"{'peak MB':>8} {'params':>11} {'GFLOP':>7} {'ratio':>13} {'load':>5}"
     lines = [head, "-" * len(head)]
-    ref = {r.ddim_steps: r.chunk_latency_s for r in results if r.policy == reference}
+    ref = {r.ddim_steps: r for r in results if r.policy == reference}
+
+    def num(v: float | None, fmt: str, width: int, scale: float = 1.0) -> str:
+        return f"{v * scale:{width}{fmt}}" if v is not None else f"{'-':>{width}}"
+
     for r in results:
-        ratio = f"{r.chunk_latency_s / ref[r.ddim_steps]:6.2f}" if r.ddim_steps in ref else f"{'-':>6}"
-        train = f"{r.train_step_s:10.3f}" if r.train_step_s is not None else f"{'-':>10}"
-        gflop = f"{r.gflop_per_chunk:7.2f}" if r.gflop_per_chunk is not None else f"{'-':>7}"
+        ratio = f"{'-':>13}"
+        if r.ddim_steps in ref:
+            q = ref[r.ddim_steps]
+            cpu = f"({r.chunk_cpu_s / q.chunk_cpu_s:.2f})" if r.chunk_cpu_s and q.chunk_cpu_s else ""
+            ratio = f"{r.chunk_latency_s / q.chunk_latency_s:6.2f} {cpu:>6}"
         lines.append(f"{r.policy:<10} {r.preset:<10} {r.batch:>3} {r.ddim_steps:>3} {r.chunk_latency_s * 1e3:9.1f} "
-                     f"{train} {r.peak_mem_mb:8.1f} {r.params:>11,} {gflop} {ratio}")
-    return "\n".join(lines)
+                     f"{num(r.chunk_cpu_s, '.1f', 8, 1e3)} {num(r.train_step_s, '.3f', 8)} {num(r.train_step_cpu_s, '.3f', 7)} "
+                     f"{r.peak_mem_mb:8.1f} {r.params:>11,} {num(r.gflop_per_chunk, '.2f', 7)} {ratio} "
+                     f"{num(r.load_avg, '.2f', 5)}")
+    notes = {f"{r.policy} overrides: " + " ".join(f"{k}={v}" for k, v in r.overrides.items()): None
+             for r in results if r.overrides}
+    return "\n".join(lines + list(notes))

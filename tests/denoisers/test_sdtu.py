@@ -66,3 +66,35 @@ def test_gradients_reach_every_parameter():
     m(x, t, s).pow(2).sum().backward()
     missing = [n for n, p in m.named_parameters() if p.grad is None or not torch.isfinite(p.grad).all()]
     assert not missing, missing
+
+
+@pytest.mark.parametrize("activation", ["s2", "gate", "separable"])
+def test_fast_path_matches_reference_path_values_and_gradients(activation):
+    """The coefficient-major fast path equals the plain layer-by-layer path (float64), with and without autograd."""
+    m = make(activation)
+    with torch.no_grad():
+        for p in m.parameters():
+            p.add_(0.2 * torch.randn_like(p))
+    x, t, s = inputs()
+    ref = m.forward_reference(x, t, s)
+    with torch.no_grad():
+        assert torch.allclose(m(x, t, s), ref, atol=1e-12, rtol=1e-10)
+    params = list(m.parameters())
+    gy = torch.randn_like(ref)
+    s = s.clone().requires_grad_(True)
+    g_ref = torch.autograd.grad(m.forward_reference(x, t, s), [s, *params], gy)
+    g_fast = torch.autograd.grad(m(x, t, s), [s, *params], gy)
+    for a, b in zip(g_fast, g_ref):
+        assert torch.allclose(a, b, atol=1e-11, rtol=1e-9)
+
+
+def test_time_projection_of_several_steps_at_once():
+    m = make("s2")
+    x, t, s = inputs()
+    steps = torch.tensor([90, 90, 40, 40])  # two denoising steps of a batch of two, projected in one call
+    both = m.project_time(steps)
+    projected = m.project_condition(s)
+    for i, tt in enumerate([torch.tensor([90, 90]), torch.tensor([40, 40])]):
+        tp = [p[2 * i: 2 * i + 2] for p in both]
+        assert torch.allclose(m(x, tt, projected=projected, time_projected=tp), m.forward_reference(x, tt, s),
+                              atol=1e-12)

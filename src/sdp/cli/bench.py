@@ -15,7 +15,23 @@ def add_arguments(parser):
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
     parser.add_argument("--malloc-tuning", action="store_true", help="raise glibc mmap/trim thresholds (mallopt) first")
     parser.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides for every policy")
+    parser.add_argument("--policy-set", nargs="*", default=[], metavar="POLICY:KEY=VALUE",
+                        help="config overrides for one policy, e.g. diffpo:unet_dims=56,112,224")
+    parser.add_argument("--match-params", action="store_true",
+                        help="scale every other policy's unet_dims so its parameter count is closest to the first policy's")
     parser.add_argument("--json", default=None, help="write results to this JSON file")
+
+
+def _overrides(args) -> dict[str, dict[str, str]]:
+    common = dict(kv.split("=", 1) for kv in args.set)
+    out = {name: dict(common) for name in args.policies}
+    for item in args.policy_set:
+        name, _, kv = item.partition(":")
+        if name not in out or "=" not in kv:
+            raise SystemExit(f"--policy-set expects POLICY:KEY=VALUE with POLICY in {args.policies}, got {item!r}")
+        key, value = kv.split("=", 1)
+        out[name][key] = value
+    return out
 
 
 def run(args) -> int:
@@ -24,27 +40,44 @@ def run(args) -> int:
 
     import torch
 
-    from sdp.bench import benchmark_policy, format_results, tune_malloc
+    from sdp.bench import benchmark_policy, count_parameters, format_results, load_average, match_parameters, tune_malloc
     from sdp.policies import make_policy
     from sdp.policies.base import atomic_write_bytes
 
     if args.threads:
         torch.set_num_threads(args.threads)
     tuned = tune_malloc() if args.malloc_tuning else False
-    overrides = dict(kv.split("=", 1) for kv in args.set)
+    overrides = _overrides(args)
+    if args.match_params and len(args.policies) > 1:
+        first = args.policies[0]
+        target = count_parameters(make_policy(first, preset=args.preset, **overrides[first]))
+        for name in args.policies[1:]:
+            base = make_policy(name, preset=args.preset, **overrides[name]).config
+            if not hasattr(base, "unet_dims"):
+                continue
+
+            def build(dims, name=name):
+                return make_policy(name, preset=args.preset, **{**overrides[name], "unet_dims": dims})
+
+            dims = match_parameters(build, target, tuple(base.unet_dims), multiple=getattr(base, "n_groups", 1))
+            overrides[name]["unet_dims"] = ",".join(map(str, dims))
+    load_start = load_average()
     results = []
     for name in args.policies:
         for k in args.ddim_steps:
             torch.manual_seed(0)
-            policy = make_policy(name, preset=args.preset, **overrides)
-            results.append(benchmark_policy(policy, args.preset, ddim_steps=k, latency_batch=args.batch,
-                                            train_batch=args.train_batch if k == args.ddim_steps[0] else 0,
-                                            repeats=args.repeats, device=args.device))
+            policy = make_policy(name, preset=args.preset, **overrides[name])
+            r = benchmark_policy(policy, args.preset, ddim_steps=k, latency_batch=args.batch,
+                                 train_batch=args.train_batch if k == args.ddim_steps[0] else 0,
+                                 repeats=args.repeats, device=args.device)
+            r.overrides = overrides[name]
+            results.append(r)
+    load = (load_start, load_average())
     device = args.device if args.device != "cpu" else f"cpu ({torch.get_num_threads()} threads)"
-    print(f"device: {device}; malloc tuning: {'on' if tuned else 'off'}")
+    print(f"device: {device}; malloc tuning: {'on' if tuned else 'off'}; load average {load[0]:.2f} -> {load[1]:.2f}")
     print(format_results(results, reference="diffpo" if "diffpo" in args.policies else None))
     if args.json:
-        payload = {"device": device, "threads": torch.get_num_threads(), "malloc_tuning": tuned,
+        payload = {"device": device, "threads": torch.get_num_threads(), "malloc_tuning": tuned, "load_avg": list(load),
                    "results": [r.to_dict() for r in results]}
         atomic_write_bytes(Path(args.json), json.dumps(payload, indent=2).encode())
         print(f"wrote {args.json}")

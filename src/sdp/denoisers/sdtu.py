@@ -6,7 +6,14 @@ conditioned by spherical FiLM on the scene feature and the diffusion-step embedd
 strided / transposed per-degree convolutions, with skip connections, as in Diffuser and Diffusion Policy.
 
 Caching: the condition's projection is linear, so :meth:`SDTU.project_condition` computes the scene part of every SFiLM
-once per action chunk; :meth:`SDTU.forward` then adds only the timestep part at each denoising step.
+once per action chunk and :meth:`SDTU.project_time` the timestep part of every SFiLM for any number of steps at once;
+:meth:`SDTU.forward` then only adds the two at each denoising step.
+
+Fast path: :meth:`SDTU.forward` runs every layer on the coefficient-major layout ``(K, B, T, C)`` (the layers'
+``forward_cm`` methods, :mod:`sdp.so3._coeff_major`): one conversion at the input and one at the output, and in
+between one matrix product per degree without transposes or concatenations. :meth:`SDTU.forward_reference` is the
+plain path (every layer's ``forward`` in the public layout, the condition projected at every call); the two agree to
+float precision (``tests/denoisers/test_sdtu.py``, ``tests/test_performance_equivalence.py``).
 """
 
 from __future__ import annotations
@@ -22,8 +29,10 @@ from sdp.so3 import (
     SphericalFiLM,
     SphericalUpsample1d,
     TimestepEmbedding,
+    from_coeff_major,
     make_activation,
     num_coeffs,
+    to_coeff_major,
 )
 
 __all__ = ["SphericalConvBlock", "SphericalResBlock", "SDTU"]
@@ -42,13 +51,18 @@ class SphericalConvBlock(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.act(self.norm(self.conv(x)))
 
+    def forward_cm(self, z: torch.Tensor) -> torch.Tensor:
+        """Coefficient-major ``(K, B, T, C_in) -> (K, B, T, C_out)``; equals :meth:`forward`."""
+        return self.act.forward_cm(self.norm.forward_cm(self.conv.forward_cm(z)))
+
 
 class SphericalResBlock(nn.Module):
     """Residual block: conv block, SFiLM by the condition, conv block, plus a per-degree linear skip.
 
     The SFiLM condition is ``[scene (C_s channels, all degrees), timestep embedding (C_t channels, degree 0)]``; its
     projection is split into :meth:`project_scene` (once per chunk) and the timestep part (per denoising step).
-    Shapes: ``x (B, T, C_in, K)``, scene projection ``(B, 1, 2 C_out, K)``, ``t_emb (B, C_t)`` -> ``(B, T, C_out, K)``.
+    Shapes: ``x (B, T, C_in, K)``, scene projection ``(B, 1, 2 C_out, K)``, ``t_emb (B, C_t)`` -> ``(B, T, C_out, K)``;
+    :meth:`forward_cm` is the same on the coefficient-major layout.
     """
 
     def __init__(self, in_channels: int, out_channels: int, scene_channels: int, time_channels: int, lmax: int,
@@ -70,6 +84,20 @@ class SphericalResBlock(nn.Module):
         cond = torch.cat([scene_proj[..., :1] + tp[..., None], scene_proj[..., 1:]], dim=-1)
         h = self.film.modulate(self.block1(x), cond)
         return self.block2(h) + self.skip(x)
+
+    def project_scene_cm(self, scene: torch.Tensor) -> torch.Tensor:
+        """Coefficient-major ``scene (K, B, C_s) -> (K, B, 1, 2 C_out)`` (with the degree-0 bias)."""
+        return self.film.project_cm(scene)[:, :, None]
+
+    def project_time(self, t_emb: torch.Tensor) -> torch.Tensor:
+        """Timestep part of the SFiLM condition: ``t_emb (..., C_t) -> (..., 1, 2 C_out)`` (degree 0 only)."""
+        return self.time_proj(t_emb)[..., None, :]
+
+    def forward_cm(self, z: torch.Tensor, scene_proj: torch.Tensor, time_proj: torch.Tensor) -> torch.Tensor:
+        """``z (K, B, T, C_in)``, ``scene_proj (K, B, 1, 2 C_out)``, ``time_proj (B, 1, 2 C_out)`` -> ``(K, B, T, C_out)``."""
+        h = self.film.modulate_cm(self.block1.forward_cm(z), scene_proj, time_proj)
+        skip = z if isinstance(self.skip, nn.Identity) else self.skip.forward_cm(z)
+        return self.block2.forward_cm(h) + skip
 
 
 class SDTU(nn.Module):
@@ -123,40 +151,88 @@ class SDTU(nn.Module):
         blocks = [b for level in self.down for b in level[:2]] + list(self.mid)
         return blocks + [b for level in self.up for b in level[:2]]
 
-    def project_condition(self, scene: torch.Tensor) -> list[torch.Tensor]:
-        """The scene part of every SFiLM projection, computed once per action chunk: ``scene (B, C_s, K)``."""
+    def _check_scene(self, scene: torch.Tensor) -> None:
         k = num_coeffs(self.lmax)
         if scene.dim() != 3 or scene.shape[1:] != (self.scene_channels, k):
             raise ValueError(f"SDTU scene condition must be (B, {self.scene_channels}, {k}), got {tuple(scene.shape)}")
-        return [b.project_scene(scene) for b in self.res_blocks()]
 
-    def forward(self, x: torch.Tensor, t: torch.Tensor, scene: torch.Tensor | None = None,
-                projected: list[torch.Tensor] | None = None) -> torch.Tensor:
-        """Predict the noise features. Give either the ``scene`` condition or its cached ``projected`` form."""
+    def _check_input(self, x: torch.Tensor) -> None:
         k = num_coeffs(self.lmax)
         if x.dim() != 4 or x.shape[2:] != (self.in_channels, k):
             raise ValueError(f"SDTU input must be (B, T, {self.in_channels}, {k}), got {tuple(x.shape)}")
         factor = 2 ** (len(self.dims) - 1)
         if x.shape[1] % factor:
             raise ValueError(f"SDTU time axis must be divisible by {factor}, got T={x.shape[1]}")
+
+    def project_condition(self, scene: torch.Tensor) -> list[torch.Tensor]:
+        """The scene part of every SFiLM projection, computed once per action chunk: ``scene (B, C_s, K)`` -> one
+        coefficient-major ``(K, B, 1, 2 C)`` tensor per residual block (the form :meth:`forward` takes)."""
+        self._check_scene(scene)
+        scene_cm = to_coeff_major(scene)  # (K, B, C_s)
+        return [b.project_scene_cm(scene_cm) for b in self.res_blocks()]
+
+    def project_time(self, t: torch.Tensor) -> list[torch.Tensor]:
+        """The timestep part of every SFiLM projection: ``t (N,)`` -> one ``(N, 1, 2 C)`` tensor per residual block.
+
+        ``N`` may cover several denoising steps at once (``N = steps * B``); split the results along the first axis.
+        """
+        t_emb = self.time_embedding.embed(t)  # (N, C_t): the embedding lives on degree 0
+        return [b.project_time(t_emb) for b in self.res_blocks()]
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, scene: torch.Tensor | None = None,
+                projected: list[torch.Tensor] | None = None,
+                time_projected: list[torch.Tensor] | None = None) -> torch.Tensor:
+        """Predict the noise features ``(B, T, C_out, K)`` (fast path, see the module docstring).
+
+        Give either the ``scene`` condition or its cached ``projected`` form (:meth:`project_condition`);
+        ``time_projected`` (:meth:`project_time` of ``t``) may be given to skip the timestep embedding.
+        """
+        self._check_input(x)
         if projected is None:
             if scene is None:
                 raise ValueError("SDTU.forward needs the scene condition or its projection")
             projected = self.project_condition(scene)
-        t_emb = self.time_embedding(t)[..., 0]  # (B, C_t): the embedding lives on degree 0
-        proj = iter(projected)
+        if time_projected is None:
+            time_projected = self.project_time(t)
+        proj, tproj = iter(projected), iter(time_projected)
+        skips = []
+        h = to_coeff_major(x)  # (K, B, T, C_in)
+        for block1, block2, down in self.down:
+            h = block1.forward_cm(h, next(proj), next(tproj))
+            h = block2.forward_cm(h, next(proj), next(tproj))
+            skips.append(h)
+            h = h if isinstance(down, nn.Identity) else down.forward_cm(h)
+        for block in self.mid:
+            h = block.forward_cm(h, next(proj), next(tproj))
+        for block1, block2, up in self.up:
+            h = torch.cat([h, skips.pop()], dim=-1)
+            h = block1.forward_cm(h, next(proj), next(tproj))
+            h = block2.forward_cm(h, next(proj), next(tproj))
+            h = up.forward_cm(h)
+        block, conv = self.final
+        return from_coeff_major(conv.forward_cm(block.forward_cm(h)))
+
+    def forward_reference(self, x: torch.Tensor, t: torch.Tensor, scene: torch.Tensor) -> torch.Tensor:
+        """Plain path: every layer's ``forward`` in the public layout, the whole condition projected here; equals
+        :meth:`forward`."""
+        self._check_input(x)
+        self._check_scene(scene)
+        t_emb = self.time_embedding(t)[..., 0]  # (B, C_t)
+        blocks = iter(self.res_blocks())
+
+        def res(h: torch.Tensor) -> torch.Tensor:
+            b = next(blocks)
+            return b(h, b.project_scene(scene), t_emb)
+
         skips = []
         h = x
-        for block1, block2, down in self.down:
-            h = block1(h, next(proj), t_emb)
-            h = block2(h, next(proj), t_emb)
+        for _, _, down in self.down:
+            h = res(res(h))
             skips.append(h)
             h = down(h)
-        for block in self.mid:
-            h = block(h, next(proj), t_emb)
-        for block1, block2, up in self.up:
+        for _ in self.mid:
+            h = res(h)
+        for _, _, up in self.up:
             h = torch.cat([h, skips.pop()], dim=2)
-            h = block1(h, next(proj), t_emb)
-            h = block2(h, next(proj), t_emb)
-            h = up(h)
+            h = up(res(res(h)))
         return self.final(h)

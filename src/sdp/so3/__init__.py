@@ -3,11 +3,13 @@
 Layers: :class:`SO3Linear`, :class:`SO3RMSNorm`, :class:`S2Activation`, :class:`SeparableS2Activation`,
 :class:`GatedActivation`, :class:`SphericalFiLM`, :class:`SphericalConv1d` (+ down/up-sampling),
 :class:`TimestepEmbedding`. Geometry: :func:`wigner_D`, :func:`rand_rotation`, :func:`edge_rotation`. Checks:
-:func:`sdp.so3.testing.assert_equivariant`.
+:func:`sdp.so3.testing.assert_equivariant`. Fast paths: ``forward_cm`` methods on the coefficient-major layout
+``(K, ..., C)`` (:func:`to_coeff_major`, :func:`from_coeff_major`), each equal to the layer's ``forward``.
 """
 
 from ._activation import ACTIVATIONS, GatedActivation, S2Activation, SeparableS2Activation, make_activation
-from ._film import SphericalFiLM, spherical_film
+from ._coeff_major import cached, degree_matmul, from_coeff_major, recording, to_coeff_major
+from ._film import SphericalFiLM, spherical_film, spherical_film_cm
 from ._layout import (
     add_to_degree0,
     block_norms,
@@ -35,6 +37,12 @@ __all__ = [
     "make_activation",
     "SphericalFiLM",
     "spherical_film",
+    "spherical_film_cm",
+    "to_coeff_major",
+    "from_coeff_major",
+    "recording",
+    "cached",
+    "degree_matmul",
     "add_to_degree0",
     "block_norms",
     "degree_block",

@@ -8,8 +8,10 @@ back onto degrees ``0..L``. On a finite grid this is only approximately equivari
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
+from ._coeff_major import cached, recording
 from ._layout import block_norms, degree_of_coeff, num_coeffs
 from ._s2grid import s2_grid_matrices
 
@@ -62,6 +64,58 @@ class _ChunkedGrid(torch.autograd.Function):
         return gx, None, None, None, None, None
 
 
+def _act_inplace(name: str, act: nn.Module, z: torch.Tensor) -> torch.Tensor:
+    """``act(z)``, overwriting ``z`` where the function has an in-place form (a fresh tensor of grid values)."""
+    if name == "silu":
+        return F.silu(z, inplace=True)
+    if name == "relu":
+        return z.relu_()
+    if name == "tanh":
+        return z.tanh_()
+    return act(z)
+
+
+def _act_backward(name: str, act: nn.Module, grad: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    """``grad * act'(z)``: SiLU's own backward kernel (one pass), other functions through autograd on ``act`` alone."""
+    if name == "silu":
+        return torch.ops.aten.silu_backward(grad, z)
+    with torch.enable_grad():
+        zz = z.detach().requires_grad_(True)
+        (gz,) = torch.autograd.grad(act(zz), zz, grad)
+    return gz
+
+
+class _ChunkedGridColumns(torch.autograd.Function):
+    """Coefficient-major grid activation ``y = B^T act(A^T x)`` on ``x (K, M)``, chunk by chunk over the columns.
+
+    The backward pass recomputes each chunk's grid values ``z = A^T x`` and applies ``gx = A (act'(z) * (B gy))``:
+    three products and one elementwise pass per chunk (the plain path's autograd would also redo ``act(z)`` and its
+    product with ``B^T``).
+    """
+
+    @staticmethod
+    def forward(ctx, x, A, B, At, Bt, name, act, cols):  # x (K, M); A (K, G), B (G, K), At = A^T, Bt = B^T
+        y = torch.empty_like(x)
+        M = x.shape[1]
+        for i in range(0, M, cols):
+            g = _act_inplace(name, act, At @ x[:, i: i + cols])  # (G, K) @ (K, c) -> (G, c) grid values
+            torch.mm(Bt, g, out=y[:, i: i + cols])  # (K, G) @ (G, c) -> (K, c)
+        ctx.save_for_backward(x, A, B, At)
+        ctx.name, ctx.act, ctx.cols = name, act, cols
+        return y
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, gy):
+        x, A, B, At = ctx.saved_tensors
+        gx = torch.empty_like(x)
+        for i in range(0, x.shape[1], ctx.cols):
+            z = At @ x[:, i: i + ctx.cols]  # (G, c)
+            gz = _act_backward(ctx.name, ctx.act, B @ gy[:, i: i + ctx.cols], z)  # (G, K) @ (K, c) -> (G, c)
+            torch.mm(A, gz, out=gx[:, i: i + ctx.cols])  # (K, G) @ (G, c) -> (K, c)
+        return gx, None, None, None, None, None, None, None
+
+
 class S2Activation(nn.Module):
     """S2 activation ``act(x @ A) @ B`` with precomputed to-grid ``A (K, G)`` and from-grid ``B (G, K)`` matrices.
 
@@ -75,8 +129,9 @@ class S2Activation(nn.Module):
         chunk_values: grid values per chunk of the fast path on the CPU (64 times more on an accelerator).
 
     Shapes: ``x (..., C, K) -> (..., C, K)``. Every output degree, degree 0 included, depends on every input degree.
-    :meth:`forward` is chunked with recomputation (see :class:`_ChunkedGrid`); :meth:`forward_reference` is the plain
-    path, equal to it.
+    :meth:`forward` is chunked with recomputation (see :class:`_ChunkedGrid`); :meth:`forward_cm` does the same on the
+    coefficient-major layout ``(K, ..., C)`` as two plain products per chunk (no transposes); :meth:`forward_reference`
+    is the plain path, equal to both.
     """
 
     separable = False
@@ -111,6 +166,23 @@ class S2Activation(nn.Module):
         flat = x.reshape(-1, x.shape[-1])
         rows = self.rows if x.device.type == "cpu" else 64 * self.rows  # accelerators: fewer, larger launches
         return _ChunkedGrid.apply(flat, A, B, self.act, self.separable, rows).view(x.shape)
+
+    def forward_cm(self, z: torch.Tensor) -> torch.Tensor:
+        """Coefficient-major ``(K, ..., C) -> (K, ..., C)``; equals :meth:`forward` in the other layout."""
+        if z.shape[0] != num_coeffs(self.lmax):
+            raise ValueError(f"{type(self).__name__}(lmax={self.lmax}).forward_cm expects ({num_coeffs(self.lmax)}, ..., C), "
+                             f"got {tuple(z.shape)}")
+        A, B = self._mats(z)
+        At, Bt = cached(self, ("grid_t", z.dtype), lambda: (A.t(), B.t()), [self.to_grid, self.from_grid])
+        flat = z.reshape(z.shape[0], -1)  # (K, M)
+        cols = self.rows if z.device.type == "cpu" else 64 * self.rows
+        y = _ChunkedGridColumns.apply(flat, A, B, At, Bt, self.act_name, self.act, cols).view(z.shape)
+        if self.separable:  # degree 0 straight through the function
+            y0 = self.act(z[0])
+            if recording(z):
+                return torch.cat([y0[None], y[1:]])
+            y[0] = y0
+        return y
 
     def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
         """Plain, unchunked path (autograd stores the grid values); equals :meth:`forward`."""
@@ -176,6 +248,27 @@ class GatedActivation(nn.Module):
         y0 = self.act(x0 + (norms * self.norms_to_scalars).sum(-1, keepdim=True))
         gates = torch.sigmoid(self.scalar_weight * x0 + self.norm_weight * norms + self.gate_bias)  # (..., C, L)
         return torch.cat([y0, x[..., 1:] * gates[..., self.gate_index]], dim=-1)
+
+    def forward_cm(self, z: torch.Tensor) -> torch.Tensor:
+        """Coefficient-major ``(K, ..., C) -> (K, ..., C)``; equals :meth:`forward` in the other layout."""
+        k, c = num_coeffs(self.lmax), self.channels
+        if z.dim() < 2 or z.shape[0] != k or z.shape[-1] != c:
+            raise ValueError(f"GatedActivation.forward_cm expects ({k}, ..., {c}), got {tuple(z.shape)}")
+        if self.lmax == 0:
+            return self.act(z)
+        x0 = z[0]  # (..., C)
+        sq = z[1:].square()
+        norms = torch.stack([sq[l * l - 1:(l + 1) * (l + 1) - 1].sum(0) for l in range(1, self.lmax + 1)])  # (L, ..., C)
+        norms = (norms + self.eps * self.eps).sqrt()
+        shape = (self.lmax, *[1] * (z.dim() - 2), c)
+
+        def per_degree(p: torch.Tensor) -> torch.Tensor:  # (C, L) -> (L, 1.., C)
+            return p.t().reshape(shape)
+
+        y0 = self.act(x0 + (norms * per_degree(self.norms_to_scalars)).sum(0))
+        gates = torch.sigmoid(per_degree(self.scalar_weight) * x0 + per_degree(self.norm_weight) * norms
+                              + per_degree(self.gate_bias))  # (L, ..., C)
+        return torch.cat([y0[None], z[1:] * gates[self.gate_index]])
 
 
 def make_activation(kind: str, channels: int, lmax: int, res: tuple[int, int] = (16, 32), act: str = "silu") -> nn.Module:

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from functools import cache
+
 import torch
 from torch import nn
 
+from ._coeff_major import recording
 from ._layout import degree_of_coeff, num_coeffs
 from ._linear import SO3Linear
 
-__all__ = ["spherical_film", "SphericalFiLM"]
+__all__ = ["spherical_film", "spherical_film_cm", "SphericalFiLM"]
 
 
 def spherical_film(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
@@ -31,6 +34,39 @@ def spherical_film(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, eps
     return h * scale[..., deg] + beta
 
 
+def spherical_film_cm(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    """:func:`spherical_film` on the coefficient-major layout: ``h (K, ..., C)``, ``gamma, beta`` broadcastable to it.
+
+    Per-degree sums over the orders are sums of contiguous coefficient rows; degree 0 is one fused multiply-add.
+    """
+    lmax = int(round(h.shape[0] ** 0.5)) - 1
+    if lmax == 0:
+        return torch.addcmul(beta, gamma, h)
+    gh = gamma[1:] * h[1:]  # (K-1, ..., C)
+    hh = h[1:].square()
+    blocks = [slice(l * l - 1, (l + 1) * (l + 1) - 1) for l in range(1, lmax + 1)]
+    dots = torch.stack([gh[b].sum(0) for b in blocks])  # (L, ..., C): <gamma_l, h_l>
+    sq = torch.stack([hh[b].sum(0) for b in blocks])  # (L, ..., C): |h_l|^2
+    scale = (dots * torch.rsqrt(sq + eps * eps))[_rest_degrees(lmax, h.device)]  # (K-1, ..., C) per coefficient
+    if recording(h, gamma, beta):
+        return torch.cat([torch.addcmul(beta[0], gamma[0], h[0])[None], torch.addcmul(beta[1:], h[1:], scale)])
+    out = h.new_empty(torch.broadcast_shapes(h.shape, gamma.shape, beta.shape))
+    torch.addcmul(beta[0], gamma[0], h[0], out=out[0])  # gamma_0 h_0 + beta_0
+    torch.addcmul(beta[1:], h[1:], scale, out=out[1:])  # h_l <gamma_l, h_l> / |h_l| + beta_l
+    return out
+
+
+@cache
+def _rest_degrees_cpu(lmax: int) -> torch.Tensor:
+    return degree_of_coeff(lmax)[1:] - 1
+
+
+def _rest_degrees(lmax: int, device: torch.device) -> torch.Tensor:
+    """``(K-1,)`` long: the index ``l - 1`` of every coefficient of degree ``l >= 1``."""
+    index = _rest_degrees_cpu(lmax)
+    return index if device.type == "cpu" else index.to(device)
+
+
 class SphericalFiLM(nn.Module):
     """SFiLM layer: ``gamma = Gamma(c)``, ``beta = B(c)`` by per-degree linear maps of the condition, then :func:`spherical_film`.
 
@@ -42,7 +78,8 @@ class SphericalFiLM(nn.Module):
         channels: channels ``C`` of the modulated feature ``h (..., T, C, K)`` or ``(..., C, K)``.
         lmax: maximum degree.
 
-    Shapes: ``h (..., C, K)``, ``cond (..., C_c, K)`` broadcast against ``h`` -> ``(..., C, K)``.
+    Shapes: ``h (..., C, K)``, ``cond (..., C_c, K)`` broadcast against ``h`` -> ``(..., C, K)``. The ``*_cm`` methods
+    take and give the coefficient-major layout ``(K, ..., C)`` (:mod:`sdp.so3._coeff_major`).
     """
 
     def __init__(self, cond_channels: int, channels: int, lmax: int, eps: float = 1e-6):
@@ -60,6 +97,26 @@ class SphericalFiLM(nn.Module):
         """Apply SFiLM with an already projected condition ``(..., 2C, K)``."""
         gamma, beta = projected.split(self.channels, dim=-2)
         return spherical_film(h, gamma, beta, self.eps)
+
+    def project_cm(self, cond: torch.Tensor, bias: bool = True) -> torch.Tensor:
+        """Coefficient-major projection ``cond (K, ..., C_c) -> (K, ..., 2C)``."""
+        return self.proj.forward_cm(cond, with_bias=bias)
+
+    def modulate_cm(self, h: torch.Tensor, projected: torch.Tensor, shift0: torch.Tensor | None = None) -> torch.Tensor:
+        """SFiLM on ``h (K, ..., C)`` with a projected condition ``(K, ..., 2C)`` (broadcast against ``h``).
+
+        ``shift0 (..., 2C)``: an extra term added to the projection's degree 0 (e.g. the timestep part, projected per
+        denoising step, while the scene part is projected once per chunk).
+        """
+        c = self.channels
+        if h.shape[0] != num_coeffs(self.lmax) or h.shape[-1] != c:
+            raise ValueError(f"SphericalFiLM.modulate_cm expects h ({num_coeffs(self.lmax)}, ..., {c}), got {tuple(h.shape)}")
+        gamma, beta = projected[..., :c], projected[..., c:]
+        if shift0 is not None:
+            p0 = projected[0] + shift0  # (..., 2C)
+            gamma = torch.cat([p0[None, ..., :c], gamma[1:]])
+            beta = torch.cat([p0[None, ..., c:], beta[1:]])
+        return spherical_film_cm(h, gamma, beta, self.eps)
 
     def forward(self, h: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         if h.shape[-2:] != (self.channels, num_coeffs(self.lmax)):

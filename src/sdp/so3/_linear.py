@@ -7,6 +7,7 @@ import math
 import torch
 from torch import nn
 
+from ._coeff_major import cached, degree_matmul
 from ._layout import add_to_degree0, degree_of_coeff, degree_slice, num_coeffs
 
 __all__ = ["SO3Linear"]
@@ -24,7 +25,8 @@ class SO3Linear(nn.Module):
         lmax: maximum degree ``L``.
         bias: add a learnable bias to degree 0.
 
-    Shapes: ``x (..., C_in, K) -> (..., C_out, K)``, ``K = (L+1)**2``.
+    Shapes: ``x (..., C_in, K) -> (..., C_out, K)``, ``K = (L+1)**2``; :meth:`forward_cm` does the same on the
+    coefficient-major layout ``(K, ..., C)`` (:mod:`sdp.so3._coeff_major`).
     """
 
     def __init__(self, in_channels: int, out_channels: int, lmax: int, bias: bool = True):
@@ -53,6 +55,19 @@ class SO3Linear(nn.Module):
         if with_bias and self.bias is not None:
             y = add_to_degree0(y, self.bias)
         return y
+
+    def matmul_weights(self) -> tuple[torch.Tensor, ...]:
+        """Per-degree ``(C_in, C_out)`` matrices ``W_l^T`` (cached, contiguous, while autograd is not recording)."""
+        return cached(self, "weight_t", lambda: tuple(self.weight.transpose(1, 2).unbind(0)), [self.weight])
+
+    def forward_cm(self, z: torch.Tensor, with_bias: bool = True) -> torch.Tensor:
+        """Coefficient-major ``(K, ..., C_in) -> (K, ..., C_out)``: one product per degree; equals :meth:`forward`."""
+        k = num_coeffs(self.lmax)
+        if z.dim() < 2 or z.shape[0] != k or z.shape[-1] != self.in_channels:
+            raise ValueError(f"SO3Linear.forward_cm expects ({k}, ..., {self.in_channels}), got {tuple(z.shape)}")
+        bias = self.bias if with_bias else None
+        y = degree_matmul(z.reshape(k, -1, self.in_channels), self.matmul_weights(), bias)
+        return y.view(*z.shape[:-1], self.out_channels)
 
     def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
         """Weights gathered per coefficient and one einsum; equals :meth:`forward`."""

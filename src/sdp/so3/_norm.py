@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from ._coeff_major import cached, recording
 from ._layout import add_to_degree0, degree_of_coeff, num_coeffs
 
 __all__ = ["SO3RMSNorm"]
@@ -19,7 +20,7 @@ class SO3RMSNorm(nn.Module):
     are first centred (their mean over channels removed; degree 0 is invariant, so this is allowed). No shift is ever
     applied to ``l > 0``.
 
-    Shapes: ``x (..., C, K) -> (..., C, K)``.
+    Shapes: ``x (..., C, K) -> (..., C, K)``; :meth:`forward_cm` on the coefficient-major ``(K, ..., C)``.
     """
 
     def __init__(self, channels: int, lmax: int, eps: float = 1e-5, affine: bool = True, center: bool = True):
@@ -46,4 +47,31 @@ class SO3RMSNorm(nn.Module):
         if self.weight is not None:
             y = y * self.weight.t()[:, self.degree_index]  # (C, K) per-degree per-channel scale
             y = add_to_degree0(y, self.bias)
+        return y
+
+    def forward_cm(self, z: torch.Tensor) -> torch.Tensor:
+        """Coefficient-major ``(K, ..., C) -> (K, ..., C)``; equals :meth:`forward` in the other layout.
+
+        The balanced mean square is one ``(1, K) @ (K, ... C)`` product; scale, per-degree weights and the degree-0 bias
+        are three passes (in place while autograd is not recording).
+        """
+        k, c = num_coeffs(self.lmax), self.channels
+        if z.dim() < 2 or z.shape[0] != k or z.shape[-1] != c:
+            raise ValueError(f"SO3RMSNorm.forward_cm expects ({k}, ..., {c}), got {tuple(z.shape)}")
+        if self.center:
+            x0 = z[0]
+            z = torch.cat([(x0 - x0.mean(dim=-1, keepdim=True))[None], z[1:]])
+        balance = cached(self, ("balance", z.dtype), lambda: self.balance.to(z.dtype)[None], [self.balance])  # (1, K)
+        ms = (balance @ z.square().reshape(k, -1)).view(z.shape[1:]).mean(-1, keepdim=True)  # (1, K) @ (K, N C) -> (..., 1)
+        inv = torch.rsqrt(ms + self.eps)
+        if self.weight is None:
+            return z * inv
+        w = cached(self, ("weight_cm", z.dim()), lambda: self.weight[self.degree_index].reshape(k, *[1] * (z.dim() - 2), c),
+                   [self.weight])  # (K, 1.., C) per-coefficient scale
+        if recording(z, self.weight, self.bias):
+            y = z * inv * w
+            return torch.cat([(y[0] + self.bias)[None], y[1:]])
+        y = z.mul(inv) if not self.center else z.mul_(inv)  # z is our own copy when centred
+        y.mul_(w)
+        y[0].add_(self.bias)
         return y

@@ -5,8 +5,10 @@
 
 Fast path: the time windows are unfolded once and each degree is one matrix product with its kernel (no copy of the
 weights per order; a transposed convolution is a zero insertion followed by the same product with the flipped kernel).
-On the CPU this beats a grouped convolution over the ``K`` coefficients by 2-30x at batch 1. Reference path: one
-``conv1d`` / ``conv_transpose1d`` per degree with the orders folded into the batch.
+On the CPU this beats a grouped convolution over the ``K`` coefficients by 2-30x at batch 1. :meth:`~SphericalConv1d.forward_cm`
+does the same on the coefficient-major layout ``(K, B, T, C)`` (:mod:`sdp.so3._coeff_major`), where the unfolded windows
+of each degree are already a contiguous matrix: no transposes, no concatenation. Reference path: one ``conv1d`` /
+``conv_transpose1d`` per degree with the orders folded into the batch.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ._coeff_major import cached, degree_matmul
 from ._layout import add_to_degree0, degree_slice, num_coeffs
 
 __all__ = ["SphericalConv1d", "SphericalDownsample1d", "SphericalUpsample1d"]
@@ -33,6 +36,7 @@ class SphericalConv1d(nn.Module):
         bias: learnable bias on degree 0.
 
     Shapes: ``x (B, T, C_in, K) -> (B, T', C_out, K)``; ``T'`` follows PyTorch's Conv1d / ConvTranspose1d formulas.
+    :meth:`forward_cm`: coefficient-major ``(K, B, T, C_in) -> (K, B, T', C_out)``.
     """
 
     def __init__(self, in_channels: int, out_channels: int, lmax: int, kernel_size: int = 5, stride: int = 1,
@@ -97,6 +101,32 @@ class SphericalConv1d(nn.Module):
         if self.bias is not None:
             y = add_to_degree0(y, self.bias)
         return y
+
+    def forward_cm(self, z: torch.Tensor) -> torch.Tensor:
+        """Coefficient-major ``z (K, B, T, C_in) -> (K, B, T', C_out)``; equals :meth:`forward` in the other layout.
+
+        Pad (and zero-insert, if transposed) the time axis, unfold the windows into ``(K, B T', C_in ks)`` rows (the only
+        copy), then one product per degree with the cached ``(C_in ks, C_out)`` kernels and the bias fused into degree 0.
+        """
+        k, ks = num_coeffs(self.lmax), self.kernel_size
+        if z.dim() != 4 or z.shape[0] != k or z.shape[-1] != self.in_channels:
+            raise ValueError(f"SphericalConv1d.forward_cm expects ({k}, B, T, {self.in_channels}), got {tuple(z.shape)}")
+        if self.transposed:
+            _, b, t, c = z.shape
+            if self.stride > 1:  # insert stride-1 zeros between time steps
+                zi = z.new_zeros(k, b, t, self.stride, c)
+                zi[:, :, :, 0] = z
+                z = zi.flatten(2, 3)[:, :, : (t - 1) * self.stride + 1]
+            lo = ks - 1 - self.padding
+            zp, stride = F.pad(z, (0, 0, lo, lo + self.output_padding)), 1
+        else:
+            zp = F.pad(z, (0, 0, self.padding, self.padding)) if self.padding else z
+            stride = self.stride
+        win = zp.unfold(2, ks, stride)  # (K, B, T', C_in, ks), a view
+        b, tp = win.shape[1:3]
+        cols = win.reshape(k, b * tp, self.in_channels * ks)  # im2col rows, (C_in, ks) flattened as the kernels are
+        weights = cached(self, "correlation", lambda: tuple(self._correlation_weights()), [self.weight])
+        return degree_matmul(cols, weights, self.bias).view(k, b, tp, self.out_channels)
 
     def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
         """One ordinary (transposed) convolution per degree with the orders folded into the batch; equals :meth:`forward`."""

@@ -38,10 +38,14 @@ class TimestepEmbedding(nn.Module):
         self.dim, self.lmax = dim, lmax
         self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.Mish(), nn.Linear(4 * dim, dim))
 
-    def forward(self, t: torch.Tensor) -> torch.Tensor:
+    def embed(self, t: torch.Tensor) -> torch.Tensor:
+        """The degree-0 values alone: ``t (B,) -> (B, C_t)``."""
         if t.dim() != 1:
             raise ValueError(f"timesteps must have shape (B,), got {tuple(t.shape)}")
-        e = self.mlp(sinusoidal_embedding(t, self.dim).to(self.mlp[0].weight.dtype))  # (B, C_t)
+        return self.mlp(sinusoidal_embedding(t, self.dim).to(self.mlp[0].weight.dtype))
+
+    def forward(self, t: torch.Tensor) -> torch.Tensor:
+        e = self.embed(t)  # (B, C_t)
         out = e.new_zeros(*e.shape, num_coeffs(self.lmax))
         out[..., 0] = e
         return out
