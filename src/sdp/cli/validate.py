@@ -25,10 +25,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _span(r) -> str:
+    """``[min, max]`` per column; three columns are labelled x, y, z."""
     if r is None:
         return "-"
     lo, hi = r
-    return " ".join(f"[{a:.3g}, {b:.3g}]" for a, b in zip(lo, hi))
+    names = ("x ", "y ", "z ") if len(lo) == 3 else ("",) * len(lo)
+    return " ".join(f"{n}[{a:.3g}, {b:.3g}]" for n, a, b in zip(names, lo, hi))
 
 
 def _messages(title: str, items: list[str], k: int) -> list[str]:
@@ -54,7 +56,7 @@ def format_report(report, max_messages: int = 20) -> str:
             f"  {'points':<12} {', '.join(map(str, s['points'])) or '-'} per frame; xyz {_span(rng['xyz'])} m; "
             f"rgb {_span(rng['rgb'])}",
             f"  {'ee_pos':<12} {_span(rng['ee_pos'])} m; finger opening {_span(rng['gripper_opening'])} m",
-            f"  {'actions':<12} position {_span(rng['action_pos'])} m; rotation angle {_span(rng['action_angle_deg'])} deg; "
+            f"  {'actions':<12} position {_span(rng['action_pos'])} m; axis-angle norm {_span(rng['action_angle_deg'])} deg; "
             f"gripper {_span(rng['gripper_command'])}",
             f"  {'quaternions':<12} {q['convention']} (votes {q['votes']}, median angle to the actions' orientations "
             f"{q['median_deg_to_actions']} deg)",

@@ -14,6 +14,7 @@ every window (point clouds left out by default) for ``policy.fit_normalizer``.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -36,7 +37,8 @@ _LOW_DIM = ("ee_pos", "ee_rot", "gripper", "action")
 def _load_checked(path: Path, **kwargs: Any) -> list[Episode]:
     """:func:`load_episodes` with clear errors for files that h5py cannot open or read (not hdf5, truncated, locked,
     damaged: the error names the file, and the demo and key where a read failed), then a check that the quaternions
-    are stored ``(x, y, z, w)`` (:func:`sdp.data.validate.quaternion_convention`)."""
+    are stored ``(x, y, z, w)`` (:func:`sdp.data.validate.quaternion_convention`): refused when the actions show
+    they are not, a warning when only the start pose suggests it."""
     try:
         episodes = load_episodes(path, **kwargs)
     except FileNotFoundError:
@@ -48,10 +50,12 @@ def _load_checked(path: Path, **kwargs: Any) -> list[Episode]:
             raise why from e
         unreadable = [m for m in validate_file(path).problems if "cannot be read" in m]
         raise OSError(f"{path}:{unreadable[0]}" if unreadable else f"{path}: cannot be read ({e})") from e
-    problems = episode_quaternion_problems(episodes)
-    if problems:
-        more = f" (and {len(problems) - 1} more like it)" if len(problems) > 1 else ""
-        raise ValueError(problems[0] + more)
+    from_actions, from_start = episode_quaternion_problems(episodes)
+    if from_actions:
+        more = f" (and {len(from_actions) - 1} more like it)" if len(from_actions) > 1 else ""
+        raise ValueError(from_actions[0] + more)
+    for msg in from_start:  # an assumption about the start pose: a warning, not a refusal
+        warnings.warn(msg, stacklevel=3)
     return episodes
 
 

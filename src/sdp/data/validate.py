@@ -33,7 +33,8 @@ still four unit numbers per row, so it cannot be recognised from one row; two pr
    half-turns about a horizontal axis) and gives no vote, so this vote is the weaker one.
 
 A demo with a strong (action) vote for scalar-first is a problem. Without strong votes, a file is flagged when no
-demo votes ``(x, y, z, w)`` and at least half of its demos vote scalar-first by their start. The sign of a component
+demo votes ``(x, y, z, w)`` and at least half of its demos vote scalar-first by their start; as this rests on the
+assumption of an upright start, the dataset loader only warns about it, while it refuses files with strong votes. The sign of a component
 is no evidence: our own files hold ``x = -1`` or ``+1`` at the upright start (``w = 0`` there, either sign is the same
 rotation), so a constant-sign rule would misfire exactly at the most common pose.
 """
@@ -51,8 +52,8 @@ from .episodes import demo_names
 from .rotations import axis_angle_to_matrix, quat_to_matrix
 
 __all__ = ["FileReport", "QuaternionCheck", "validate_file", "open_demo_file", "describe_open_error",
-           "quaternion_convention", "episode_quaternion_problems", "MIN_POINTS", "ABSOLUTE_ACTION_M", "AGREE_DEG", "DISAGREE_DEG",
-           "UPRIGHT_DEG"]
+           "quaternion_convention", "episode_quaternion_problems", "MIN_POINTS", "ABSOLUTE_ACTION_M", "AGREE_DEG",
+           "DISAGREE_DEG", "UPRIGHT_DEG"]
 
 MIN_POINTS = 16  # the policies' minimum (sdp.policies.validation.MIN_POINTS; data must not import policies)
 ABSOLUTE_ACTION_M = 0.1  # absolute action positions stay this close to the gripper (median over a demo; ours: 1 cm)
@@ -397,19 +398,21 @@ class _Counts:
         self.values.add(int(n))
 
 
-def _convention_problems(checks: list[tuple[str, int, QuaternionCheck]], n_demos: int) -> list[str]:
-    """Problems from the per-demo votes ``(where, arm, check)`` (rules in the module docstring)."""
+def _convention_problems(checks: list[tuple[str, int, QuaternionCheck]], n_demos: int) -> tuple[list[str], list[str]]:
+    """``(from the actions, from the start)``: problem messages from the per-demo votes ``(where, arm, check)``
+    (rules in the module docstring)."""
     fix = "reorder with q[:, [1, 2, 3, 0]]"
-    out = [f"{where}/obs/robot{i}_eef_quat: expected (x, y, z, w) quaternions, found (w, x, y, z) (scalar first): "
-           f"{c.explain()}; {fix}" for where, i, c in checks if c.strong and c.vote == "wxyz"]
+    strong = [f"{where}/obs/robot{i}_eef_quat: expected (x, y, z, w) quaternions, found (w, x, y, z) (scalar first): "
+              f"{c.explain()}; {fix}" for where, i, c in checks if c.strong and c.vote == "wxyz"]
     if any(c.strong for _, _, c in checks) or any(c.vote == "xyzw" for _, _, c in checks):
-        return out
+        return strong, []
     weak = [(where, i, c) for where, i, c in checks if c.vote == "wxyz"]
-    if weak and len(weak) >= max(1, n_demos // 2):
-        where, i, c = weak[0]
-        out.append(f"{where}/obs/robot{i}_eef_quat: expected (x, y, z, w) quaternions, found (w, x, y, z) (scalar first) "
-                   f"in {len(weak)} of {n_demos} demos judged by their upright start: {c.explain()}; {fix}")
-    return out
+    if not weak or len(weak) < max(1, n_demos // 2):
+        return strong, []
+    where, i, c = weak[0]
+    return strong, [f"{where}/obs/robot{i}_eef_quat: expected (x, y, z, w) quaternions, found (w, x, y, z) (scalar first) "
+                    f"in {len(weak)} of {n_demos} demos judged by their start (grippers are expected to start upright; "
+                    f"if yours do not, ignore this): {c.explain()}; {fix}"]
 
 
 def _convention_summary(checks: list[tuple[str, int, QuaternionCheck]], problems: list[str]) -> dict[str, Any]:
@@ -420,9 +423,10 @@ def _convention_summary(checks: list[tuple[str, int, QuaternionCheck]], problems
             "median_deg_to_actions": round(float(np.median(med)), 3) if med else None}
 
 
-def episode_quaternion_problems(episodes) -> list[str]:
-    """The quaternion-convention problems of loaded episodes (:class:`sdp.data.episodes.Episode`: ``name``,
-    ``ee_pos (T, A, 3)``, ``ee_rot (T, A, 3, 3)`` read as ``(x, y, z, w)``, ``action (T, A, 13)``); empty if none.
+def episode_quaternion_problems(episodes) -> tuple[list[str], list[str]]:
+    """Quaternion-convention findings on loaded episodes (:class:`sdp.data.episodes.Episode`: ``name``,
+    ``ee_pos (T, A, 3)``, ``ee_rot (T, A, 3, 3)`` read as ``(x, y, z, w)``, ``action (T, A, 13)``):
+    ``(messages backed by the actions, messages from the upright start only)``; both empty if none.
 
     The stored quaternion is recovered from ``ee_rot`` up to its sign, which changes neither reading.
     """
@@ -490,7 +494,8 @@ def validate_file(path: str | Path, n_arms: int | None = None) -> FileReport:
         if len(counts) > 1:
             report.warnings.append(f"obs/point_cloud: point counts differ across demos {counts}; the dataset resamples "
                                    f"them to the policy's n_points")
-        quat_problems = _convention_problems(stats["quat_checks"], len(names))
+        strong, weak = _convention_problems(stats["quat_checks"], len(names))
+        quat_problems = strong + weak
         report.problems.extend(quat_problems)
         quats = _convention_summary(stats["quat_checks"], quat_problems)
     report.summary = {
