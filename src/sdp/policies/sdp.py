@@ -6,8 +6,14 @@ Pipeline of one prediction (frames in brackets):
    step's gripper position relative to its current one (:mod:`sdp.policies.canonical`);
 2. encode the latest ``n_cloud_steps`` point clouds once, pooling onto each gripper -> ``(B, A, C_enc, K)``;
 3. scene condition = encoder features + end-effector state channels of every history step;
-4. DDIM/DDPM from noise in ``rho_ee`` per arm, each step one SDTU call on the cached condition projection;
+4. DDIM/DDPM from noise in ``rho_ee`` per arm, each step one SDTU call on the cached condition projection (the scene
+   part of every SFiLM projected once per chunk, the timestep part of all steps in one batched call);
 5. un-normalise, project each predicted rotation onto SO(3) (SVD, equivariant), add back the gripper positions [world].
+
+Several environments' observations run as one batch (``B`` > 1): every step above is batched over samples. ``reference=True``
+(:meth:`SphericalDiffusionPolicy.predict_action`, :meth:`~SphericalDiffusionPolicy.compute_loss`) routes the encoder
+and the SDTU through their plain reference paths and projects the whole condition at every step: the unoptimised
+function, which the fast path equals to float precision (``tests/test_performance_equivalence.py``).
 """
 
 from __future__ import annotations
@@ -152,14 +158,15 @@ class SphericalDiffusionPolicy(Policy):
             "gripper_state": batch["gripper"],
         })
 
-    def _scene_condition(self, can: dict[str, torch.Tensor]) -> torch.Tensor:
+    def _scene_condition(self, can: dict[str, torch.Tensor], reference: bool = False) -> torch.Tensor:
         """Scene condition ``(B, C_s, K)``: encoder features per arm and cloud step, then end-effector state channels."""
         c = self.config
         s = c.n_cloud_steps
         xyz, rgb = can["xyz"][:, -s:], can["rgb"][:, -s:]  # (B, s, N, 3)
         b = xyz.shape[0]
         query = can["query"][:, None].expand(b, s, -1, -1)  # (B, s, A, 3)
-        feats = self.encoder(xyz.flatten(0, 1), rgb.flatten(0, 1), query.flatten(0, 1))  # (B s, A, C_enc, K)
+        encode = self.encoder.forward_reference if reference else self.encoder
+        feats = encode(xyz.flatten(0, 1), rgb.flatten(0, 1), query.flatten(0, 1))  # (B s, A, C_enc, K)
         feats = feats.unflatten(0, (b, s)).transpose(1, 2).flatten(1, 3)  # (B, A s C_enc, K)
         pos = self.normalizer.normalize("position", can["ee_pos_rel"])  # (B, To, A, 3)
         grip = self.normalizer.normalize("gripper_state", can["gripper"])
@@ -178,31 +185,53 @@ class SphericalDiffusionPolicy(Policy):
                           self.normalizer.unnormalize("gripper_action", g))
         return actions_to_world(rel, current)
 
-    def _denoise(self, x: torch.Tensor, t: torch.Tensor, projected: list[torch.Tensor]) -> torch.Tensor:
-        """``x (B, H, A, 13)`` internal layout -> predicted noise in the same layout."""
-        f = self.denoiser(pose_to_features(x, self.config.lmax), t, projected=projected)
+    def _denoise(self, x: torch.Tensor, t: torch.Tensor, projected: list[torch.Tensor] | None,
+                 time_projected: list[torch.Tensor] | None = None, scene: torch.Tensor | None = None) -> torch.Tensor:
+        """``x (B, H, A, 13)`` internal layout -> predicted noise in the same layout. With ``projected=None`` the SDTU's
+        reference path runs on the unprojected ``scene``."""
+        f = pose_to_features(x, self.config.lmax)
+        if projected is None:
+            f = self.denoiser.forward_reference(f, t, scene)
+        else:
+            f = self.denoiser(f, t, projected=projected, time_projected=time_projected)
         return features_to_pose(f, self.config.n_arms)
 
+    def _time_projections(self, batch: int, device: torch.device) -> dict[int, list[torch.Tensor]]:
+        """The SDTU's timestep part of every SFiLM for every step the sampler will run, in one batched call:
+        ``{t: [(B, 1, 2C) per residual block]}``."""
+        c = self.config
+        sched = self.scheduler.ddim if c.sampler == "ddim" else self.scheduler.ddpm
+        sched.set_timesteps(c.num_inference_steps)  # the sampler sets the same steps again
+        steps = [int(v) for v in sched.timesteps]
+        t = torch.tensor(steps, device=device).repeat_interleave(batch)  # (S B,)
+        parts = self.denoiser.project_time(t)  # [(S B, 1, 2C)]
+        return {v: [p[i * batch:(i + 1) * batch] for p in parts] for i, v in enumerate(steps)}
+
     # ---- the interface ----------------------------------------------------------------------------------------------
-    def compute_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Epsilon-prediction MSE on a training batch (keys of docs/interfaces.md, ``action (B, H, A, 13)`` world)."""
+    def compute_loss(self, batch: dict[str, torch.Tensor], reference: bool = False) -> torch.Tensor:
+        """Epsilon-prediction MSE on a training batch (keys of docs/interfaces.md, ``action (B, H, A, 13)`` world).
+
+        ``reference=True`` runs the plain reference paths (same value and gradients, slower)."""
         batch = validate_batch(batch, self.config, with_action=True)
         can = self._canonical(batch)
         x0 = self._to_internal(batch["action"], can["current"])
         noise = torch.randn_like(x0)
         t = self.scheduler.sample_timesteps(x0.shape[0], x0.device)
         xt = self.scheduler.add_noise(x0, noise, t)
-        projected = self.denoiser.project_condition(self._scene_condition(can))
-        pred = self._denoise(xt, t, projected)
+        scene = self._scene_condition(can, reference)
+        projected = None if reference else self.denoiser.project_condition(scene)
+        pred = self._denoise(xt, t, projected, scene=scene)
         return F.mse_loss(pred, self.scheduler.target(x0, noise))
 
     @torch.no_grad()
     def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,
-                       generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+                       generator: torch.Generator | None = None, reference: bool = False) -> dict[str, torch.Tensor]:
         """Sample an action chunk ``{"action": (B, H, A, 13)}`` in the world frame (rotations on SO(3)).
 
         ``initial_noise (B, H, A, 13)`` is in the internal layout ``[p / s, r0, r1, r2, g~]`` (gripper-relative), so a
         caller can rotate it; with DDIM (``eta = 0``) the result is then a deterministic, equivariant function.
+        ``B`` observations (e.g. one per environment) are sampled together. ``reference=True``: the unoptimised path
+        (module docstring), equal to the default to float precision.
         """
         obs = validate_batch(obs, self.config, with_action=False)
         c = self.config
@@ -213,9 +242,21 @@ class SphericalDiffusionPolicy(Policy):
             initial_noise = torch.randn(shape, generator=generator, dtype=obs["ee_pos"].dtype).to(obs["ee_pos"].device)
         elif tuple(initial_noise.shape) != shape:
             raise ValueError(f"initial_noise must have shape {shape}, got {tuple(initial_noise.shape)}")
-        projected = self.denoiser.project_condition(self._scene_condition(can))  # once per chunk
-        x = self.scheduler.sample(lambda x, t: self._denoise(x, t, projected), initial_noise, c.num_inference_steps,
-                                  c.sampler, generator=generator, clip=clip_pose13 if c.clip_sample else None)
+        scene = self._scene_condition(can, reference)
+        if reference:  # the whole condition projected at every step, the SDTU's plain path
+
+            def denoise(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+                return self._denoise(x, t, None, scene=scene)
+        else:
+            projected = self.denoiser.project_condition(scene)  # scene part: once per chunk
+            times = self._time_projections(b, scene.device)  # timestep part: every step in one call
+
+            def denoise(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+                key = int(t[0])
+                return self._denoise(x, t, projected, times.get(key) if bool((t == key).all()) else None)
+
+        x = self.scheduler.sample(denoise, initial_noise, c.num_inference_steps, c.sampler, generator=generator,
+                                  clip=clip_pose13 if c.clip_sample else None)
         action = self._to_world(x, can["current"])
         if not torch.isfinite(action).all():
             raise FloatingPointError("SDP produced NaN/inf actions; refusing to return them (check the checkpoint)")

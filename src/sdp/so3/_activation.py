@@ -85,6 +85,19 @@ def _act_backward(name: str, act: nn.Module, grad: torch.Tensor, z: torch.Tensor
     return gz
 
 
+def _grid_columns(x: torch.Tensor, At: torch.Tensor, Bt: torch.Tensor, name: str, act: nn.Module,
+                  cols: int) -> torch.Tensor:
+    """``B^T act(A^T x)`` on ``x (K, M)``, ``cols`` columns at a time (grid values of one chunk stay in cache)."""
+    M = x.shape[1]
+    if M <= cols:
+        return Bt @ _act_inplace(name, act, At @ x)  # (K, G) @ act((G, K) @ (K, M)) -> (K, M)
+    y = torch.empty_like(x)
+    for i in range(0, M, cols):
+        g = _act_inplace(name, act, At @ x[:, i: i + cols])  # (G, K) @ (K, c) -> (G, c) grid values
+        torch.mm(Bt, g, out=y[:, i: i + cols])  # (K, G) @ (G, c) -> (K, c)
+    return y
+
+
 class _ChunkedGridColumns(torch.autograd.Function):
     """Coefficient-major grid activation ``y = B^T act(A^T x)`` on ``x (K, M)``, chunk by chunk over the columns.
 
@@ -95,14 +108,9 @@ class _ChunkedGridColumns(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x, A, B, At, Bt, name, act, cols):  # x (K, M); A (K, G), B (G, K), At = A^T, Bt = B^T
-        y = torch.empty_like(x)
-        M = x.shape[1]
-        for i in range(0, M, cols):
-            g = _act_inplace(name, act, At @ x[:, i: i + cols])  # (G, K) @ (K, c) -> (G, c) grid values
-            torch.mm(Bt, g, out=y[:, i: i + cols])  # (K, G) @ (G, c) -> (K, c)
         ctx.save_for_backward(x, A, B, At)
         ctx.name, ctx.act, ctx.cols = name, act, cols
-        return y
+        return _grid_columns(x, At, Bt, name, act, cols)
 
     @staticmethod
     @torch.autograd.function.once_differentiable
@@ -176,7 +184,11 @@ class S2Activation(nn.Module):
         At, Bt = cached(self, ("grid_t", z.dtype), lambda: (A.t(), B.t()), [self.to_grid, self.from_grid])
         flat = z.reshape(z.shape[0], -1)  # (K, M)
         cols = self.rows if z.device.type == "cpu" else 64 * self.rows
-        y = _ChunkedGridColumns.apply(flat, A, B, At, Bt, self.act_name, self.act, cols).view(z.shape)
+        if recording(z):
+            y = _ChunkedGridColumns.apply(flat, A, B, At, Bt, self.act_name, self.act, cols)
+        else:
+            y = _grid_columns(flat, At, Bt, self.act_name, self.act, cols)
+        y = y.view(z.shape)
         if self.separable:  # degree 0 straight through the function
             y0 = self.act(z[0])
             if recording(z):

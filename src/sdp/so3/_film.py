@@ -34,37 +34,46 @@ def spherical_film(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, eps
     return h * scale[..., deg] + beta
 
 
-def spherical_film_cm(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
-    """:func:`spherical_film` on the coefficient-major layout: ``h (K, ..., C)``, ``gamma, beta`` broadcastable to it.
+def spherical_film_cm(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, eps: float = 1e-6,
+                      gamma0: torch.Tensor | None = None, beta0: torch.Tensor | None = None) -> torch.Tensor:
+    """:func:`spherical_film` on the coefficient-major layout: ``h (K, ..., C)``, ``gamma, beta`` broadcastable to it
+    (the output has the shape of ``h``).
 
-    Per-degree sums over the orders are sums of contiguous coefficient rows; degree 0 is one fused multiply-add.
+    ``gamma0, beta0 (..., C)`` (optional) replace ``gamma[0], beta[0]`` for degree 0 (so a caller adding a per-step term
+    to degree 0 does not rebuild the whole condition). The per-degree sums over the orders and their expansion back to
+    the coefficients are products with a fixed 0/1 matrix; degree 0 is one fused multiply-add.
     """
-    lmax = int(round(h.shape[0] ** 0.5)) - 1
+    K = h.shape[0]
+    lmax = int(round(K**0.5)) - 1
+    gamma0 = gamma[0] if gamma0 is None else gamma0
+    beta0 = beta[0] if beta0 is None else beta0
     if lmax == 0:
-        return torch.addcmul(beta, gamma, h)
-    gh = gamma[1:] * h[1:]  # (K-1, ..., C)
-    hh = h[1:].square()
-    blocks = [slice(l * l - 1, (l + 1) * (l + 1) - 1) for l in range(1, lmax + 1)]
-    dots = torch.stack([gh[b].sum(0) for b in blocks])  # (L, ..., C): <gamma_l, h_l>
-    sq = torch.stack([hh[b].sum(0) for b in blocks])  # (L, ..., C): |h_l|^2
-    scale = (dots * torch.rsqrt(sq + eps * eps))[_rest_degrees(lmax, h.device)]  # (K-1, ..., C) per coefficient
-    if recording(h, gamma, beta):
-        return torch.cat([torch.addcmul(beta[0], gamma[0], h[0])[None], torch.addcmul(beta[1:], h[1:], scale)])
-    out = h.new_empty(torch.broadcast_shapes(h.shape, gamma.shape, beta.shape))
-    torch.addcmul(beta[0], gamma[0], h[0], out=out[0])  # gamma_0 h_0 + beta_0
-    torch.addcmul(beta[1:], h[1:], scale, out=out[1:])  # h_l <gamma_l, h_l> / |h_l| + beta_l
+        return torch.addcmul(beta0, gamma0, h[0])[None]
+    S = _degree_sums(lmax, h.dtype, h.device)  # (L, K-1): 1 where the coefficient belongs to the degree
+    hr = h[1:]
+    shape = hr.shape
+    dots = S @ (gamma[1:] * hr).reshape(K - 1, -1)  # (L, K-1) @ (K-1, N) -> (L, N): <gamma_l, h_l>
+    sq = S @ hr.square().reshape(K - 1, -1)  # |h_l|^2
+    scale = S.t() @ (dots * torch.rsqrt(sq + eps * eps))  # (K-1, L) @ (L, N) -> (K-1, N): per coefficient
+    scale = scale.view(shape)
+    if recording(h, gamma, beta, gamma0, beta0):
+        return torch.cat([torch.addcmul(beta0, gamma0, h[0])[None], torch.addcmul(beta[1:], hr, scale)])
+    out = torch.empty_like(h)
+    torch.addcmul(beta0, gamma0, h[0], out=out[0])  # gamma_0 h_0 + beta_0
+    torch.addcmul(beta[1:], hr, scale, out=out[1:])  # h_l <gamma_l, h_l> / |h_l| + beta_l
     return out
 
 
 @cache
-def _rest_degrees_cpu(lmax: int) -> torch.Tensor:
-    return degree_of_coeff(lmax)[1:] - 1
+def _degree_sums_cpu(lmax: int, dtype: torch.dtype) -> torch.Tensor:
+    deg = degree_of_coeff(lmax)[1:]
+    return (deg[None, :] == torch.arange(1, lmax + 1)[:, None]).to(dtype)
 
 
-def _rest_degrees(lmax: int, device: torch.device) -> torch.Tensor:
-    """``(K-1,)`` long: the index ``l - 1`` of every coefficient of degree ``l >= 1``."""
-    index = _rest_degrees_cpu(lmax)
-    return index if device.type == "cpu" else index.to(device)
+def _degree_sums(lmax: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """``(L, K-1)`` 0/1 matrix summing the coefficients of every degree ``l >= 1``."""
+    S = _degree_sums_cpu(lmax, dtype)
+    return S if device.type == "cpu" else S.to(device)
 
 
 class SphericalFiLM(nn.Module):
@@ -112,11 +121,10 @@ class SphericalFiLM(nn.Module):
         if h.shape[0] != num_coeffs(self.lmax) or h.shape[-1] != c:
             raise ValueError(f"SphericalFiLM.modulate_cm expects h ({num_coeffs(self.lmax)}, ..., {c}), got {tuple(h.shape)}")
         gamma, beta = projected[..., :c], projected[..., c:]
-        if shift0 is not None:
-            p0 = projected[0] + shift0  # (..., 2C)
-            gamma = torch.cat([p0[None, ..., :c], gamma[1:]])
-            beta = torch.cat([p0[None, ..., c:], beta[1:]])
-        return spherical_film_cm(h, gamma, beta, self.eps)
+        if shift0 is None:
+            return spherical_film_cm(h, gamma, beta, self.eps)
+        p0 = projected[0] + shift0  # (..., 2C)
+        return spherical_film_cm(h, gamma, beta, self.eps, p0[..., :c], p0[..., c:])
 
     def forward(self, h: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         if h.shape[-2:] != (self.channels, num_coeffs(self.lmax)):
