@@ -157,11 +157,6 @@ def test_nan_loss_stops_training_and_keeps_the_last_good_checkpoint(demos, refer
     _resume_and_compare(demos, out, reference, 20)  # the kept checkpoint is the good run's state at step 20
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "the loop checks the loss but not the gradient: a finite loss with a NaN gradient at the step before a checkpoint "
-    "makes NaN weights, which the checkpoint then saves over the last good one (the next step's loss is NaN and the "
-    "error points at that checkpoint); fix in sdp/training/loop.py: refuse a non-finite grad norm before "
-    "optimizer.step() (told the lead)"))
 def test_nan_gradient_keeps_the_last_good_checkpoint(demos, tmp_path):
     out = tmp_path / "run"
     _nan_run(demos, out, 19, "grad")  # the update of step 19 is saved by the checkpoint of step 20

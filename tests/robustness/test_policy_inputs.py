@@ -107,10 +107,6 @@ def test_every_policy_never_returns_nan(policy):
         broken.select_action({k: v[:, -1] for k, v in _obs().items()})
 
 
-@pytest.mark.xfail(strict=True, raises=RuntimeError, reason=(
-    "a NaN rotation block reaches sdp.policies.rotation.project_to_so3 before predict_action's finiteness check, and "
-    "torch.linalg.svd raises an obscure LinAlgError (on CPU) instead of the policies' FloatingPointError; fix in "
-    "project_to_so3 or check the sample before _to_world (told the lead)"))
 def test_every_policy_raises_floating_point_error_for_a_nan_network(policy):
     with pytest.raises(FloatingPointError, match="NaN"):
         _broken(policy).predict_action(_obs())

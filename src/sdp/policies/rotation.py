@@ -11,7 +11,10 @@ def project_to_so3(M: torch.Tensor) -> torch.Tensor:
     """Nearest rotation to ``M (..., 3, 3)``: ``U diag(1, 1, det(U V^T)) V^T`` from the SVD.
 
     Equivariant: ``project_to_so3(R @ M) == R @ project_to_so3(M)`` for any rotation ``R``. Computed in at least float32.
+    Raises ``FloatingPointError`` for NaN/inf input (a network that produced them), before the SVD would fail obscurely.
     """
+    if not torch.isfinite(M).all():
+        raise FloatingPointError("project_to_so3: the predicted rotation block contains NaN or inf")
     dtype = M.dtype
     work = M if dtype in (torch.float32, torch.float64) else M.float()
     U, _, Vh = torch.linalg.svd(work)

@@ -32,7 +32,7 @@ from sdp.policies import make_policy, policy_class
 from sdp.policies.base import Policy, atomic_write_bytes
 
 from .augment import augment_rotation
-from .checkpoint import load_checkpoint, rng_state, save_checkpoint, seed_step, set_rng_state
+from .checkpoint import CHECKPOINT_NAME, load_checkpoint, rng_state, save_checkpoint, seed_step, set_rng_state
 from .config import TrainConfig
 from .ema import EMA
 from .logger import RunLogger
@@ -78,6 +78,13 @@ class _LossModule(nn.Module):
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         return self.policy.compute_loss(batch)
 
+
+
+def _nonfinite_message(step: int, what: str, value: float, checkpoints: Path) -> str:
+    """Why training stopped, and where the last good state is (if any was written)."""
+    where = (f"the last good checkpoint is in {checkpoints}" if (checkpoints / CHECKPOINT_NAME).exists()
+             else "no checkpoint was written before it")
+    return f"step {step}: {what} is {value}; training stopped, {where}"
 
 def _make_accelerator(config: TrainConfig):
     from accelerate import Accelerator
@@ -238,9 +245,15 @@ def train(config: TrainConfig, policy: Policy | None = None, dataset: DemoDatase
         t1 = time.perf_counter()
         loss = module(batch)
         if not torch.isfinite(loss):
-            raise FloatingPointError(f"step {step}: loss is {loss.item()}; the last good checkpoint is in {out / 'checkpoints'}")
+            raise FloatingPointError(_nonfinite_message(step, "loss", loss.item(), out / "checkpoints"))
         accelerator.backward(loss)
-        grad_norm = accelerator.clip_grad_norm_(module.parameters(), config.grad_clip_norm) if config.grad_clip_norm else None
+        # the norm is needed even without clipping: a finite loss can still give NaN gradients, and stepping on them
+        # would put NaN weights into the next checkpoint, over the last good one
+        grad_norm = accelerator.clip_grad_norm_(module.parameters(), config.grad_clip_norm or float("inf"))
+        if not torch.isfinite(grad_norm):
+            raise FloatingPointError(_nonfinite_message(step, "gradient norm", float(grad_norm), out / "checkpoints"))
+        if not config.grad_clip_norm:
+            grad_norm = None
         optimizer.step()
         if not accelerator.optimizer_step_was_skipped:
             scheduler.step()
