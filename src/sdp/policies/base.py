@@ -11,14 +11,16 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections import deque
 from pathlib import Path
 from typing import Any, ClassVar
 
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
+from safetensors.torch import save as save_safetensors
 from torch import nn
+
+from sdp._atomic import atomic_write_bytes
 
 from .config import PolicyConfig
 
@@ -26,23 +28,6 @@ __all__ = ["Policy", "OBS_KEYS", "ACTION_KEY", "atomic_write_bytes"]
 
 OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")
 ACTION_KEY = "action"
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder and an atomic rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 class Policy(nn.Module):
@@ -102,14 +87,7 @@ class Policy(nn.Module):
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         state = {k: v.detach().to("cpu").contiguous() for k, v in self.state_dict().items()}
-        fd, tmp = tempfile.mkstemp(dir=d, prefix=".model.", suffix=".tmp")
-        os.close(fd)
-        try:
-            save_file(state, tmp)
-            os.replace(tmp, d / "model.safetensors")
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        atomic_write_bytes(d / "model.safetensors", save_safetensors(state))
         meta = {"policy": self.name, "config": self.config.to_dict()}
         atomic_write_bytes(d / "config.json", json.dumps(meta, indent=2).encode())
         return d

@@ -16,13 +16,14 @@ from __future__ import annotations
 import json
 import os
 import random
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+
+from sdp._atomic import atomic_write, atomic_write_bytes
 
 __all__ = ["save_checkpoint", "load_checkpoint", "read_checkpoint_info", "rng_state", "set_rng_state", "seed_step",
            "CHECKPOINT_NAME"]
@@ -47,29 +48,9 @@ def save_checkpoint(directory: str | os.PathLike, state: dict[str, Any]) -> Path
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     path = d / CHECKPOINT_NAME
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=f".{CHECKPOINT_NAME}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save({"format": _FORMAT, **state}, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, lambda f: torch.save({"format": _FORMAT, **state}, f))
     info = {"step": int(state["step"]), "time": time.time(), "file": CHECKPOINT_NAME}
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".last.json.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(info, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, d / "last.json")
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_bytes(d / "last.json", json.dumps(info).encode())
     _fsync_dir(d)
     _remove_stale_temporaries(d)
     return path
