@@ -232,7 +232,17 @@ class SphericalDiffusionPolicy(Policy):
         caller can rotate it; with DDIM (``eta = 0``) the result is then a deterministic, equivariant function.
         ``B`` observations (e.g. one per environment) are sampled together. ``reference=True``: the unoptimised path
         (module docstring), equal to the default to float precision.
+
+        Runs under ``torch.inference_mode`` (less bookkeeping per operation than ``no_grad``); the returned tensor is an
+        ordinary one.
         """
+        with torch.inference_mode():
+            action = self._sample(obs, initial_noise, generator, reference)
+        return {"action": action.clone()}
+
+    def _sample(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None,
+                generator: torch.Generator | None, reference: bool) -> torch.Tensor:
+        """:meth:`predict_action`'s body: the world-frame action chunk ``(B, H, A, 13)``."""
         obs = validate_batch(obs, self.config, with_action=False)
         c = self.config
         can = self._canonical(obs)
@@ -260,4 +270,4 @@ class SphericalDiffusionPolicy(Policy):
         action = self._to_world(x, can["current"])
         if not torch.isfinite(action).all():
             raise FloatingPointError("SDP produced NaN/inf actions; refusing to return them (check the checkpoint)")
-        return {"action": action}
+        return action

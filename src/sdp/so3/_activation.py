@@ -39,16 +39,17 @@ class _ChunkedGrid(torch.autograd.Function):
 
     The grid values ``(M, G)`` are ``G / K`` times larger than the features (22x at (10, 20), 57x at (16, 32)): the plain
     path streams them through memory several times and autograd keeps two copies. Chunks of about a megabyte stay in
-    cache, and training stores only the input.
+    cache, and training stores only the input. Backward per chunk: ``z = x A``, ``gx = (act'(z) * (gy B^T)) A^T``
+    (three products and one elementwise pass; the separable form's degree 0 adds ``act'(x_0) gy_0``).
     """
 
     @staticmethod
-    def forward(ctx, x, A, B, act, separable, rows):  # x (M, K)
+    def forward(ctx, x, A, B, act, separable, rows, name="silu"):  # x (M, K)
         y = torch.empty_like(x)
         for i in range(0, x.shape[0], rows):
             y[i: i + rows] = _grid_apply(x[i: i + rows], A, B, act, separable)
         ctx.save_for_backward(x, A, B)
-        ctx.act, ctx.separable, ctx.rows = act, separable, rows
+        ctx.act, ctx.separable, ctx.rows, ctx.name = act, separable, rows, name
         return y
 
     @staticmethod
@@ -56,12 +57,16 @@ class _ChunkedGrid(torch.autograd.Function):
     def backward(ctx, gy):
         x, A, B = ctx.saved_tensors
         gx = torch.empty_like(x)
-        with torch.enable_grad():
-            for i in range(0, x.shape[0], ctx.rows):
-                xc = x[i: i + ctx.rows].detach().requires_grad_(True)
-                (gx[i: i + ctx.rows],) = torch.autograd.grad(_grid_apply(xc, A, B, ctx.act, ctx.separable), xc,
-                                                             gy[i: i + ctx.rows])
-        return gx, None, None, None, None, None
+        At, Bt = A.t(), B.t()
+        for i in range(0, x.shape[0], ctx.rows):
+            xc, gc = x[i: i + ctx.rows], gy[i: i + ctx.rows]
+            if ctx.separable:  # the grid's degree-0 output is replaced: no gradient flows back through it
+                gc = torch.cat([torch.zeros_like(gc[:, :1]), gc[:, 1:]], dim=1)
+            gz = _act_backward(ctx.name, ctx.act, gc @ Bt, xc @ A)  # (m, K) @ (K, G) -> (m, G), z = (m, K) @ (K, G)
+            g = torch.mm(gz, At, out=gx[i: i + ctx.rows])  # (m, G) @ (G, K) -> (m, K)
+            if ctx.separable:
+                g[:, :1] += _act_backward(ctx.name, ctx.act, gy[i: i + ctx.rows, :1], xc[:, :1])
+        return gx, None, None, None, None, None, None
 
 
 def _act_inplace(name: str, act: nn.Module, z: torch.Tensor) -> torch.Tensor:
@@ -173,7 +178,7 @@ class S2Activation(nn.Module):
         A, B = self._mats(x)
         flat = x.reshape(-1, x.shape[-1])
         rows = self.rows if x.device.type == "cpu" else 64 * self.rows  # accelerators: fewer, larger launches
-        return _ChunkedGrid.apply(flat, A, B, self.act, self.separable, rows).view(x.shape)
+        return _ChunkedGrid.apply(flat, A, B, self.act, self.separable, rows, self.act_name).view(x.shape)
 
     def forward_cm(self, z: torch.Tensor) -> torch.Tensor:
         """Coefficient-major ``(K, ..., C) -> (K, ..., C)``; equals :meth:`forward` in the other layout."""

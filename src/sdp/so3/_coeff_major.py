@@ -52,7 +52,7 @@ def cached(module: nn.Module, key, build: Callable[[], torch.Tensor | tuple[torc
     While autograd records on a source, ``build()`` runs every call (differentiable, possibly returning views). Otherwise
     the result is made contiguous and reused until a source changes: an in-place update (optimizer step,
     ``load_state_dict``) bumps its version counter, ``.to()`` changes its storage, dtype or device. The cache is a plain
-    attribute, not part of the state dict.
+    attribute, not part of the state dict; its tensors are ordinary ones even when built under ``torch.inference_mode``.
     """
     if recording(*sources):
         return build()
@@ -64,8 +64,8 @@ def cached(module: nn.Module, key, build: Callable[[], torch.Tensor | tuple[torc
     hit = store.get(key)
     if hit is not None and hit[0] == stamp:
         return hit[1]
-    with torch.no_grad():
-        value = build()
+    with torch.inference_mode(False), torch.no_grad():  # ordinary tensors, usable later by autograd-free code and as
+        value = build()  # constants in autograd (buffers' derivatives)
         value = tuple(v.contiguous() for v in value) if isinstance(value, tuple) else value.contiguous()
     store[key] = (stamp, value)
     return value
