@@ -149,3 +149,29 @@ def test_bad_inputs_name_the_key(tiny_sdp_kwargs):
         bad = obs["point_cloud"].clone()
         bad[0, 0, 0, 0] = float("nan")
         policy.predict_action({**obs, "point_cloud": bad})
+
+
+PREDICT_THEN_TRAIN = """
+import sys, torch
+sys.path.insert(0, {fixtures!r})
+from policy_fixtures import make_batch, make_obs
+from sdp import SDPConfig, SphericalDiffusionPolicy
+cfg = SDPConfig(encoder_activation="s2", unet_activation="s2", **{kwargs!r})
+policy = SphericalDiffusionPolicy(cfg)
+policy.fit_normalizer(make_batch(b=16, horizon=cfg.horizon, arms=1, dtype=torch.float32))
+policy.eval().predict_action(make_obs(arms=1, dtype=torch.float32))  # first use of every constant cache
+policy.train().compute_loss(make_batch(b=4, horizon=cfg.horizon, arms=1, dtype=torch.float32)).backward()
+print("ok")
+"""
+
+
+def test_training_after_a_first_prediction_in_a_fresh_process(tiny_sdp_kwargs):
+    """Constants cached while predicting (under inference mode) stay usable by autograd: a fresh process, so the
+    process-wide caches are built by the prediction."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = PREDICT_THEN_TRAIN.format(fixtures=str(Path(__file__).parent), kwargs=tiny_sdp_kwargs)
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0 and "ok" in res.stdout, res.stderr[-3000:]

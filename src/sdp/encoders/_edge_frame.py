@@ -18,6 +18,7 @@ from functools import cache
 import torch
 
 from sdp.so3 import edge_rotation, rand_rotation, wigner_D
+from sdp.so3._cache import constant_cache
 
 from ._so2_linear import m_major_index
 
@@ -27,7 +28,7 @@ SAFE_AXIS = (0.0, 1.0, 0.0)
 """Direction substituted for invalid (zero-length or padding) edges, so no NaN reaches any gradient."""
 
 
-@cache
+@constant_cache
 def _degree2_map_cpu() -> torch.Tensor:
     """``W (81, 25)`` with ``D^2(Q).flatten() = (Q (x) Q).flatten() @ W`` for every rotation ``Q`` (float64)."""
     Q = rand_rotation(200, dtype=torch.float64, generator=torch.Generator().manual_seed(0))

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from functools import cache
-
 import torch
 from torch import nn
 
+from ._cache import constant_cache
 from ._coeff_major import recording
 from ._layout import degree_of_coeff, num_coeffs
 from ._linear import SO3Linear
@@ -64,7 +63,7 @@ def spherical_film_cm(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, 
     return out
 
 
-@cache
+@constant_cache
 def _degree_sums_cpu(lmax: int, dtype: torch.dtype) -> torch.Tensor:
     deg = degree_of_coeff(lmax)[1:]
     return (deg[None, :] == torch.arange(1, lmax + 1)[:, None]).to(dtype)

@@ -8,12 +8,12 @@ Two quadratures: e3nn's equispaced grid (``"soft"``) and Gauss-Legendre polar no
 from __future__ import annotations
 
 import math
-from functools import cache
 
 import numpy as np
 import torch
 from e3nn import o3
 
+from ._cache import constant_cache
 from ._layout import num_coeffs
 
 __all__ = ["s2_grid_matrices", "QUADRATURES"]
@@ -33,7 +33,7 @@ def _soft_weights(res_beta: int) -> torch.Tensor:
     return (2.0 / b) * torch.sin(math.pi * (2 * j[:, 0] + 1) / (4 * b)) * s
 
 
-@cache
+@constant_cache
 def _matrices_cpu(lmax: int, res_beta: int, res_alpha: int, quadrature: str) -> tuple[torch.Tensor, torch.Tensor]:
     k = num_coeffs(lmax)
     if quadrature == "soft":  # e3nn's grid: equispaced polar angles

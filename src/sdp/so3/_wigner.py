@@ -7,17 +7,16 @@ e3nn's Euler-angle route (``o3.Irrep.D_from_matrix``), which is kept as the refe
 
 from __future__ import annotations
 
-from functools import cache
-
 import torch
 from e3nn import o3
 
+from ._cache import constant_cache
 from ._layout import degree_slice, num_coeffs
 
 __all__ = ["wigner_D", "wigner_D_blocks", "wigner_D_reference", "rotate_features", "rand_rotation", "edge_rotation"]
 
 
-@cache
+@constant_cache
 def _cg_cpu(l: int) -> torch.Tensor:
     # (3, 2l-1, 2l+1) -> (3*(2l-1), 2l+1), scaled so that D^l = C^T (D^1 (x) D^{l-1}) C
     c = o3.wigner_3j(1, l - 1, l, dtype=torch.float64)
