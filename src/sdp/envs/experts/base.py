@@ -81,6 +81,8 @@ class Phase:
     """Optional curved motion: ``path(sim, start)`` returns ``f(s) -> targets`` for ``s`` in [0, 1] (``f(0)`` = start)."""
     linear: bool = False
     """Constant speed instead of the minimum-jerk profile (for chained segments of one continuous motion)."""
+    skip: Callable[[object], bool] | None = None
+    """Optional ``skip(sim) -> bool``, asked when the phase would start: true skips the phase (no steps)."""
 
 
 class PhaseExpert:
@@ -109,6 +111,9 @@ class PhaseExpert:
 
     def act(self) -> np.ndarray:
         """The next action ``(A, 13)``."""
+        if self._goal is None:
+            while not self.done and self.phases[self._k].skip is not None and self.phases[self._k].skip(self.sim):
+                self._k += 1
         if self.done:
             return pack_action(*self._start, self._grip)
         ph = self.phases[self._k]

@@ -1,12 +1,27 @@
-"""``push``: push the eraser out of the marked region (one arm), like the paper's Push_Eraser.
+"""``push``: push the eraser off the mat across its red edge, and leave it lying there (one arm), like Push_Eraser.
 
-Region: a blue 22 x 22 cm mat, 6 mm thick (so that it survives the table removal of the point cloud), lying on the table
-at a random offset (+-5 cm) and yaw. Eraser: 6 x 2.8 x 2.5 cm, 40 g, friction 0.8, uniformly inside the mat (centre at
-least 4.5 cm from its edges) with a uniform yaw. Success: the eraser's centre is 2 cm or more outside the mat rectangle
-(measured in the mat frame, in the table plane). Step limit 250 (12.5 s).
+Region: a blue 22 x 22 cm mat, 6 mm thick (it survives the table removal of the point cloud), at a random offset
+(+-5 cm) and yaw on the table. One edge is the goal edge, marked twice: a red band 3 cm wide along it on the mat's top
+(colour, 7 mm above the table), and two red posts (1.6 cm wide, 3.5 cm tall) just beyond the edge's corners
+(geometry, for policies that ignore colour). Eraser: 6 x 2.8 x 2.5 cm, 40 g, friction 0.8, uniformly inside the mat
+(centre at least 4.5 cm from its edges) with a uniform yaw.
 
-Expert: pushes with the closed fingers along one of the eraser's face normals, the one with the shortest way out of the
-mat (sometimes the second shortest), from a pre-push pose above and behind the eraser.
+Mat frame: origin at the mat centre, ``x`` the outward normal of the red edge (the edge is ``x = 11 cm``), in the table
+plane. Success (all at one step):
+
+1. *across the red edge*: the whole eraser is past the red edge line (its point nearest the mat, along ``x``, at
+   ``x >= 11.3 cm``), its centre at most 12 cm past the edge and between the edge's ends (``|y| <= 11 cm``);
+2. *lying on the table*: the eraser touches the table top, its centre is at most 2 cm above the table plane (lying on a
+   face, not standing on an end, not in the air) and it moves slower than 5 cm/s;
+3. *let go*: no part of the gripper touches it.
+
+Step limit 250 (12.5 s).
+
+Expert: chooses an aim point past the red edge (within +-6 cm of the edge's middle), lowers the closed fingers behind
+the eraser on the line from the aim point through the eraser's centre, against the face that line leaves the eraser
+by, and pushes towards the aim point in short segments, each re-aimed through the eraser's current centre (so the
+eraser translates and drifts are corrected) until the eraser is 0.8-2.5 cm past the edge; then backs off 1.5 cm and
+lifts away.
 """
 
 from __future__ import annotations
@@ -18,110 +33,200 @@ from sdp.data.rotations import rot_z
 from ..experts.base import Phase, PhaseExpert, down_rotation, speed_steps
 from ..gripper import PAD_HALF_WIDTH, TIP_OFFSET
 from .base import Task, TaskXML, sample_in_rect
-from .objects import box_body, planar_yaw
+from .objects import box_body
 
-__all__ = ["PushTask"]
+__all__ = ["PushTask", "support", "ray_exit"]
 
 MAT_HALF = 0.11  # metres
 MAT_THICK = 0.006  # metres
+BAND = 0.03  # metres, width of the red band along the goal edge
+POST_R, POST_H = 0.008, 0.035  # metres, the red posts beyond the goal edge's corners
+POST_XY = (MAT_HALF + 0.012, MAT_HALF + 0.045)  # metres, post centres at (x, +-y) in the mat frame, clear of the exits
 ERASER = (0.03, 0.014, 0.0125)  # half sizes, metres
-MARGIN = 0.02  # metres past the mat edge
+CLEAR = 0.003  # metres: the eraser's nearest point past the red edge line
+ZONE = 0.12  # metres: the eraser centre at most this far past the red edge
+MAX_HEIGHT = 0.02  # metres: the eraser centre above the table plane (lying on a face: 1.25 or 1.4 cm)
+MAX_SPEED = 0.05  # m/s
+RED = "0.85 0.12 0.1 1"
 
 
-def exit_distance(xy: np.ndarray, direction: np.ndarray, half: float = MAT_HALF) -> float:
-    """Distance from ``xy`` (inside the square ``|x|, |y| <= half``) along unit ``direction`` to the square's boundary."""
-    ts = [(np.sign(d) * half - c) / d for c, d in zip(xy, direction) if abs(d) > 1e-9]
-    return float(min(t for t in ts if t >= 0))
+def support(R_table: np.ndarray, u: np.ndarray, half=ERASER) -> float:
+    """Half extent (metres) of a box with half sizes ``half`` and rotation ``R_table`` (3, 3) along unit ``u`` (3,)."""
+    return float(np.abs(np.asarray(R_table).T @ u) @ np.asarray(half))
+
+
+def ray_exit(R_table: np.ndarray, u: np.ndarray, half=ERASER) -> tuple[float, int]:
+    """Distance (metres) from a box's centre along unit ``u`` (3,) to its surface, and the axis (0-2) of the face it leaves by."""
+    c = np.abs(np.asarray(R_table).T @ u)
+    t = np.asarray(half) / np.maximum(c, 1e-12)
+    k = int(np.argmin(t))
+    return float(t[k]), k
 
 
 class PushTask(Task):
     name = "push"
     n_arms = 1
     max_episode_steps = 250
-    summary = "push the eraser out of the blue mat"
-    success_text = "eraser centre >= 2 cm outside the mat rectangle (mat frame, table plane)"
+    summary = "push the eraser off the blue mat across its red edge and leave it lying there"
+    success_text = ("whole eraser past the red edge (centre <= 12 cm past it, between its ends), lying on the table "
+                    "(centre <= 2 cm above it, touching it, < 5 cm/s), gripper not touching it")
 
     def xml(self) -> TaskXML:
+        posts = "".join(f'<geom name="mat_post{k}" type="cylinder" size="{POST_R} {POST_H / 2}" '
+                        f'pos="{POST_XY[0]} {s * POST_XY[1]} {POST_H / 2}" rgba="{RED}"/>' for k, s in enumerate((1, -1)))
         mat = (f'<body name="mat"><geom name="mat" type="box" size="{MAT_HALF} {MAT_HALF} {MAT_THICK / 2}" '
-               f'pos="0 0 {MAT_THICK / 2}" rgba="0.2 0.35 0.75 1" friction="0.8 0.005 0.0001"/></body>')
+               f'pos="0 0 {MAT_THICK / 2}" rgba="0.2 0.35 0.75 1" friction="0.8 0.005 0.0001"/>'
+               f'<geom name="mat_band" class="visual" type="box" size="{BAND / 2} {MAT_HALF} 0.0005" '
+               f'pos="{MAT_HALF - BAND / 2} 0 {MAT_THICK + 0.0005}" rgba="{RED}"/>{posts}</body>')
         return TaskXML(table_children=mat,
                        objects=box_body("eraser", ERASER, 0.04, (0.92, 0.9, 0.82, 1), friction=(0.8, 0.005, 0.0001)))
 
     def bind(self, sim) -> None:
-        self.eraser = sim.model.body("eraser").id
-        self.mat = sim.model.body("mat").id
+        m = sim.model
+        self.eraser = m.body("eraser").id
+        self.eraser_geoms = sim.subtree_geoms("eraser")
+        self.table_geoms = {m.geom("table_top").id}
+        self.gripper_geoms = sim.gripper_geoms[0]
+        j = m.joint("eraser_free").id
+        self.eraser_vadr = int(m.jnt_dofadr[j])
 
     def place(self, sim, rng) -> dict:
         mat_xy = sample_in_rect(rng, (0.05, 0.05), (0.03, 0.0))
         mat_yaw = rng.uniform(-np.pi, np.pi)
         sim.set_attached_pose("mat", [mat_xy[0], mat_xy[1], 0.0], rot_z(mat_yaw))
         self.mat_xy, self.mat_yaw = mat_xy, mat_yaw
+        self.mat_R = rot_z(mat_yaw)  # mat frame -> table frame
         local = sample_in_rect(rng, (MAT_HALF - 0.045,) * 2)
         yaw = rng.uniform(-np.pi, np.pi)
-        xy = mat_xy + rot_z(mat_yaw)[:2, :2] @ local
+        xy = mat_xy + self.mat_R[:2, :2] @ local
         self.place_free(sim, "eraser_free", xy, yaw, MAT_THICK + ERASER[2] + 0.001)
         return {"mat_xy": mat_xy.tolist(), "mat_yaw": float(mat_yaw), "object_xy": xy.tolist(), "object_yaw": float(yaw)}
 
+    # ---- geometry ----------------------------------------------------------------------------------------------------
+    def eraser_table(self, sim) -> tuple[np.ndarray, np.ndarray]:
+        """Eraser centre (3,) and rotation (3, 3) in the table frame (metres)."""
+        tab = sim.table
+        return tab.to_table(sim.data.xpos[self.eraser]), tab.R.T @ sim.data.xmat[self.eraser].reshape(3, 3)
+
     def in_mat(self, sim) -> np.ndarray:
-        """Eraser centre in the mat frame, table plane (2,), metres."""
-        p = sim.table.to_table(sim.data.xpos[self.eraser])[:2]
-        return rot_z(self.mat_yaw)[:2, :2].T @ (p - self.mat_xy)
+        """Eraser centre in the mat frame, table plane (2,), metres (``x``: towards the red edge)."""
+        p, _ = self.eraser_table(sim)
+        return self.mat_R[:2, :2].T @ (p[:2] - self.mat_xy)
+
+    def past_edge(self, sim) -> float:
+        """How far (metres) the eraser's point nearest the mat is past the red edge line (negative: not all past it)."""
+        _, R = self.eraser_table(sim)
+        return float(self.in_mat(sim)[0] - support(R, self.mat_R[:, 0]) - MAT_HALF)
 
     def outside(self, sim) -> float:
-        """How far (metres) the eraser centre is outside the mat rectangle (negative: inside)."""
+        """How far (metres) the eraser centre is outside the mat rectangle, across any edge (negative: inside)."""
         return float(np.max(np.abs(self.in_mat(sim))) - MAT_HALF)
 
     def success(self, sim) -> bool:
-        return self.outside(sim) >= MARGIN
+        c = self.in_mat(sim)
+        if c[0] > MAT_HALF + ZONE or abs(c[1]) > MAT_HALF or self.past_edge(sim) < CLEAR:
+            return False
+        p, _ = self.eraser_table(sim)
+        v = sim.data.qvel[self.eraser_vadr:self.eraser_vadr + 3]  # free joint: linear velocity, world frame
+        if p[2] > MAX_HEIGHT or float(np.linalg.norm(v)) > MAX_SPEED:
+            return False
+        return sim.touching(self.eraser_geoms, self.table_geoms) and not sim.touching(self.eraser_geoms, self.gripper_geoms)
 
     def metrics(self, sim) -> dict:
-        return {"outside": self.outside(sim)}
+        return {"outside": self.outside(sim), "past_edge": self.past_edge(sim)}
 
+    # ---- expert ------------------------------------------------------------------------------------------------------
     def expert(self, sim, rng) -> PhaseExpert:
         tab = sim.table
         speed = rng.uniform(0.8, 1.25)
-        R_obj = tab.R.T @ sim.data.xmat[self.eraser].reshape(3, 3)
-        yaw = planar_yaw(R_obj)
-        local = self.in_mat(sim)
-        options = []
-        for k in range(4):  # the eraser's four face normals, in the mat frame
-            a = yaw + k * np.pi / 2
-            d_tab = np.array([np.cos(a), np.sin(a)])
-            d_mat = rot_z(self.mat_yaw)[:2, :2].T @ d_tab
-            options.append((exit_distance(local, d_mat), a, ERASER[0] if k % 2 == 0 else ERASER[1]))
-        options.sort()
-        pick = options[1] if rng.random() < 0.25 and options[1][0] < options[0][0] + 0.04 else options[0]
-        dist, a, half_along = pick
-        d = np.array([np.cos(a), np.sin(a), 0.0])
-        # the closed fingers push with their y faces (closing axis across the push direction)
-        R = down_rotation(tab.R, a + np.pi / 2 + (np.pi if rng.random() < 0.5 else 0.0))
+        c0, R0 = self.eraser_table(sim)
+        y_aim = float(np.clip(self.in_mat(sim)[1] + rng.uniform(-0.04, 0.04), -0.06, 0.06))
+        long_axis = R0[:, 0]
+
+        def aim_xy(y: float) -> np.ndarray:
+            return self.mat_xy + self.mat_R[:2, :2] @ np.array([MAT_HALF + 0.06, y])  # table frame
+
+        def end_on(y: float) -> float:
+            d = aim_xy(y) - c0[:2]
+            return abs(d @ long_axis[:2]) / np.linalg.norm(d)  # cos of the angle between the push and the long axis
+
+        if end_on(y_aim) > np.cos(np.deg2rad(30.0)):  # the eraser points at the aim: push it a little sideways instead
+            y_aim = min((-0.06, 0.06), key=end_on)
+        aim = np.append(aim_xy(y_aim), 0.0)
+        flip = np.pi if rng.random() < 0.5 else 0.0
         h_tcp = MAT_THICK + rng.uniform(0.005, 0.01) + TIP_OFFSET  # fingertips 5-10 mm above the mat
-        start_back = half_along + PAD_HALF_WIDTH + rng.uniform(0.015, 0.03)
-        goal_out = MARGIN + half_along + rng.uniform(0.015, 0.03)  # the eraser centre this far past the edge
+        back_gap = rng.uniform(0.012, 0.025)  # pusher clearance behind the eraser when it comes down
+        gap = rng.uniform(0.008, 0.025)  # the eraser this far past the red edge
         seg = rng.uniform(0.018, 0.026)  # metres advanced per closed-loop push segment
-        ref = {}  # the eraser centre (table frame) when the pre-push starts
+        up = rng.uniform(0.03, 0.05)  # lift of a re-approach
+        state = {"redo": False}
+
+        def push_dir(c: np.ndarray) -> np.ndarray:
+            """Unit push direction (3,), table frame: towards the aim point; kept once the eraser nears the edge."""
+            if "d" in state and self.mat_R[:2, 0] @ (c[:2] - self.mat_xy) > MAT_HALF - 0.02:
+                return state["d"]
+            d = aim - np.array([c[0], c[1], 0.0])
+            return d / np.linalg.norm(d)
+
+        def pusher(d: np.ndarray) -> np.ndarray:
+            """Closed fingers pushing with a y face square to ``d`` (table frame): the closing axis across ``d``."""
+            return down_rotation(tab.R, float(np.arctan2(d[1], d[0])) + np.pi / 2 + flip)
 
         def behind(height: float):
+            """Above or at the start of a push: ``back_gap`` behind the eraser on the line to the aim point."""
             def target(s):
-                c = ref.setdefault("c", tab.to_table(s.data.xpos[self.eraser]))
-                return tab.to_world(np.array([c[0], c[1], height]) - start_back * d)[None], R[None]
+                c, R_obj = self.eraser_table(s)
+                d = state["d"] if "d" in state and state.get("fixed") else push_dir(c)
+                state["d"], state["fixed"] = d, True
+                p = np.array([c[0], c[1], height]) - (support(R_obj, d) + 0.016 + back_gap) * d
+                return tab.to_world(p)[None], pusher(d)[None]
             return target
 
-        def push_segment(s):
-            """Re-aimed every segment: pusher just behind the eraser's current centre on the push line, then ``seg`` further."""
-            if self.outside(s) >= goal_out - half_along:
-                return s.command
-            c = tab.to_table(s.data.xpos[self.eraser])
-            R_obj = tab.R.T @ s.data.xmat[self.eraser].reshape(3, 3)
-            extent = float(np.abs(R_obj.T @ d) @ np.asarray(ERASER))  # half extent of the box along d
-            p = np.array([c[0], c[1], h_tcp]) - (extent + PAD_HALF_WIDTH - 0.004 - seg) * d
-            return tab.to_world(p)[None], R[None]
+        def pushed(s) -> bool:
+            return self.past_edge(s) >= gap
 
-        n_seg = int(np.ceil((dist + goal_out + 0.03) / seg)) + 3
+        def on_line(s) -> bool:
+            """Skip the re-approach: pushed, or the pusher is behind the eraser on its push line and the line has not turned."""
+            if pushed(s):
+                state["redo"] = False
+                return True
+            c, R_obj = self.eraser_table(s)
+            d = push_dir(c)
+            rel = tab.to_table(s.ee_pose(0)[0])[:2] - c[:2]
+            along, across = rel @ d[:2], abs(rel @ np.array([-d[1], d[0]]))
+            ok = along < -support(R_obj, d) and across < 0.015 and d @ state["d"] > np.cos(np.deg2rad(35.0))
+            state["redo"] = not ok
+            state["fixed"] = False
+            return ok
+
+        def no_redo(s) -> bool:
+            return not state["redo"]
+
+        def push_segment(s):
+            """Re-aimed every segment: the pusher on the line from the aim point through the eraser's centre, ``seg`` past the contact."""
+            c, R_obj = self.eraser_table(s)
+            d = state["d"] = push_dir(c)
+            p = np.array([c[0], c[1], h_tcp]) - (support(R_obj, d) + PAD_HALF_WIDTH - 0.004 - seg) * d
+            return tab.to_world(p)[None], pusher(d)[None]
+
+        def backoff(s):
+            p, _ = s.ee_pose(0)
+            return (p - 0.015 * (tab.R @ state["d"]))[None], s.command[1]
+
+        def lift(s):
+            p, R = s.command
+            return p + up * tab.normal, R
+
+        travel = np.linalg.norm(aim[:2] - c0[:2]) + 0.02
+        n_seg = int(np.ceil(travel / seg)) + 8  # generous: the segments stop once pushed
         steps = speed_steps(rng, seg / 0.08, speed)
+        redo = [Phase("lift", lift, speed_steps(rng, 0.4, speed), [1.0], skip=on_line),
+                Phase("reapproach", behind(h_tcp + up), speed_steps(rng, 0.8, speed), [1.0], skip=no_redo),
+                Phase("descend", behind(h_tcp), speed_steps(rng, 0.5, speed), [1.0], skip=no_redo)]
         return PhaseExpert(sim, [
             Phase("prepush", behind(h_tcp + rng.uniform(0.06, 0.1)), speed_steps(rng, 1.6, speed), [1.0]),
             Phase("descend", behind(h_tcp), speed_steps(rng, 0.9, speed), [1.0]),
-            *[Phase("push", push_segment, steps, [1.0], linear=True) for _ in range(n_seg)],
+            *[ph for _ in range(n_seg) for ph in (*redo, Phase("push", push_segment, steps, [1.0], linear=True, skip=pushed))],
+            Phase("backoff", backoff, speed_steps(rng, 0.4, speed), [1.0]),
             Phase("retreat", lambda s: (s.command[0] + 0.08 * tab.normal, s.command[1]), speed_steps(rng, 0.8, speed), [1.0]),
         ])
