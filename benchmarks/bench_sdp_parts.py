@@ -1,11 +1,11 @@
 """CPU time of SDP's parts, fast path against reference path in the same process, interleaved.
 
-Parts: the encoder at batch 1, one SDTU denoising step at batch 1 (on the cached condition), a whole action chunk
-(DDIM, ``--steps``), and forward + backward of encoder and SDTU at the training batch. Each timing is the median of
+Parts: the encoder and one SDTU denoising step (on the cached condition) at batch 1 and at the training batch, a whole
+action chunk (DDIM, ``--steps``), and forward + backward of encoder and SDTU at the training batch. Each timing is the median of
 ``--repeats`` process-CPU-time measurements (``time.process_time``, one thread by default), which a shared machine
 inflates far less than wall time; fast and reference runs alternate so both see the same machine state.
 
-    python benchmarks/bench_sdp_parts.py [--preset cpu-small] [--threads 1] [--repeats 15] [--train-batch 32]
+    python benchmarks/bench_sdp_parts.py [--preset cpu-small] [--threads 1] [--repeats 15] [--train-batch 32] [--no-reference]
 """
 
 from __future__ import annotations
@@ -44,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=8, help="DDIM steps of the chunk")
     p.add_argument("--train-batch", type=int, default=32, help="batch of the forward + backward rows (0 skips them)")
     p.add_argument("--malloc-tuning", action="store_true")
+    p.add_argument("--no-reference", action="store_true", help="time the fast paths only (the paper preset's reference is slow)")
     a = p.parse_args(argv)
 
     from sdp.bench import synthetic_batch, tune_malloc
@@ -92,13 +93,16 @@ def main(argv: list[str] | None = None) -> int:
                 fn().square().mean().backward()
             return run
 
+        pb = den.project_condition(sb)
+        rows[f"encoder B={a.train_batch}"] = (no_grad(lambda: enc(xyzb, rgbb, qb)), None)
+        rows[f"SDTU step B={a.train_batch}"] = (no_grad(lambda: den(xb, tb, projected=pb)), None)
         rows[f"encoder fwd+bwd B={a.train_batch}"] = (fb(lambda: enc(xyzb, rgbb, qb)), None)
         rows[f"SDTU fwd+bwd B={a.train_batch}"] = (fb(lambda: den(xb, tb, sb)), fb(lambda: den.forward_reference(xb, tb, sb)))
     print(f"preset {a.preset}, {torch.get_num_threads()} thread(s), load average {os.getloadavg()[0]:.2f}; "
           f"median CPU ms of {a.repeats}")
     print(f"{'part':<26} {'fast':>9} {'reference':>10} {'speed-up':>9}")
     for name, (fast, ref) in rows.items():
-        fns = {"fast": fast} if ref is None else {"fast": fast, "ref": ref}
+        fns = {"fast": fast} if ref is None or a.no_reference else {"fast": fast, "ref": ref}
         reps = a.repeats if "B=1" in name else max(3, a.repeats // 5)
         m = interleaved(fns, reps)
         r = m.get("ref")

@@ -41,9 +41,9 @@ class QuickstartConfig:
     task: str = "push"
     demos: int = 40
     collect_tilt: float = 15.0
-    steps: int = 1000
+    steps: int = 2000
     batch_size: int = 8
-    lr: float = 3e-4
+    lr: float = 1e-3
     policy: str = "sdp"
     preset: str | None = "cpu-small"
     policy_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
