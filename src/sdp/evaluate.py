@@ -26,7 +26,7 @@ from typing import Any
 from sdp.policies.base import atomic_write_bytes
 
 __all__ = ["EVAL_SEED", "run_benchmark", "records_from_result", "evaluate_run", "evaluate_runs", "plot_success_vs_tilt",
-           "format_table", "record_path"]
+           "format_table", "record_path", "inference_tag"]
 
 log = logging.getLogger(__name__)
 
@@ -139,9 +139,14 @@ def run_benchmark(policy, task: str, tilts: Sequence[float], episodes: int, seed
     return records
 
 
-def record_path(run_dir: str | Path, task: str, tilt_deg: float) -> Path:
-    """``RUN_DIR/eval/{task}_tilt{deg}.json``."""
-    return Path(run_dir) / "eval" / f"{task}_tilt{float(tilt_deg):g}.json"
+def inference_tag(inference: dict[str, Any] | None) -> str:
+    """File-name suffix of an evaluation with changed inference settings: ``""`` or ``"_sampler-ddpm_..."``."""
+    return "".join(f"_{k}-{v}" for k, v in sorted((inference or {}).items()))
+
+
+def record_path(run_dir: str | Path, task: str, tilt_deg: float, tag: str = "") -> Path:
+    """``RUN_DIR/eval/{task}_tilt{deg}{tag}.json`` (``tag``: :func:`inference_tag`)."""
+    return Path(run_dir) / "eval" / f"{task}_tilt{float(tilt_deg):g}{tag}.json"
 
 
 def _checkpoint_step(run_dir: Path) -> int | None:
@@ -154,8 +159,13 @@ def _checkpoint_step(run_dir: Path) -> int | None:
 
 def evaluate_run(run_dir: str | Path, task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), episodes: int = 50,
                  seed: int = EVAL_SEED, video: int = 0, device: str = "cpu", runner: Callable | None = None,
-                 policy_subdir: str = "policy", **runner_kwargs: Any) -> list[dict[str, Any]]:
-    """Load ``RUN_DIR/policy``, evaluate it, write the records into ``RUN_DIR/eval/`` and return them."""
+                 policy_subdir: str = "policy", inference: dict[str, Any] | None = None,
+                 **runner_kwargs: Any) -> list[dict[str, Any]]:
+    """Load ``RUN_DIR/policy``, evaluate it, write the records into ``RUN_DIR/eval/`` and return them.
+
+    ``inference``: sampling settings to change first (:meth:`sdp.policies.base.Policy.set_inference`, e.g.
+    ``{"sampler": "ddpm", "num_inference_steps": "100"}``); the records then carry them and their file names a tag,
+    so the default evaluation's records are kept."""
     from sdp.policies import load_policy
 
     run_dir = Path(run_dir)
@@ -163,12 +173,17 @@ def evaluate_run(run_dir: str | Path, task: str, tilts: Sequence[float] = (0.0, 
     if not (policy_dir / "config.json").is_file():
         raise FileNotFoundError(f"{policy_dir} holds no saved policy: train first (sdp train --out {run_dir})")
     policy = load_policy(policy_dir, map_location=device)
+    if inference:
+        policy.set_inference(inference)
     records = run_benchmark(policy, task, tilts, episodes, seed, video=video,
                             video_dir=run_dir / "eval" / "videos", runner=runner, **runner_kwargs)
     stamp = time.strftime("%Y-%m-%dT%H:%M:%S")
     for r in records:
         r.update(policy=policy.name, run=str(run_dir), checkpoint_step=_checkpoint_step(run_dir), time=stamp)
-        atomic_write_bytes(record_path(run_dir, task, r["tilt_deg"]), json.dumps(r, indent=2).encode())
+        if inference:
+            r["inference"] = {k: getattr(policy.config, k) for k in sorted(inference)}
+        atomic_write_bytes(record_path(run_dir, task, r["tilt_deg"], inference_tag(inference)),
+                           json.dumps(r, indent=2).encode())
     return records
 
 
@@ -207,6 +222,7 @@ def _labels(run_dirs: Sequence[Path], names: Sequence[str]) -> list[str]:
 def evaluate_runs(run_dirs: Sequence[str | Path], task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0),
                   episodes: int = 50, seed: int = EVAL_SEED, video: int = 0, device: str = "cpu",
                   runner: Callable | None = None, plot_path: str | Path | None = None, policy_subdir: str = "policy",
+                  inference: dict[str, Any] | None = None,
                   **runner_kwargs: Any) -> tuple[dict[str, list[dict[str, Any]]], list[Path]]:
     """Evaluate every run on the same seeds; returns ``({label: records}, [plot paths])``.
 
@@ -214,10 +230,11 @@ def evaluate_runs(run_dirs: Sequence[str | Path], task: str, tilts: Sequence[flo
     """
     dirs = [Path(d) for d in run_dirs]
     per_run = [evaluate_run(d, task, tilts, episodes, seed, video=video, device=device, runner=runner,
-                            policy_subdir=policy_subdir, **runner_kwargs) for d in dirs]
+                            policy_subdir=policy_subdir, inference=inference, **runner_kwargs) for d in dirs]
     results = dict(zip(_labels(dirs, [r[0]["policy"] for r in per_run]), per_run))
-    targets = [d / "eval" / f"{task}_success_vs_tilt.png" for d in dirs] + ([Path(plot_path)] if plot_path else [])
-    title = f"{task}: {episodes} episodes per tilt level"
+    tag = inference_tag(inference)
+    targets = [d / "eval" / f"{task}_success_vs_tilt{tag}.png" for d in dirs] + ([Path(plot_path)] if plot_path else [])
+    title = f"{task}: {episodes} episodes per tilt level" + (f" ({tag[1:].replace('_', ' ')})" if tag else "")
     return results, [plot_success_vs_tilt(results, p, title=title) for p in targets]
 
 

@@ -123,3 +123,34 @@ def test_sdp_eval_with_the_benchmark_runner(runs, capsys):
         assert r["successes"] == sum(e["success"] for e in r["per_episode"])
     assert sorted(p.suffix for p in (run / "eval" / "videos").glob("lift_*")) == [".gif", ".gif", ".png", ".png"]
     assert (run / "eval" / "lift_success_vs_tilt.png").is_file()
+
+
+def test_sdp_eval_with_changed_inference_settings_keeps_the_default_records(runs, monkeypatch, capsys):
+    monkeypatch.setattr(evaluate, "_runner", lambda: scripted_runner)
+    run = runs[0]
+    assert main(["eval", "--run", str(run), "--task", "toy2", "--tilt", "0", "--episodes", "3"]) == 0
+    default = (run / "eval" / "toy2_tilt0.json").read_text()
+    assert main(["eval", "--run", str(run), "--task", "toy2", "--tilt", "0", "--episodes", "3",
+                 "--set", "n_action_steps=1"]) == 0
+    tagged = json.loads((run / "eval" / "toy2_tilt0_n_action_steps-1.json").read_text())
+    assert tagged["inference"] == {"n_action_steps": 1}
+    assert (run / "eval" / "toy2_tilt0.json").read_text() == default
+    assert (run / "eval" / "toy2_success_vs_tilt_n_action_steps-1.png").is_file()
+
+
+def test_sdp_eval_refuses_settings_that_need_retraining(runs, monkeypatch):
+    monkeypatch.setattr(evaluate, "_runner", lambda: scripted_runner)
+    with pytest.raises(ValueError, match=r"cannot change \['horizon'\] after training"):
+        main(["eval", "--run", str(runs[0]), "--task", "toy", "--tilt", "0", "--episodes", "2", "--set", "horizon=8"])
+    with pytest.raises(SystemExit, match="KEY=VALUE"):
+        main(["eval", "--run", str(runs[0]), "--task", "toy", "--tilt", "0", "--episodes", "2", "--set", "horizon"])
+
+
+def test_set_inference_on_sdp_changes_the_sampler():
+    from sdp import SDPConfig, SphericalDiffusionPolicy
+
+    policy = SphericalDiffusionPolicy(SDPConfig.preset("cpu-small"))
+    policy.set_inference({"sampler": "ddpm", "num_inference_steps": "100", "clip_sample": "false"})
+    assert (policy.config.sampler, policy.config.num_inference_steps, policy.config.clip_sample) == ("ddpm", 100, False)
+    with pytest.raises(ValueError, match="sampler"):
+        policy.set_inference({"sampler": "euler"})

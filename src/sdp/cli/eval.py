@@ -28,6 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--plot", metavar="PNG", help="also save the plot here")
     a("--n-envs", type=int, help="environments stepped in lockstep, the policy's batch (default: the runner's, 10)")
     a("--workers", type=int, default=0, help="worker processes stepping the environments (default 0: in this process)")
+    a("--set", action="append", default=[], metavar="KEY=VALUE",
+      help="change an inference setting of the trained policy before evaluating (repeatable): num_inference_steps, "
+           "sampler (ddim or ddpm), clip_sample, n_action_steps; records get a tag, e.g. push_tilt0_sampler-ddpm.json")
     a("--no-progress", action="store_true", help="no progress bars")
     a("--threads", type=int, help="torch CPU threads per process (default: torch's choice; 1 is often fastest on a "
       "shared CPU)")
@@ -45,12 +48,18 @@ def run(args) -> int:
         torch.set_num_threads(args.threads)
     if args.episodes < 1:
         raise SystemExit(f"sdp eval: --episodes must be >= 1, got {args.episodes}")
+    inference = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"sdp eval: --set expects KEY=VALUE, got {item!r}")
+        inference[key.strip()] = value.strip()
     runner_kwargs = {"workers": args.workers, "progress": not args.no_progress}
     if args.n_envs:
         runner_kwargs["n_envs"] = args.n_envs
     results, plots = evaluate_runs(args.run, args.task, args.tilt, args.episodes, args.seed, video=args.video,
                                    device=args.device, plot_path=args.plot, policy_subdir=args.policy_dir,
-                                   **runner_kwargs)
+                                   inference=inference or None, **runner_kwargs)
     print(format_table(results))
     for p in plots:
         print(f"plot: {p}")

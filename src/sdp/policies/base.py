@@ -24,10 +24,12 @@ from sdp._atomic import atomic_write_bytes
 
 from .config import PolicyConfig
 
-__all__ = ["Policy", "OBS_KEYS", "ACTION_KEY", "atomic_write_bytes"]
+__all__ = ["Policy", "OBS_KEYS", "ACTION_KEY", "INFERENCE_FIELDS", "atomic_write_bytes"]
 
 OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")
 ACTION_KEY = "action"
+INFERENCE_FIELDS = ("num_inference_steps", "sampler", "clip_sample", "n_action_steps")
+"""Config fields that only change how a trained policy samples or executes (no weight depends on them)."""
 
 
 class Policy(nn.Module):
@@ -82,6 +84,17 @@ class Policy(nn.Module):
         return self._action_queue.popleft()
 
     # ---- save / load ------------------------------------------------------------------------------------------------
+    def set_inference(self, overrides: dict[str, Any]) -> None:
+        """Change sampling settings of a (trained) policy: keys from :data:`INFERENCE_FIELDS` that its config has,
+        string values (``--set key=value``) parsed by the field's type; the config is validated again. Resets the
+        observation and action queues."""
+        bad = sorted(k for k in overrides if k not in INFERENCE_FIELDS or not hasattr(self.config, k))
+        if bad:
+            known = [k for k in INFERENCE_FIELDS if hasattr(self.config, k)]
+            raise ValueError(f"{self.name}: cannot change {bad} after training; inference settings: {known}")
+        self.config = self.config.with_overrides(dict(overrides))
+        self.reset()
+
     def save_pretrained(self, directory: str | os.PathLike) -> Path:
         """Write ``config.json`` and ``model.safetensors`` (weights and normaliser) atomically into ``directory``."""
         d = Path(directory)
