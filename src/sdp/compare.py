@@ -28,7 +28,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from sdp.policies.base import atomic_write_bytes
+from sdp._atomic import atomic_write_bytes
 
 __all__ = ["VARIANTS", "PolicySpec", "parse_policy_spec", "CompareConfig", "CompareResult", "Plan", "plan_budget",
            "compare", "results_table", "plot_results", "aggregate"]

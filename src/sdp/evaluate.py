@@ -23,7 +23,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from sdp.policies.base import atomic_write_bytes
+from sdp._atomic import atomic_write_bytes
 
 __all__ = ["EVAL_SEED", "run_benchmark", "records_from_result", "evaluate_run", "evaluate_runs", "plot_success_vs_tilt",
            "format_table", "record_path", "inference_tag"]

@@ -27,3 +27,24 @@ def make_batch(b=4, horizon=8, arms=1, n=64, dtype=torch.float64, seed=0):
     grip = torch.where(steps > 0.5, 1.0, -1.0).expand(b, horizon, arms, 1).to(dtype)
     action = torch.cat([pos, rot.transpose(-1, -2).flatten(-2), grip], -1)
     return {**obs, "action": action}
+
+
+# tiny configurations of the baselines (4 DDIM steps), shared by the baseline, ablation and robustness tests
+TINY_BASELINES = {
+    "diffpo": dict(encoder_channels=(16, 32), encoder_out_channels=16, unet_dims=(16, 32), time_channels=16,
+                   sampler="ddim", num_inference_steps=4),
+    "dp3": dict(encoder_channels=(16, 32), encoder_out_channels=16, state_mlp=(16, 16), unet_dims=(16, 32),
+                time_channels=16, num_inference_steps=4),
+    "equibot": dict(encoder_channels=(8, 16), encoder_out_channels=8, encoder_k=8, unet_dims=(16, 32), time_channels=16,
+                    cond_invariants=8, sampler="ddim", num_inference_steps=4),
+}
+
+
+def set_value(key, index, value):
+    """An observation edit for bad-input tables: ``obs[key][index] = value`` on a copy."""
+    def f(o):
+        x = o[key].clone()
+        x[index] = value
+        return {**o, key: x}
+
+    return f

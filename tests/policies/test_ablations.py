@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from policy_fixtures import make_batch, make_obs
+from policy_fixtures import TINY_BASELINES, make_batch, make_obs
 
 from sdp.compare import VARIANTS
 from sdp.policies import make_policy, policy_class
@@ -13,14 +13,7 @@ from sdp.policies.equivariance import assert_policy_equivariant, policy_equivari
 
 D64 = torch.float64
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "baselines.md"
-TINY = {
-    "diffpo": dict(encoder_channels=(16, 32), encoder_out_channels=16, unet_dims=(16, 32), time_channels=16,
-                   sampler="ddim", num_inference_steps=4),
-    "dp3": dict(encoder_channels=(16, 32), encoder_out_channels=16, state_mlp=(16, 16), unet_dims=(16, 32),
-                time_channels=16, num_inference_steps=4),
-    "equibot": dict(encoder_channels=(8, 16), encoder_out_channels=8, encoder_k=8, unet_dims=(16, 32), time_channels=16,
-                    cond_invariants=8, sampler="ddim", num_inference_steps=4),
-}
+TINY = TINY_BASELINES
 
 
 def tiny(name, tiny_sdp_kwargs):

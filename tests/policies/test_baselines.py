@@ -5,20 +5,13 @@ import json
 
 import pytest
 import torch
-from policy_fixtures import make_batch, make_obs
+from policy_fixtures import TINY_BASELINES, make_batch, make_obs
 
 from sdp.policies import POLICIES, load_policy, make_policy, policy_class
 
 D64 = torch.float64
 COMMON = dict(n_points=64, horizon=8, n_action_steps=4)
-TINY = {
-    "diffpo": dict(encoder_channels=(16, 32), encoder_out_channels=16, unet_dims=(16, 32), time_channels=16,
-                   sampler="ddim", num_inference_steps=4),
-    "dp3": dict(encoder_channels=(16, 32), encoder_out_channels=16, state_mlp=(16, 16), unet_dims=(16, 32),
-                time_channels=16, num_inference_steps=4),
-    "equibot": dict(encoder_channels=(8, 16), encoder_out_channels=8, encoder_k=8, unet_dims=(16, 32), time_channels=16,
-                    cond_invariants=8, sampler="ddim", num_inference_steps=4),
-}
+TINY = TINY_BASELINES
 VARIANTS = {
     "diffpo": ("diffpo", {}),
     "dp3": ("dp3", {}),

@@ -7,7 +7,7 @@ import pytest
 import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from policy_fixtures import make_batch, make_obs
+from policy_fixtures import make_batch, make_obs, set_value
 
 from sdp import SDPConfig, SphericalDiffusionPolicy
 from sdp.so3 import rand_rotation
@@ -35,15 +35,6 @@ def drop(key):
 
 def replace(key, fn):
     return lambda o: {**o, key: fn(o[key])}
-
-
-def set_value(key, index, value):
-    def f(o):
-        x = o[key].clone()
-        x[index] = value
-        return {**o, key: x}
-
-    return f
 
 
 CASES = [

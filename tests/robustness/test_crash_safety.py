@@ -168,7 +168,7 @@ def test_result_files_are_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
     """A write that dies before its rename leaves the previous eval record and plots intact, and no temporary file."""
     import sdp.compare as compare
     import sdp.evaluate as evaluate
-    from sdp.policies.base import atomic_write_bytes
+    from sdp._atomic import atomic_write_bytes
 
     records = {"sdp (run)": [{"task": "lift", "tilt_deg": t, "success_rate": r} for t, r in ((0.0, 0.5), (30.0, 0.2))]}
     rows = [{"label": "sdp", "task": "lift", "tilt_deg": t, "success_rate": 0.5, "train_seed": 0} for t in (0.0, 30.0)]

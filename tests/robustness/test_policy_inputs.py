@@ -5,7 +5,7 @@ import warnings
 
 import pytest
 import torch
-from policy_fixtures import make_batch, make_obs
+from policy_fixtures import TINY_BASELINES, make_batch, make_obs, set_value
 
 from sdp.policies import make_policy
 
@@ -13,12 +13,7 @@ COMMON = dict(n_points=32, horizon=8, n_action_steps=4)
 TINY = {
     "sdp": dict(encoder_channels=(8, 16), encoder_out_channels=8, encoder_heads=2, encoder_k=8, unet_dims=(8, 16),
                 time_channels=8, num_inference_steps=2, encoder_activation="gate", unet_activation="gate"),
-    "diffpo": dict(encoder_channels=(16, 32), encoder_out_channels=16, unet_dims=(16, 32), time_channels=16,
-                   sampler="ddim", num_inference_steps=2),
-    "dp3": dict(encoder_channels=(16, 32), encoder_out_channels=16, state_mlp=(16, 16), unet_dims=(16, 32),
-                time_channels=16, num_inference_steps=2),
-    "equibot": dict(encoder_channels=(8, 16), encoder_out_channels=8, encoder_k=8, unet_dims=(16, 32), time_channels=16,
-                    cond_invariants=8, sampler="ddim", num_inference_steps=2),
+    **{name: {**kw, "num_inference_steps": 2} for name, kw in TINY_BASELINES.items()},
 }
 NAMES = sorted(TINY)
 
@@ -35,21 +30,12 @@ def policy(request):
     return p.eval()
 
 
-def _set(key, index, value):
-    def f(o):
-        x = o[key].clone()
-        x[index] = value
-        return {**o, key: x}
-
-    return f
-
-
 CASES = [
     ("missing point_cloud", lambda o: {k: v for k, v in o.items() if k != "point_cloud"}, KeyError, "point_cloud"),
     ("missing ee_rot", lambda o: {k: v for k, v in o.items() if k != "ee_rot"}, KeyError, "ee_rot"),
-    ("NaN in ee_pos", _set("ee_pos", (0, 1, 0, 2), float("nan")), ValueError, "ee_pos"),
-    ("inf in point_cloud", _set("point_cloud", (1, 0, 5, 0), float("inf")), ValueError, "point_cloud"),
-    ("NaN in gripper", _set("gripper", (0, 0, 0, 0), float("nan")), ValueError, "gripper"),
+    ("NaN in ee_pos", set_value("ee_pos", (0, 1, 0, 2), float("nan")), ValueError, "ee_pos"),
+    ("inf in point_cloud", set_value("point_cloud", (1, 0, 5, 0), float("inf")), ValueError, "point_cloud"),
+    ("NaN in gripper", set_value("gripper", (0, 0, 0, 0), float("nan")), ValueError, "gripper"),
     ("xyz only", lambda o: {**o, "point_cloud": o["point_cloud"][..., :3]}, ValueError, "point_cloud"),
     ("two arms for one", lambda o: {**o, "ee_pos": o["ee_pos"].repeat(1, 1, 2, 1)}, ValueError, "ee_pos"),
     ("reflection", lambda o: {**o, "ee_rot": -o["ee_rot"]}, ValueError, "ee_rot"),

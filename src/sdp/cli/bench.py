@@ -40,9 +40,9 @@ def run(args) -> int:
 
     import torch
 
+    from sdp._atomic import atomic_write_bytes
     from sdp.bench import benchmark_policy, count_parameters, format_results, load_average, match_parameters, tune_malloc
     from sdp.policies import make_policy
-    from sdp.policies.base import atomic_write_bytes
 
     if args.threads:
         torch.set_num_threads(args.threads)

@@ -24,7 +24,7 @@ from sdp._atomic import atomic_write_bytes
 
 from .config import PolicyConfig
 
-__all__ = ["Policy", "OBS_KEYS", "ACTION_KEY", "INFERENCE_FIELDS", "atomic_write_bytes"]
+__all__ = ["Policy", "OBS_KEYS", "ACTION_KEY", "INFERENCE_FIELDS"]
 
 OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")
 ACTION_KEY = "action"

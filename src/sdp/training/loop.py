@@ -26,10 +26,11 @@ from typing import Any
 import torch
 from torch import nn
 
+from sdp._atomic import atomic_write_bytes
 from sdp.data.dataset import DemoDataset
 from sdp.data.sampler import BatchStream
 from sdp.policies import make_policy, policy_class
-from sdp.policies.base import Policy, atomic_write_bytes
+from sdp.policies.base import Policy
 
 from .augment import augment_rotation
 from .checkpoint import CHECKPOINT_NAME, load_checkpoint, rng_state, save_checkpoint, seed_step, set_rng_state
