@@ -88,7 +88,8 @@ def degree_matmul(x: torch.Tensor, weights: Sequence[torch.Tensor], bias: torch.
         raise ValueError(f"degree_matmul needs {L + 1} weight matrices for K={K}, got {len(weights)}")
     co = weights[0].shape[1]
     x = x.contiguous()
-    rows = [x[l * l:(l + 1) * (l + 1)].view(-1, ci) for l in range(L + 1)]  # ((2l+1) N, C_in) views
+    # torch.split, not slicing: its backward is one concatenation, a slice's a zero-filled full-size copy per degree
+    rows = [r.view(-1, ci) for r in torch.split(x, [2 * l + 1 for l in range(L + 1)])]  # ((2l+1) N, C_in) views
     if recording(x, bias, *weights):
         outs = [torch.addmm(bias, r, w) if (l == 0 and bias is not None) else r @ w
                 for l, (r, w) in enumerate(zip(rows, weights))]

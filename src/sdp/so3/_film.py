@@ -49,16 +49,16 @@ def spherical_film_cm(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, 
     if lmax == 0:
         return torch.addcmul(beta0, gamma0, h[0])[None]
     S = _degree_sums(lmax, h.dtype, h.device)  # (L, K-1): 1 where the coefficient belongs to the degree
-    hr = h[1:]
+    h0, hr = torch.split(h, [1, K - 1])  # not h[0], h[1:]: a split's backward is one concatenation, no zero fill
     shape = hr.shape
     dots = S @ (gamma[1:] * hr).reshape(K - 1, -1)  # (L, K-1) @ (K-1, N) -> (L, N): <gamma_l, h_l>
     sq = S @ hr.square().reshape(K - 1, -1)  # |h_l|^2
     scale = S.t() @ (dots * torch.rsqrt(sq + eps * eps))  # (K-1, L) @ (L, N) -> (K-1, N): per coefficient
     scale = scale.view(shape)
     if recording(h, gamma, beta, gamma0, beta0):
-        return torch.cat([torch.addcmul(beta0, gamma0, h[0])[None], torch.addcmul(beta[1:], hr, scale)])
+        return torch.cat([torch.addcmul(beta0, gamma0, h0.squeeze(0))[None], torch.addcmul(beta[1:], hr, scale)])
     out = torch.empty_like(h)
-    torch.addcmul(beta0, gamma0, h[0], out=out[0])  # gamma_0 h_0 + beta_0
+    torch.addcmul(beta0, gamma0, h0.squeeze(0), out=out[0])  # gamma_0 h_0 + beta_0
     torch.addcmul(beta[1:], hr, scale, out=out[1:])  # h_l <gamma_l, h_l> / |h_l| + beta_l
     return out
 

@@ -6,7 +6,7 @@ import torch
 from torch import nn
 
 from ._coeff_major import cached, recording
-from ._layout import add_to_degree0, degree_of_coeff, num_coeffs
+from ._layout import degree_of_coeff, num_coeffs
 
 __all__ = ["SO3RMSNorm"]
 
@@ -39,14 +39,15 @@ class SO3RMSNorm(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.shape[-2:] != (self.channels, num_coeffs(self.lmax)):
             raise ValueError(f"SO3RMSNorm expects (..., {self.channels}, {num_coeffs(self.lmax)}), got {tuple(x.shape)}")
-        if self.center:
-            x0 = x[..., :1] - x[..., :1].mean(dim=-2, keepdim=True)
-            x = torch.cat([x0, x[..., 1:]], dim=-1)
-        ms = (x.pow(2) * self.balance.to(x.dtype)).sum(-1).mean(-1)  # (...,)
+        k = x.shape[-1]
+        if self.center:  # torch.split, not slicing: one concatenation in the backward, no zero-filled copies
+            x0, rest = torch.split(x, [1, k - 1], dim=-1)
+            x = torch.cat([x0 - x0.mean(dim=-2, keepdim=True), rest], dim=-1)
+        ms = (x.square() @ self.balance.to(x.dtype)).mean(-1)  # (..., C, K) @ (K,) -> (..., C) -> (...,)
         y = x * torch.rsqrt(ms + self.eps)[..., None, None]
-        if self.weight is not None:
-            y = y * self.weight.t()[:, self.degree_index]  # (C, K) per-degree per-channel scale
-            y = add_to_degree0(y, self.bias)
+        if self.weight is not None:  # per-degree per-channel scale and the degree-0 bias in one fused pass
+            w = self.weight.t()[:, self.degree_index]  # (C, K)
+            y = torch.addcmul(torch.nn.functional.pad(self.bias[:, None], (0, k - 1)), y, w)
         return y
 
     def forward_cm(self, z: torch.Tensor) -> torch.Tensor:
@@ -58,9 +59,9 @@ class SO3RMSNorm(nn.Module):
         k, c = num_coeffs(self.lmax), self.channels
         if z.dim() < 2 or z.shape[0] != k or z.shape[-1] != c:
             raise ValueError(f"SO3RMSNorm.forward_cm expects ({k}, ..., {c}), got {tuple(z.shape)}")
-        if self.center:
-            x0 = z[0]
-            z = torch.cat([(x0 - x0.mean(dim=-1, keepdim=True))[None], z[1:]])
+        if self.center:  # split, not z[0] / z[1:]: see forward
+            x0, rest = torch.split(z, [1, k - 1])
+            z = torch.cat([x0 - x0.mean(dim=-1, keepdim=True), rest])
         balance = cached(self, ("balance", z.dtype), lambda: self.balance.to(z.dtype)[None], [self.balance])  # (1, K)
         ms = (balance @ z.square().reshape(k, -1)).view(z.shape[1:]).mean(-1, keepdim=True)  # (1, K) @ (K, N C) -> (..., 1)
         inv = torch.rsqrt(ms + self.eps)
@@ -68,9 +69,9 @@ class SO3RMSNorm(nn.Module):
             return z * inv
         w = cached(self, ("weight_cm", z.dim()), lambda: self.weight[self.degree_index].reshape(k, *[1] * (z.dim() - 2), c),
                    [self.weight])  # (K, 1.., C) per-coefficient scale
-        if recording(z, self.weight, self.bias):
-            y = z * inv * w
-            return torch.cat([(y[0] + self.bias)[None], y[1:]])
+        if recording(z, self.weight, self.bias):  # the bias on degree 0 as a zero-padded (K, 1.., C) term: one fused pass
+            b = torch.nn.functional.pad(self.bias[None], (0, 0, 0, k - 1)).view(k, *[1] * (z.dim() - 2), c)
+            return torch.addcmul(b, z * inv, w)
         y = z.mul(inv) if not self.center else z.mul_(inv)  # z is our own copy when centred
         y.mul_(w)
         y[0].add_(self.bias)
