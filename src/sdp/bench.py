@@ -208,7 +208,16 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
 
         load = load_average()
         latency, latency_cpu = _median_time(chunk, repeats, warmup, device)
-        gflop = _flops(chunk) if count_flops else None
+        gflop = None
+        if count_flops:  # a FLOP counter sees eager operations only, not inside a TorchScript trace: count those
+            jit = getattr(cfg, "jit_inference", None)
+            if jit is not None:
+                cfg.jit_inference = False
+            try:
+                gflop = _flops(chunk)
+            finally:
+                if jit is not None:
+                    cfg.jit_inference = jit
         with peak_memory(device) as mem:
             chunk()
         peak = mem.mb

@@ -28,7 +28,7 @@ __all__ = ["Policy", "OBS_KEYS", "ACTION_KEY", "INFERENCE_FIELDS"]
 
 OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")
 ACTION_KEY = "action"
-INFERENCE_FIELDS = ("num_inference_steps", "sampler", "clip_sample", "n_action_steps")
+INFERENCE_FIELDS = ("num_inference_steps", "sampler", "clip_sample", "n_action_steps", "jit_inference")
 """Config fields that only change how a trained policy samples or executes (no weight depends on them)."""
 
 

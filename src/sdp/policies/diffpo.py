@@ -32,6 +32,7 @@ from sdp.encoders.pointnet import PointNetEncoder, StateMLP
 from .base import Policy
 from .config import PolicyConfig
 from .diffusion import SAMPLERS, NoiseScheduler
+from ._traced import TraceCache
 from .normalizer import Normalizer
 from .rotation import gram_schmidt, pose13_join, pose13_split, project_to_so3
 from .validation import validate_batch
@@ -68,6 +69,8 @@ class DiffPoConfig(PolicyConfig):
         num_inference_steps: denoising steps at inference; sampler: ``ddpm`` (published) or ``ddim`` (eta 0).
         clip_sample: clip the clean-sample estimate of every denoising step to ``[-1, 1]`` per coordinate (published;
             see :func:`clip_prediction`).
+        jit_inference: run each denoising step of ``predict_action`` through a frozen TorchScript trace
+            (:mod:`sdp.policies._traced`), as SDP does; ``False``: plain eager steps.
     """
 
     use_rgb: bool = True
@@ -86,6 +89,7 @@ class DiffPoConfig(PolicyConfig):
     num_inference_steps: int = 100
     sampler: str = "ddpm"
     clip_sample: bool = True
+    jit_inference: bool = True
 
     PRESETS: ClassVar[dict] = {
         "paper": {},
@@ -135,6 +139,7 @@ class DiffusionPolicyC(Policy):
         self.normalizer = Normalizer({"action_position": ("minmax", 3 * a), "action_gripper": ("minmax", a),
                                       "state_position": ("minmax", 3 * a), "state_gripper": ("minmax", a)})
         self.scheduler = NoiseScheduler(c.num_train_timesteps, c.beta_schedule, c.prediction_type)
+        self._traces = TraceCache()
 
     # ---- frames -----------------------------------------------------------------------------------------------------
     def _frame(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -230,11 +235,22 @@ class DiffusionPolicyC(Policy):
                              f"got {tuple(initial_noise.shape)}")
         cond = self._condition(obs, origin, axes)  # once per chunk
 
-        def denoise(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        def step(x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
             pred = self.denoiser(x, t, cond)
             return clip_prediction(self.scheduler, pred, x, t, lambda x0: x0.clamp(-1, 1)) if c.clip_sample else pred
 
-        x = self.scheduler.sample(denoise, initial_noise.flatten(2), c.num_inference_steps, c.sampler, generator=generator)
+        x0 = initial_noise.flatten(2)
+        traced = None
+        if c.jit_inference and not torch.is_grad_enabled():  # one frozen trace per signature and weights
+            traced = self._traces.get(f"denoise-{c.clip_sample}", self, step,
+                                      (x0, torch.zeros(b, dtype=torch.long, device=x0.device), cond))
+
+        def denoise(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+            if traced is not None and x.shape == x0.shape and x.dtype == x0.dtype and t.shape == (b,):
+                return traced(x, t, cond)
+            return step(x, t, cond)
+
+        x = self.scheduler.sample(denoise, x0, c.num_inference_steps, c.sampler, generator=generator)
         action = self._to_world(x.unflatten(2, (c.n_arms, INTERNAL_PER_ARM)), origin, axes)
         if not torch.isfinite(action).all():
             raise FloatingPointError(f"{self.name} produced NaN/inf actions; refusing to return them (check the checkpoint)")

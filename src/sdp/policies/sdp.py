@@ -32,10 +32,14 @@ from .config import PolicyConfig
 from .diffusion import SAMPLERS, NoiseScheduler, clip_pose13
 from .normalizer import Normalizer
 from .rotation import pose13_join, pose13_split, project_to_so3
+from ._traced import TraceCache
 from .spherical_io import CHANNELS_PER_ARM, features_to_pose, pose_to_features
 from .validation import validate_batch
 
 __all__ = ["SDPConfig", "SphericalDiffusionPolicy"]
+
+_SCENE_KEYS = ("xyz", "rgb", "query", "ee_pos_rel", "ee_rot", "gripper")
+"""Entries of the canonical observation that :meth:`SphericalDiffusionPolicy._scene_condition` reads."""
 
 
 @dataclasses.dataclass
@@ -63,6 +67,9 @@ class SDPConfig(PolicyConfig):
             of the normalised data, rotation columns to norm 1, gripper to [-1, 1]); equivariant, and needed: without
             it the first step (``abar`` about 2.4e-7) amplifies the noise-prediction error about 2000-fold.
         relative_actions: gripper-relative (translation-invariant) positions; ``False`` is the paper's absolute ablation.
+        jit_inference: run each denoising step of :meth:`~SphericalDiffusionPolicy.predict_action` through a frozen
+            TorchScript trace (:mod:`sdp.policies._traced`; same operations, less interpreter time per operation,
+            about twice as fast at batch 1 on a CPU; traced again after any weight change). ``False``: plain eager steps.
     """
 
     lmax: int = 2
@@ -84,6 +91,7 @@ class SDPConfig(PolicyConfig):
     sampler: str = "ddim"
     clip_sample: bool = True
     relative_actions: bool = True
+    jit_inference: bool = True
 
     # end-to-end equivariance error (float64, DDIM, untrained / briefly trained): cpu-small 1e-7 / 5e-10 with the
     # (10, 20) grids; the exact "gate" activation gives 6e-16.
@@ -137,6 +145,7 @@ class SphericalDiffusionPolicy(Policy):
         self.normalizer = Normalizer({"position": ("isotropic", 3), "gripper_action": ("minmax", 1),
                                       "gripper_state": ("minmax", 1)})
         self.scheduler = NoiseScheduler(c.num_train_timesteps, c.beta_schedule)
+        self._traces = TraceCache()
 
     # ---- frames and normalisation -----------------------------------------------------------------------------------
     def _canonical(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -196,6 +205,17 @@ class SphericalDiffusionPolicy(Policy):
             f = self.denoiser(f, t, projected=projected, time_projected=time_projected)
         return features_to_pose(f, self.config.n_arms)
 
+    def _scene_projected(self, *parts: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """The scene part of every SFiLM projection from the canonical observation entries ``_SCENE_KEYS`` (the traced
+        first half of a chunk)."""
+        scene = self._scene_condition(dict(zip(_SCENE_KEYS, parts)))
+        return tuple(self.denoiser.project_condition(scene))
+
+    def _denoise_projected(self, x: torch.Tensor, *parts: torch.Tensor) -> torch.Tensor:
+        """:meth:`_denoise` on the projected condition, ``parts = (*scene parts, *timestep parts)`` (the traced step)."""
+        n = len(parts) // 2
+        return self._denoise(x, None, list(parts[:n]), list(parts[n:]))
+
     def _time_projections(self, batch: int, device: torch.device) -> dict[int, list[torch.Tensor]]:
         """The SDTU's timestep part of every SFiLM for every step the sampler will run, in one batched call:
         ``{t: [(B, 1, 2C) per residual block]}``."""
@@ -252,18 +272,32 @@ class SphericalDiffusionPolicy(Policy):
             initial_noise = torch.randn(shape, generator=generator, dtype=obs["ee_pos"].dtype).to(obs["ee_pos"].device)
         elif tuple(initial_noise.shape) != shape:
             raise ValueError(f"initial_noise must have shape {shape}, got {tuple(initial_noise.shape)}")
-        scene = self._scene_condition(can, reference)
+        jit = c.jit_inference and not reference and not torch.is_grad_enabled()
+        if jit:  # encoder and scene projections through one trace as well (same signature -> same trace)
+            parts = tuple(can[k] for k in _SCENE_KEYS)
+            projected = list(self._traces("scene", self, self._scene_projected, *parts))
+            scene = None
+        else:
+            scene = self._scene_condition(can, reference)
         if reference:  # the whole condition projected at every step, the SDTU's plain path
 
             def denoise(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
                 return self._denoise(x, t, None, scene=scene)
         else:
-            projected = self.denoiser.project_condition(scene)  # scene part: once per chunk
-            times = self._time_projections(b, scene.device)  # timestep part: every step in one call
+            if scene is not None:
+                projected = self.denoiser.project_condition(scene)  # scene part: once per chunk
+            times = self._time_projections(b, initial_noise.device)  # timestep part: every step in one call
+            traced = None
+            if jit:  # one trace per signature and weights, for every step
+                example = (initial_noise, *projected, *next(iter(times.values())))
+                traced = self._traces.get("denoise", self, self._denoise_projected, example)
 
             def denoise(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
                 key = int(t[0])
-                return self._denoise(x, t, projected, times.get(key) if bool((t == key).all()) else None)
+                tp = times.get(key) if bool((t == key).all()) else None
+                if traced is not None and tp is not None and x.shape == initial_noise.shape and x.dtype == initial_noise.dtype:
+                    return traced(x, *projected, *tp)
+                return self._denoise(x, t, projected, tp)
 
         x = self.scheduler.sample(denoise, initial_noise, c.num_inference_steps, c.sampler, generator=generator,
                                   clip=clip_pose13 if c.clip_sample else None)

@@ -34,6 +34,14 @@ def _grid_apply(x: torch.Tensor, A: torch.Tensor, B: torch.Tensor, act: nn.Modul
     return y
 
 
+def _grid_rows(x: torch.Tensor, A: torch.Tensor, B: torch.Tensor, act: nn.Module, separable: bool, rows: int) -> torch.Tensor:
+    """:func:`_grid_apply` on ``x (M, K)``, ``rows`` rows at a time (the grid values of one chunk stay in cache)."""
+    y = torch.empty_like(x)
+    for i in range(0, x.shape[0], rows):
+        y[i: i + rows] = _grid_apply(x[i: i + rows], A, B, act, separable)
+    return y
+
+
 class _ChunkedGrid(torch.autograd.Function):
     """The grid activation chunk by chunk; the backward pass recomputes each chunk's grid values instead of storing them.
 
@@ -45,9 +53,7 @@ class _ChunkedGrid(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x, A, B, act, separable, rows, name="silu"):  # x (M, K)
-        y = torch.empty_like(x)
-        for i in range(0, x.shape[0], rows):
-            y[i: i + rows] = _grid_apply(x[i: i + rows], A, B, act, separable)
+        y = _grid_rows(x, A, B, act, separable, rows)
         ctx.save_for_backward(x, A, B)
         ctx.act, ctx.separable, ctx.rows, ctx.name = act, separable, rows, name
         return y
@@ -178,6 +184,8 @@ class S2Activation(nn.Module):
         A, B = self._mats(x)
         flat = x.reshape(-1, x.shape[-1])
         rows = self.rows if x.device.type == "cpu" else 64 * self.rows  # accelerators: fewer, larger launches
+        if not recording(flat):  # no graph: the chunk loop itself (also what a TorchScript trace can record)
+            return _grid_rows(flat, A, B, self.act, self.separable, rows).view(x.shape)
         return _ChunkedGrid.apply(flat, A, B, self.act, self.separable, rows, self.act_name).view(x.shape)
 
     def forward_cm(self, z: torch.Tensor) -> torch.Tensor:
