@@ -27,6 +27,8 @@ from typing import Any
 
 import torch
 
+from sdp.training.schedule import make_optimizer
+
 __all__ = ["BenchResult", "benchmark_policy", "synthetic_batch", "format_results", "tune_malloc", "peak_memory",
            "count_parameters", "match_parameters", "load_average"]
 
@@ -225,7 +227,7 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
         if train_batch:
             batch = synthetic_batch(cfg, train_batch, device, seed=2)
             policy.train()
-            opt = torch.optim.AdamW(policy.parameters(), lr=1e-4)
+            opt = make_optimizer(policy.parameters(), lr=1e-4, betas=(0.9, 0.999), weight_decay=1e-2)  # what training uses
 
             def step():
                 opt.zero_grad(set_to_none=True)

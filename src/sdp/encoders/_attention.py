@@ -25,6 +25,7 @@ from torch import nn
 from sdp.so3 import SO3Linear, edge_rotation, num_coeffs, wigner_D_reference
 
 from ._edge_frame import SAFE_AXIS, edge_frame_wigner, to_edge_frame
+from ._layer_norm import layer_norm
 from ._radial import GaussianRBF, RadialMLP
 from ._sampling import gather_points
 from ._so2_linear import SO2Linear, packed_degrees
@@ -98,7 +99,7 @@ class SO2GraphAttention(nn.Module):
     def _logits(self, alpha: torch.Tensor) -> torch.Tensor:
         """Invariant attention features ``(..., heads * A)`` -> logits ``(..., heads)``."""
         a = alpha.unflatten(-1, (self.n_heads, self.alpha_channels))
-        a = nn.functional.silu(self.alpha_norm(a))
+        a = nn.functional.silu(layer_norm(a, self.alpha_norm))
         return torch.einsum("...ha,ha->...h", a, self.alpha_dot)  # (..., H, A) x (H, A) -> (..., H)
 
     def _softmax(self, logits: torch.Tensor, valid: torch.Tensor, dim: int) -> torch.Tensor:

@@ -40,6 +40,32 @@ def _degree2_map_cpu() -> torch.Tensor:
     return torch.where(W.abs() < 1e-13, torch.zeros_like(W), W)
 
 
+@constant_cache
+def _degree2_m0_map_cpu() -> torch.Tensor:
+    """``W (9, 5)`` with ``D^2(Q)[m = 0, :] = (n (x) n).flatten() @ W`` for every rotation ``Q`` with ``Q n = e_y``.
+
+    The ``m = 0`` row of a Wigner matrix in the edge frame depends only on the edge direction ``n = Q^T e_y`` (a rotation
+    about ``y`` leaves it alone): degree 1 gives ``n`` itself, degree 2 a quadratic form in ``n`` (float64)."""
+    Q = rand_rotation(200, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    n = Q[:, 1]  # (200, 3): the direction each rotation takes onto y
+    nn2 = (n[:, :, None] * n[:, None, :]).reshape(-1, 9)
+    D2 = wigner_D(Q, 2)[:, 6, 4:9]  # row (l = 2, m = 0)
+    W = torch.linalg.pinv(nn2, rtol=1e-10) @ D2
+    return torch.where(W.abs() < 1e-13, torch.zeros_like(W), W)
+
+
+@cache
+def _m0_assembly_index(lmax: int) -> tuple[int, ...]:
+    """For every entry of the ``m = 0`` rows ``(L+1, K)``, its column in ``[1, n (3), D^2 row (5), 0]``."""
+    zero = 1 + (3 if lmax >= 1 else 0) + (5 if lmax >= 2 else 0)
+    out = []
+    for lr in range(lmax + 1):
+        for col in range((lmax + 1) ** 2):
+            lc = int(col**0.5)
+            out.append(zero if lc != lr else (0, 1, 4)[lr] + col - lc * lc)
+    return tuple(out)
+
+
 @cache
 def _assembly_index(lmax: int, mmax: int) -> tuple[int, ...]:
     """For every entry of packed ``P (K', K)``, its column in ``[D^0 (1), D^1 (9), D^2 (25), 0]`` (the last is zero)."""
@@ -63,6 +89,17 @@ def edge_frame_wigner(r: torch.Tensor, lmax: int, mmax: int) -> torch.Tensor:
     if lmax > 2:
         return edge_frame_wigner_reference(r, lmax, mmax)
     batch = r.shape[:-1]
+    if mmax == 0:  # the m = 0 rows only: functions of the edge direction alone, no rotation matrix needed
+        n = (r / r.norm(dim=-1, keepdim=True)).reshape(-1, 3)  # (E, 3)
+        parts = [n.new_ones(n.shape[0], 1)]
+        if lmax >= 1:
+            parts.append(n)
+        if lmax >= 2:
+            W = _degree2_m0_map_cpu().to(dtype=n.dtype, device=n.device)
+            parts.append((n[:, :, None] * n[:, None, :]).reshape(-1, 9) @ W)  # (E, 9) @ (9, 5)
+        parts.append(n.new_zeros(n.shape[0], 1))
+        index = torch.tensor(_m0_assembly_index(lmax), dtype=torch.long, device=n.device)
+        return torch.cat(parts, dim=1)[:, index].reshape(*batch, lmax + 1, (lmax + 1) ** 2)
     Q = edge_rotation(r).reshape(-1, 9)  # (E, 9)
     parts = [Q.new_ones(Q.shape[0], 1)]
     if lmax >= 1:

@@ -11,6 +11,8 @@ import math
 import torch
 from torch import nn
 
+from ._layer_norm import layer_norm
+
 __all__ = ["GaussianRBF", "RadialMLP"]
 
 
@@ -76,6 +78,6 @@ class RadialMLP(nn.Module):
         h = self.lin_rbf(rbf) + src_term
         if tgt_term is not None:
             h = h + tgt_term
-        h = nn.functional.silu(self.norm(h))
+        h = nn.functional.silu(layer_norm(h, self.norm))
         h = nn.functional.silu(self.lin_hidden(h))
         return self.lin_out(h)

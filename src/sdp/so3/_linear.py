@@ -8,7 +8,7 @@ import torch
 from torch import nn
 
 from ._coeff_major import cached, degree_matmul
-from ._layout import add_to_degree0, degree_of_coeff, degree_slice, num_coeffs
+from ._layout import degree_of_coeff, num_coeffs
 
 __all__ = ["SO3Linear"]
 
@@ -50,11 +50,12 @@ class SO3Linear(nn.Module):
         """``(..., C_in, K) -> (..., C_out, K)``; ``with_bias=False`` skips the degree-0 bias (for split projections)."""
         self._check(x)
         xt = x.transpose(-1, -2)  # (..., K, C_in)
-        y = torch.cat([xt[..., degree_slice(l), :] @ self.weight[l].t() for l in range(self.lmax + 1)], dim=-2)
-        y = y.transpose(-1, -2)  # (..., C_out, K): one GEMM per degree, no per-order copy of the weights
-        if with_bias and self.bias is not None:
-            y = add_to_degree0(y, self.bias)
-        return y
+        # torch.split, not slicing: the backward is one concatenation instead of a zero-filled copy per degree
+        blocks = torch.split(xt, [2 * l + 1 for l in range(self.lmax + 1)], dim=-2)
+        outs = [b @ self.weight[l].t() for l, b in enumerate(blocks)]  # one GEMM per degree, no copy of the weights
+        if with_bias and self.bias is not None:  # degree 0 only: on its own (..., 1, C_out) block, not the whole output
+            outs[0] = outs[0] + self.bias
+        return torch.cat(outs, dim=-2).transpose(-1, -2)  # (..., C_out, K)
 
     def matmul_weights(self) -> tuple[torch.Tensor, ...]:
         """Per-degree ``(C_in, C_out)`` matrices ``W_l^T`` (cached, contiguous, while autograd is not recording)."""
