@@ -145,7 +145,9 @@ class S2Activation(nn.Module):
         act: pointwise function name (``silu``, ``gelu``, ``mish``, ``relu``, ``tanh``).
         quadrature: ``"gauss"`` (Gauss-Legendre polar nodes) or ``"soft"`` (e3nn's equispaced grid); see
             :func:`~sdp.so3.s2_grid_matrices`.
-        chunk_values: grid values per chunk of the fast path on the CPU (64 times more on an accelerator).
+        chunk_values: grid values per chunk and CPU thread of the fast path (times the torch thread count, up to 8;
+            64 times more on an accelerator). 2^16 values (256 KB) per thread stay in a core's L2 cache: at the SDTU's
+            size that is 20 % faster than 2^18 on one thread and as fast as it on two (development CPU).
 
     Shapes: ``x (..., C, K) -> (..., C, K)``. Every output degree, degree 0 included, depends on every input degree.
     :meth:`forward` is chunked with recomputation (see :class:`_ChunkedGrid`); :meth:`forward_cm` does the same on the
@@ -156,18 +158,24 @@ class S2Activation(nn.Module):
     separable = False
 
     def __init__(self, lmax: int, res: tuple[int, int] = (16, 32), act: str = "silu", quadrature: str = "gauss",
-                 chunk_values: int = 1 << 18):
+                 chunk_values: int = 1 << 16):
         super().__init__()
         self.lmax, self.res, self.act_name, self.quadrature = lmax, tuple(res), act, quadrature
         self.act = _act(act)
         A, B = s2_grid_matrices(lmax, self.res, quadrature=quadrature)
         self.register_buffer("to_grid", A.float(), persistent=False)  # (K, G)
         self.register_buffer("from_grid", B.float(), persistent=False)  # (G, K)
-        self.rows = max(1, chunk_values // A.shape[1])
+        self.rows = max(1, chunk_values // A.shape[1])  # per thread
 
     def extra_repr(self) -> str:
         return (f"lmax={self.lmax}, res={self.res}, act={self.act_name}, quadrature={self.quadrature}, "
                 f"separable={self.separable}")
+
+    def _chunk(self, device: torch.device) -> int:
+        """Rows (columns) per chunk: ``rows`` per CPU thread; accelerators take fewer, larger launches."""
+        if device.type != "cpu":
+            return 64 * self.rows
+        return self.rows * max(1, min(8, torch.get_num_threads()))
 
     def _mats(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         if x.dtype == torch.float64:  # buffers are stored in float32; use the float64 originals
@@ -183,7 +191,7 @@ class S2Activation(nn.Module):
         self._check(x)
         A, B = self._mats(x)
         flat = x.reshape(-1, x.shape[-1])
-        rows = self.rows if x.device.type == "cpu" else 64 * self.rows  # accelerators: fewer, larger launches
+        rows = self._chunk(x.device)
         if not recording(flat):  # no graph: the chunk loop itself (also what a TorchScript trace can record)
             return _grid_rows(flat, A, B, self.act, self.separable, rows).view(x.shape)
         return _ChunkedGrid.apply(flat, A, B, self.act, self.separable, rows, self.act_name).view(x.shape)
@@ -196,7 +204,7 @@ class S2Activation(nn.Module):
         A, B = self._mats(z)
         At, Bt = cached(self, ("grid_t", z.dtype), lambda: (A.t(), B.t()), [self.to_grid, self.from_grid])
         flat = z.reshape(z.shape[0], -1)  # (K, M)
-        cols = self.rows if z.device.type == "cpu" else 64 * self.rows
+        cols = self._chunk(z.device)
         if recording(z):
             y = _ChunkedGridColumns.apply(flat, A, B, At, Bt, self.act_name, self.act, cols)
         else:
