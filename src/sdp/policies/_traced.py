@@ -10,7 +10,8 @@ every trace by the inputs' signature and stamps it with every parameter's and bu
 optimizer step, ``load_state_dict`` or ``.to()`` makes the next call trace again (about a second for ``cpu-small``).
 The traced function must be a pure function of its tensor inputs and of the module's state, with no branch on tensor
 values (shape checks are fine: they ran once, while tracing, for the same shapes). The eager function stays the
-reference: ``tests/test_performance_equivalence.py`` checks that both give the same actions.
+reference: ``tests/policies/test_traced.py`` checks that both give the same actions. Memory: the traces of the
+``paper`` SDP (128 M parameters, 512 MB of weights) add about 260 MB to the process at batch 1.
 """
 
 from __future__ import annotations
