@@ -7,11 +7,10 @@ import pickle
 
 import pytest
 import torch
+from policy_fixtures import TINY_BASELINES, make_batch, make_obs
 
 from sdp import SDPConfig, SphericalDiffusionPolicy
 from sdp.policies import make_policy
-
-from policy_fixtures import TINY_BASELINES, make_batch, make_obs
 
 SMALL = dict(n_points=64, horizon=8, n_action_steps=4, encoder_channels=(8, 16), encoder_out_channels=8, encoder_heads=2,
              encoder_k=8, unet_dims=(8, 16), time_channels=8, num_inference_steps=4)

@@ -29,10 +29,10 @@ import torch.nn.functional as F
 from sdp.denoisers.unet1d import ConditionalUnet1D
 from sdp.encoders.pointnet import PointNetEncoder, StateMLP
 
+from ._traced import TraceCache
 from .base import Policy
 from .config import PolicyConfig
 from .diffusion import SAMPLERS, NoiseScheduler
-from ._traced import TraceCache
 from .normalizer import Normalizer
 from .rotation import gram_schmidt, pose13_join, pose13_split, project_to_so3
 from .validation import validate_batch

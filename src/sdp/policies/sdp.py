@@ -26,13 +26,13 @@ import torch.nn.functional as F
 
 from sdp.denoisers import SDTU
 
+from ._traced import TraceCache
 from .base import Policy
 from .canonical import actions_to_relative, actions_to_world, canonicalize_obs
 from .config import PolicyConfig
 from .diffusion import SAMPLERS, NoiseScheduler, clip_pose13
 from .normalizer import Normalizer
 from .rotation import pose13_join, pose13_split, project_to_so3
-from ._traced import TraceCache
 from .spherical_io import CHANNELS_PER_ARM, features_to_pose, pose_to_features
 from .validation import validate_batch
 
@@ -69,7 +69,8 @@ class SDPConfig(PolicyConfig):
         relative_actions: gripper-relative (translation-invariant) positions; ``False`` is the paper's absolute ablation.
         jit_inference: run each denoising step of :meth:`~SphericalDiffusionPolicy.predict_action` through a frozen
             TorchScript trace (:mod:`sdp.policies._traced`; same operations, less interpreter time per operation,
-            about twice as fast at batch 1 on a CPU; traced again after any weight change). ``False``: plain eager steps.
+            a denoising step about 1.9x and a chunk about 1.5x faster at batch 1 on a CPU; traced again after any weight
+            change). ``False``: plain eager steps.
     """
 
     lmax: int = 2
