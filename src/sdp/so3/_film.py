@@ -43,7 +43,7 @@ def spherical_film_cm(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, 
     the coefficients are products with a fixed 0/1 matrix; degree 0 is one fused multiply-add.
     """
     K = h.shape[0]
-    lmax = int(round(int(K) ** 0.5)) - 1
+    lmax = int(round(int(K) ** 0.5)) - 1  # int(): while tracing a size can be a 0-d tensor
     gamma0 = gamma[0] if gamma0 is None else gamma0
     beta0 = beta[0] if beta0 is None else beta0
     if lmax == 0:

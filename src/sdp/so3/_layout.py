@@ -40,7 +40,7 @@ def num_coeffs(lmax: int) -> int:
 
 def lmax_from_coeffs(k: int) -> int:
     """Inverse of :func:`num_coeffs`; raises when ``k`` is not a perfect square."""
-    lmax = int(round(int(k) ** 0.5)) - 1
+    lmax = int(round(int(k) ** 0.5)) - 1  # int(): while tracing a size can be a 0-d tensor
     if lmax < 0 or (lmax + 1) ** 2 != k:
         raise ValueError(f"a spherical feature axis must have (L+1)**2 entries, got {k}")
     return lmax
