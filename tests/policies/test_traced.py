@@ -42,6 +42,18 @@ def test_sdp_traced_actions_equal_eager_actions(arms, dtype, tol):
     assert (traced - eager).abs().max() <= tol * eager.abs().max()
 
 
+@pytest.mark.parametrize("arms", [1, 2])
+def test_a_trace_recorded_on_one_observation_serves_another(arms):
+    """Nothing of the tracing input may be baked into the trace (a Python number taken from a tensor would be)."""
+    p = sdp(arms)
+    first, second = make_obs(b=2, n=64, arms=arms, seed=0), make_obs(b=2, n=64, arms=arms, seed=5)
+    noise = torch.randn(2, 8, arms, 13, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+    actions(p, first, noise, True)  # traces on the first observation
+    traced = actions(p, second, -noise, True)  # same signature: the same traces, new values
+    assert len(p._traces) == 2
+    assert torch.allclose(traced, actions(p, second, -noise, False), rtol=0, atol=1e-12)
+
+
 def test_sdp_trace_follows_weight_changes_and_batch_sizes():
     p = sdp()
     obs, noise = make_obs(b=2, n=64), torch.randn(2, 8, 1, 13, dtype=torch.float64)
@@ -97,3 +109,5 @@ def test_baseline_traced_actions_equal_eager_actions(name):
     traced, eager = actions(p, obs, noise, True), actions(p, obs, noise, False)
     assert len(p._traces) == 1
     assert (traced - eager).abs().max() <= 1e-12 * eager.abs().max()
+    other = make_obs(b=2, n=64, seed=5)  # the trace serves other observations and noise of the same shape
+    assert torch.allclose(actions(p, other, -noise, True), actions(p, other, -noise, False), rtol=0, atol=1e-12)
