@@ -3,12 +3,12 @@
 ``h^o_{l,m,t} = sum_j sum_i h^i_{l,m,j} w^{i,o}_{l,j-t}``: one Conv1d kernel per degree ``l``, shared across the orders
 ``m`` of that degree, so it commutes with Wigner-D rotations; bias on degree 0 only.
 
-Fast path: the time windows are unfolded once and each degree is one matrix product with its kernel (no copy of the
-weights per order; a transposed convolution is a zero insertion followed by the same product with the flipped kernel).
-On the CPU this beats a grouped convolution over the ``K`` coefficients by 2-30x at batch 1. :meth:`~SphericalConv1d.forward_cm`
-does the same on the coefficient-major layout ``(K, B, T, C)`` (:mod:`sdp.so3._coeff_major`), where the unfolded windows
-of each degree are already a contiguous matrix: no transposes, no concatenation. Reference path: one ``conv1d`` /
-``conv_transpose1d`` per degree with the orders folded into the batch.
+Fast path (:meth:`~SphericalConv1d.forward_cm`, the SDTU's): on the coefficient-major layout ``(K, B, T, C)``
+(:mod:`sdp.so3._coeff_major`) the time windows are unfolded once and each degree is one matrix product with its kernel
+(no copy of the weights per order; a transposed convolution is a zero insertion followed by the same product with the
+flipped kernel); on the CPU this beats a grouped convolution over the ``K`` coefficients by 2-30x at batch 1.
+:meth:`~SphericalConv1d.forward` (public layout): one native ``conv1d`` / ``conv_transpose1d`` per degree with the
+orders folded into the batch. Reference path: the definition, one kernel tap at a time.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ._coeff_major import cached, degree_matmul
-from ._layout import add_to_degree0, degree_slice, num_coeffs
+from ._layout import degree_of_coeff, num_coeffs
 
 __all__ = ["SphericalConv1d", "SphericalDownsample1d", "SphericalUpsample1d"]
 
@@ -77,30 +77,20 @@ class SphericalConv1d(nn.Module):
         return [w[l].flatten(1).t() for l in range(self.lmax + 1)]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(B, T, C_in, K) -> (B, T', C_out, K)``: one native (transposed) convolution per degree with the orders
+        folded into the batch. In this layout that is the fastest path on the CPU at the SDTU's sizes (``bench_so3.py``;
+        an unfold + GEMM version was 1.7x slower in backward); the SDTU itself runs :meth:`forward_cm`."""
         self._check(x)
-        ks = self.kernel_size
-        if self.transposed:
-            b, t, c, k = x.shape
-            if self.stride > 1:  # insert stride-1 zeros between time steps
-                z = x.new_zeros(b, t, self.stride, c, k)
-                z[:, :, 0] = x
-                x = z.flatten(1, 2)[:, : (t - 1) * self.stride + 1]
-            lo = ks - 1 - self.padding
-            xp = F.pad(x, (0, 0, 0, 0, lo, lo + self.output_padding))
-            stride = 1
-        else:
-            xp = F.pad(x, (0, 0, 0, 0, self.padding, self.padding))
-            stride = self.stride
-        win = xp.unfold(1, ks, stride)  # (B, T', C_in, K, ks)
-        win = win.permute(0, 1, 3, 2, 4)  # (B, T', K, C_in, ks)
-        outs = []
-        for l, w in enumerate(self._correlation_weights()):  # L+1 matrix products, weights shared across orders m
-            xl = win[:, :, degree_slice(l)].flatten(-2)  # (B, T', 2l+1, C_in*ks)
-            outs.append(xl @ w)  # (B, T', 2l+1, C_out)
-        y = torch.cat(outs, dim=2).transpose(2, 3)  # (B, T', C_out, K)
+        b, t, c, _ = x.shape
+        blocks = []
+        for l, xl in enumerate(torch.split(x, [2 * l + 1 for l in range(self.lmax + 1)], dim=-1)):  # (B, T, C, 2l+1)
+            n = 2 * l + 1
+            xl = xl.permute(0, 3, 2, 1).reshape(b * n, c, t)
+            yl = self._conv(xl, self.weight[l])  # (B*n, C_out, T')
+            blocks.append(yl.reshape(b, n, self.out_channels, -1).permute(0, 3, 2, 1))
         if self.bias is not None:
-            y = add_to_degree0(y, self.bias)
-        return y
+            blocks[0] = blocks[0] + self.bias[:, None]  # degree 0 only
+        return torch.cat(blocks, dim=-1)
 
     def forward_cm(self, z: torch.Tensor) -> torch.Tensor:
         """Coefficient-major ``z (K, B, T, C_in) -> (K, B, T', C_out)``; equals :meth:`forward` in the other layout.
@@ -129,17 +119,25 @@ class SphericalConv1d(nn.Module):
         return degree_matmul(cols, weights, self.bias).view(k, b, tp, self.out_channels)
 
     def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
-        """One ordinary (transposed) convolution per degree with the orders folded into the batch; equals :meth:`forward`."""
+        """The definition, tap by tap: ``y[t'] = sum_j x[t' s + j - p] W_l[:, :, j]`` for a convolution, and for a transposed
+        one every input step scattered to ``y[t s + j - p] += x[t] W_l[:, :, j]``; equals :meth:`forward`."""
         self._check(x)
-        b, t, c, _ = x.shape
-        blocks = []
-        for l in range(self.lmax + 1):
-            xl = x[..., degree_slice(l)]  # (B, T, C, 2l+1)
-            n = 2 * l + 1
-            xl = xl.permute(0, 3, 2, 1).reshape(b * n, c, t)
-            yl = self._conv(xl, self.weight[l])  # (B*n, C_out, T')
-            blocks.append(yl.reshape(b, n, self.out_channels, -1).permute(0, 3, 2, 1))
-        y = torch.cat(blocks, dim=-1)
+        b, t, _, k = x.shape
+        ks, s, p = self.kernel_size, self.stride, self.padding
+        w = self.weight[degree_of_coeff(self.lmax, x.device)]  # per coefficient: (K, C_out, C_in, ks) or (K, C_in, C_out, ks)
+        if self.transposed:
+            t_out = (t - 1) * s - 2 * p + ks + self.output_padding
+            full = x.new_zeros(b, (t - 1) * s + ks + self.output_padding, self.out_channels, k)  # before cropping p
+            for j in range(ks):
+                contrib = torch.einsum("btik,kio->btok", x, w[..., j])  # (B, T, C_out, K)
+                full[:, j: j + (t - 1) * s + 1: s] += contrib
+            y = full[:, p: p + t_out]
+        else:
+            t_out = (t + 2 * p - ks) // s + 1
+            xp = F.pad(x, (0, 0, 0, 0, p, p))
+            y = x.new_zeros(b, t_out, self.out_channels, k)
+            for j in range(ks):
+                y = y + torch.einsum("btik,koi->btok", xp[:, j: j + (t_out - 1) * s + 1: s], w[..., j])
         if self.bias is not None:
             y = y.clone()
             y[..., 0] += self.bias
