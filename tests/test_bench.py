@@ -15,7 +15,11 @@ def test_benchmark_policy_reports_every_field():
     assert r.policy == "sdp" and r.batch == 1 and r.ddim_steps == 2
     assert r.chunk_latency_s > 0 and r.train_step_s > 0 and r.params > 0
     assert r.gflop_per_chunk is None or r.gflop_per_chunk > 0
-    assert "sdp" in format_results([r])
+    assert r.jit_inference is True  # the default: the chunk ran through traces, and the table says so
+    assert "sdp" in format_results([r]) and "sdp traced" in format_results([r])
+    cfg = dict(TINY, jit_inference=False)
+    eager = benchmark_policy(make_policy("sdp", **cfg), "tiny", ddim_steps=2, train_batch=0, repeats=1, warmup=0)
+    assert eager.jit_inference is False and "sdp eager" in format_results([eager])
 
 
 def test_peak_memory_sees_a_large_allocation():

@@ -48,6 +48,7 @@ class BenchResult:
     train_step_cpu_s: float | None = None
     overrides: dict[str, str] = field(default_factory=dict)
     load_avg: float | None = None
+    jit_inference: bool | None = None  # the chunk ran through traces (None: the policy has no such setting)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -244,11 +245,11 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
         if saved[1] is not None:
             cfg.sampler = saved[1]
     return BenchResult(policy.name, preset, latency_batch, ddim_steps, latency, train_s, peak, count_parameters(policy),
-                       gflop, latency_cpu, train_cpu, load_avg=load)
+                       gflop, latency_cpu, train_cpu, load_avg=load,
+                       jit_inference=getattr(cfg, "jit_inference", None))
 
 
 def format_results(results: list[BenchResult], reference: str | None = "diffpo") -> str:
-    """A table of results, plus the latency ratio of every policy to ``reference`` at the same DDIM steps."""
     """A table of results, plus the latency ratio of every policy to ``reference`` at the same DDIM steps (wall time;
     CPU time in brackets).
 
@@ -275,4 +276,6 @@ def format_results(results: list[BenchResult], reference: str | None = "diffpo")
                      f"{num(r.load_avg, '.2f', 5)}")
     notes = {f"{r.policy} overrides: " + " ".join(f"{k}={v}" for k, v in r.overrides.items()): None
              for r in results if r.overrides}
+    modes = {r.policy: "traced" if r.jit_inference else "eager" for r in results}
+    notes["inference: " + ", ".join(f"{k} {v}" for k, v in modes.items()) + " (jit_inference)"] = None
     return "\n".join(lines + list(notes))
