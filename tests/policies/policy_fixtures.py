@@ -29,6 +29,10 @@ def make_batch(b=4, horizon=8, arms=1, n=64, dtype=torch.float64, seed=0):
     return {**obs, "action": action}
 
 
+# a small SDP (two encoder levels, 4 DDIM steps) for tests that run it end to end
+SMALL_SDP = dict(n_points=64, horizon=8, n_action_steps=4, encoder_channels=(8, 16), encoder_out_channels=8,
+                 encoder_heads=2, encoder_k=8, unet_dims=(8, 16), time_channels=8, num_inference_steps=4)
+
 # tiny configurations of the baselines (4 DDIM steps), shared by the baseline, ablation and robustness tests
 TINY_BASELINES = {
     "diffpo": dict(encoder_channels=(16, 32), encoder_out_channels=16, unet_dims=(16, 32), time_channels=16,

@@ -7,18 +7,15 @@ import pickle
 
 import pytest
 import torch
-from policy_fixtures import TINY_BASELINES, make_batch, make_obs
+from policy_fixtures import SMALL_SDP, TINY_BASELINES, make_batch, make_obs
 
 from sdp import SDPConfig, SphericalDiffusionPolicy
 from sdp.policies import make_policy
 
-SMALL = dict(n_points=64, horizon=8, n_action_steps=4, encoder_channels=(8, 16), encoder_out_channels=8, encoder_heads=2,
-             encoder_k=8, unet_dims=(8, 16), time_channels=8, num_inference_steps=4)
-
 
 def sdp(arms: int = 1, dtype=torch.float64, **kw) -> SphericalDiffusionPolicy:
     torch.manual_seed(0)
-    p = SphericalDiffusionPolicy(SDPConfig(n_arms=arms, **{**SMALL, **kw})).to(dtype)
+    p = SphericalDiffusionPolicy(SDPConfig(n_arms=arms, **{**SMALL_SDP, **kw})).to(dtype)
     with torch.no_grad():  # away from the initialisation (some layers start at exact constants)
         for q in p.parameters():
             q.add_(0.1 * torch.randn_like(q))

@@ -28,6 +28,13 @@ SAFE_AXIS = (0.0, 1.0, 0.0)
 """Direction substituted for invalid (zero-length or padding) edges, so no NaN reaches any gradient."""
 
 
+def _exact_linear_map(features: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """Minimum-norm ``W`` with ``features @ W = targets`` (an exact polynomial identity sampled on random rotations),
+    with round-off entries set to zero (float64)."""
+    W = torch.linalg.pinv(features, rtol=1e-10) @ targets
+    return torch.where(W.abs() < 1e-13, torch.zeros_like(W), W)
+
+
 @constant_cache
 def _degree2_map_cpu() -> torch.Tensor:
     """``W (81, 25)`` with ``D^2(Q).flatten() = (Q (x) Q).flatten() @ W`` for every rotation ``Q`` (float64)."""
@@ -36,8 +43,7 @@ def _degree2_map_cpu() -> torch.Tensor:
     D2 = wigner_D(Q, 2)[:, 4:9, 4:9].reshape(-1, 25)
     # the 81 products span the 1 + 9 + 25 = 35 polynomials of degree <= 2 on SO(3) with relations; the minimum-norm
     # solution reproduces D^2 exactly on all of SO(3) (checked to 1e-14 in the tests)
-    W = torch.linalg.pinv(kron, rtol=1e-10) @ D2
-    return torch.where(W.abs() < 1e-13, torch.zeros_like(W), W)
+    return _exact_linear_map(kron, D2)
 
 
 @constant_cache
@@ -50,8 +56,7 @@ def _degree2_m0_map_cpu() -> torch.Tensor:
     n = Q[:, 1]  # (200, 3): the direction each rotation takes onto y
     nn2 = (n[:, :, None] * n[:, None, :]).reshape(-1, 9)
     D2 = wigner_D(Q, 2)[:, 6, 4:9]  # row (l = 2, m = 0)
-    W = torch.linalg.pinv(nn2, rtol=1e-10) @ D2
-    return torch.where(W.abs() < 1e-13, torch.zeros_like(W), W)
+    return _exact_linear_map(nn2, D2)
 
 
 @cache

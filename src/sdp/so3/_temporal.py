@@ -82,9 +82,8 @@ class SphericalConv1d(nn.Module):
         an unfold + GEMM version was 1.7x slower in backward); the SDTU itself runs :meth:`forward_cm`."""
         self._check(x)
         b, t, c, _ = x.shape
-        blocks = []
-        for l, xl in enumerate(torch.split(x, [2 * l + 1 for l in range(self.lmax + 1)], dim=-1)):  # (B, T, C, 2l+1)
-            n = 2 * l + 1
+        blocks, sizes = [], [2 * l + 1 for l in range(self.lmax + 1)]
+        for l, (n, xl) in enumerate(zip(sizes, torch.split(x, sizes, dim=-1))):  # xl (B, T, C, 2l+1)
             xl = xl.permute(0, 3, 2, 1).reshape(b * n, c, t)
             yl = self._conv(xl, self.weight[l])  # (B*n, C_out, T')
             blocks.append(yl.reshape(b, n, self.out_channels, -1).permute(0, 3, 2, 1))
