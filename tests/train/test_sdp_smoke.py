@@ -8,6 +8,7 @@ from _demo_files import write_demo_file
 
 from sdp.data.dataset import DemoDataset
 from sdp.policies import load_policy, make_policy
+from sdp.policies.sdp import SphericalDiffusionPolicy
 from sdp.train import TrainConfig, train
 from sdp.training.augment import random_rotations, rotate_batch
 
@@ -50,3 +51,24 @@ def test_sdp_cpu_small_trains_saves_and_drives_select_action(demos, tmp_path):
         assert action.shape == (1, 1, 13) and torch.isfinite(action).all()
         R = action[0, 0, 3:12].reshape(3, 3).T
         assert torch.allclose(R.T @ R, torch.eye(3), atol=1e-4) and torch.det(R) > 0
+
+
+def test_sdp_trains_with_bf16_mixed_precision(demos, tmp_path, monkeypatch):
+    """``--mixed-precision bf16`` (CPU autocast here, as on a GPU): the loss runs under autocast, finite losses,
+    float32 weights saved."""
+    seen = []
+    loss = SphericalDiffusionPolicy.compute_loss
+
+    def recording_loss(self, batch, reference=False):
+        seen.append(torch.is_autocast_enabled("cpu") and torch.get_autocast_dtype("cpu") == torch.bfloat16)
+        return loss(self, batch, reference)
+
+    monkeypatch.setattr(SphericalDiffusionPolicy, "compute_loss", recording_loss)
+    out = tmp_path / "run_bf16"
+    res = train(TrainConfig(data=[str(demos)], out=str(out), policy="sdp", preset="cpu-small", steps=2, batch_size=2,
+                            mixed_precision="bf16", cpu=True, policy_overrides={"num_inference_steps": "2"},
+                            progress=False, log_every=1))
+    assert seen == [True, True]
+    assert len(res.losses) == 2 and all(math.isfinite(v) for _, v in res.losses)
+    policy = load_policy(out / "policy")
+    assert policy.dtype == torch.float32

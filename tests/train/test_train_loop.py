@@ -1,6 +1,7 @@
 """The training loop with the tiny test policy: loss falls, run folder, resume after a crash or a SIGKILL, evaluation."""
 
 import json
+import math
 import os
 import pathlib
 import signal
@@ -141,3 +142,10 @@ def test_evaluation_during_training_keeps_the_best_policy(demos, tmp_path):
     assert (out / "policy_best" / "model.safetensors").is_file()
     state = torch.load(out / "checkpoints" / "last.pt", weights_only=True)
     assert state["best"] == {"score": 0.6, "step": 20}
+
+
+def test_runs_with_different_mixed_precision_in_one_process(demos, tmp_path):
+    """accelerate keeps one precision per process: a bf16 run, then a float32 run, then bf16 again all train."""
+    for i, precision in enumerate(("bf16", "no", "bf16")):
+        res = train(_config(demos, tmp_path / f"run{i}", steps=3, mixed_precision=precision, cpu=True))
+        assert len(res.losses) == 3 and all(math.isfinite(v) for _, v in res.losses)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from sdp.so3 import SO3Linear, edge_rotation, num_coeffs, wigner_D_reference
+from sdp.so3 import SO3Linear, edge_rotation, full_precision, num_coeffs, wigner_D_reference
 
 from ._edge_frame import SAFE_AXIS, edge_frame_wigner, to_edge_frame
 from ._layer_norm import layer_norm
@@ -118,8 +118,10 @@ class SO2GraphAttention(nn.Module):
         # radial weights (E, F) from edge length and the end points' degree-0 features (projected per node)
         src_term, tgt_term = self.radial.node_terms(h_src[..., 0], s_tgt if self.use_target else None)
         tgt_term = None if tgt_term is None else tgt_term[:, :, None]  # (B, T, 1, R)
-        rad = self.radial(self.rbf(r.norm(dim=-1)), gather_points(src_term, idx), tgt_term).reshape(E, -1)
-        P = edge_frame_wigner(r, self.lmax, self.mmax)  # (B, T, k, K', K)
+        with full_precision(r.device):  # edge geometry in full precision under autocast (sdp.so3._autocast)
+            basis = self.rbf(r.norm(dim=-1))
+            P = edge_frame_wigner(r, self.lmax, self.mmax)  # (B, T, k, K', K)
+        rad = self.radial(basis, gather_points(src_term, idx), tgt_term).reshape(E, -1)
         Kp, K = P.shape[-2:]
         if self.scalar_input:  # D(Q) leaves degree 0 alone: the edge frame holds h_j^0 at (l, m) = (0, 0), zeros elsewhere
             z, extra = self.conv1.forward_scalar(gather_points(h_src[..., 0], idx).reshape(E, C), rad)

@@ -49,6 +49,8 @@ def layer_norm(x: torch.Tensor, norm: nn.LayerNorm) -> torch.Tensor:
     """``norm(x)`` for an affine :class:`torch.nn.LayerNorm` over the last axis; small rows in training through the
     closed-form backward (module docstring)."""
     d = x.shape[-1]
+    if torch.is_autocast_enabled(x.device.type) and x.dtype in (torch.float16, torch.bfloat16):
+        x = x.float()  # under autocast a layer norm runs in float32, as autocast runs its own (sdp.so3._autocast)
     recording = torch.is_grad_enabled() and (x.requires_grad or norm.weight.requires_grad)
     if recording and d <= SMALL_ROWS and norm.weight is not None and norm.bias is not None and norm.normalized_shape == (d,):
         return _SmallRowsLayerNorm.apply(x, norm.weight, norm.bias, norm.eps)

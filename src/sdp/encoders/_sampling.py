@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import torch
 
+from sdp.so3 import full_precision
+
 __all__ = ["farthest_point_sampling", "farthest_point_sampling_reference", "knn", "knn_reference", "gather_points"]
 
 
@@ -93,7 +95,8 @@ def knn(
     k = min(k, S)
     # ranking key |s|^2 - 2 t.s (B, T, S) = squared distance minus the row constant |t|^2: one batched product, no
     # (B, T, S, 3) intermediate
-    d2 = torch.baddbmm(sources.pow(2).sum(-1)[:, None, :], targets, sources.transpose(1, 2), alpha=-2.0)
+    with full_precision(sources.device):  # neighbour ranks from full-precision distances, also under autocast
+        d2 = torch.baddbmm(sources.pow(2).sum(-1)[:, None, :], targets, sources.transpose(1, 2), alpha=-2.0)
     if self_index is not None:
         d2.scatter_(2, self_index[:, :, None], float("inf"))
     d2k, idx = d2.topk(k, dim=-1, largest=False)  # (B, T, k)

@@ -28,6 +28,7 @@ import torch.nn.functional as F
 
 from sdp.denoisers.unet1d import ConditionalUnet1D
 from sdp.encoders.pointnet import PointNetEncoder, StateMLP
+from sdp.so3 import full_precision
 
 from ._traced import TraceCache
 from .base import Policy
@@ -197,24 +198,27 @@ class DiffusionPolicyC(Policy):
     def _condition(self, obs: dict[str, torch.Tensor], origin: torch.Tensor, axes: torch.Tensor) -> torch.Tensor:
         """Global condition ``(B, G)``: PointNet feature of every history step, then the encoded robot state."""
         pc = obs["point_cloud"]
-        xyz = self._points_in(pc[..., :3], origin, axes)
-        pts = torch.cat([xyz, pc[..., 3:6]], dim=-1) if self.config.use_rgb else xyz  # (B, To, N, 6 or 3)
+        with full_precision(pc.device):  # frame changes in full precision under autocast (sdp.so3._autocast)
+            xyz = self._points_in(pc[..., :3], origin, axes)
+            pts = torch.cat([xyz, pc[..., 3:6]], dim=-1) if self.config.use_rgb else xyz  # (B, To, N, 6 or 3)
+            state = self._pose10(self._points_in(obs["ee_pos"], origin, axes), self._rotations_in(obs["ee_rot"], axes),
+                                 obs["gripper"], "state")  # (B, To, A, 10)
         b, to = pts.shape[:2]
         scene = self.encoder(pts.flatten(0, 1)).reshape(b, to * self.config.encoder_out_channels)  # (B, To C_enc)
-        state = self._pose10(self._points_in(obs["ee_pos"], origin, axes), self._rotations_in(obs["ee_rot"], axes),
-                             obs["gripper"], "state")  # (B, To, A, 10)
         return torch.cat([scene, self.state_encoder(state.flatten(1))], dim=-1)
 
     # ---- the interface ----------------------------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """Diffusion loss (MSE to the noise or the clean sample) on a training batch of docs/interfaces.md."""
-        batch = validate_batch(batch, self.config, with_action=True)  # checked, repaired on a copy
-        origin, axes = self._frame(batch)
-        x0 = self._to_internal(batch["action"], origin, axes).flatten(2)  # (B, H, 10 A)
-        noise = torch.randn_like(x0)
-        t = self.scheduler.sample_timesteps(x0.shape[0], x0.device)
+        with full_precision(self.device):  # frames, noise and loss in full precision under autocast
+            batch = validate_batch(batch, self.config, with_action=True)  # checked, repaired on a copy
+            origin, axes = self._frame(batch)
+            x0 = self._to_internal(batch["action"], origin, axes).flatten(2)  # (B, H, 10 A)
+            noise = torch.randn_like(x0)
+            t = self.scheduler.sample_timesteps(x0.shape[0], x0.device)
         pred = self.denoiser(self.scheduler.add_noise(x0, noise, t), t, self._condition(batch, origin, axes))
-        return F.mse_loss(pred, self.scheduler.target(x0, noise))
+        with full_precision(self.device):
+            return F.mse_loss(pred.to(x0.dtype), self.scheduler.target(x0, noise))
 
     @torch.no_grad()
     def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,

@@ -25,6 +25,7 @@ import torch
 import torch.nn.functional as F
 
 from sdp.denoisers import SDTU
+from sdp.so3 import full_precision
 
 from ._traced import TraceCache
 from .base import Policy
@@ -233,16 +234,18 @@ class SphericalDiffusionPolicy(Policy):
         """Epsilon-prediction MSE on a training batch (keys of docs/interfaces.md, ``action (B, H, A, 13)`` world).
 
         ``reference=True`` runs the plain reference paths (same value and gradients, slower)."""
-        batch = validate_batch(batch, self.config, with_action=True)
-        can = self._canonical(batch)
-        x0 = self._to_internal(batch["action"], can["current"])
-        noise = torch.randn_like(x0)
-        t = self.scheduler.sample_timesteps(x0.shape[0], x0.device)
-        xt = self.scheduler.add_noise(x0, noise, t)
+        with full_precision(self.device):  # frames, noise and loss in full precision under autocast (sdp.so3._autocast)
+            batch = validate_batch(batch, self.config, with_action=True)
+            can = self._canonical(batch)
+            x0 = self._to_internal(batch["action"], can["current"])
+            noise = torch.randn_like(x0)
+            t = self.scheduler.sample_timesteps(x0.shape[0], x0.device)
+            xt = self.scheduler.add_noise(x0, noise, t)
         scene = self._scene_condition(can, reference)
         projected = None if reference else self.denoiser.project_condition(scene)
         pred = self._denoise(xt, t, projected, scene=scene)
-        return F.mse_loss(pred, self.scheduler.target(x0, noise))
+        with full_precision(self.device):
+            return F.mse_loss(pred.to(x0.dtype), self.scheduler.target(x0, noise))
 
     @torch.no_grad()
     def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,

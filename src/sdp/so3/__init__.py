@@ -8,6 +8,7 @@ Layers: :class:`SO3Linear`, :class:`SO3RMSNorm`, :class:`S2Activation`, :class:`
 """
 
 from ._activation import ACTIVATIONS, GatedActivation, S2Activation, SeparableS2Activation, make_activation
+from ._autocast import compute_dtype, full_precision
 from ._coeff_major import cached, degree_matmul, from_coeff_major, recording, to_coeff_major
 from ._film import SphericalFiLM, spherical_film, spherical_film_cm
 from ._layout import (
@@ -35,6 +36,8 @@ __all__ = [
     "S2Activation",
     "SeparableS2Activation",
     "make_activation",
+    "compute_dtype",
+    "full_precision",
     "SphericalFiLM",
     "spherical_film",
     "spherical_film_cm",

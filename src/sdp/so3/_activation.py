@@ -11,6 +11,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ._autocast import compute_dtype, full_precision
 from ._coeff_major import cached, recording
 from ._layout import block_norms, degree_of_coeff, num_coeffs
 from ._s2grid import s2_grid_matrices
@@ -177,10 +178,10 @@ class S2Activation(nn.Module):
             return 64 * self.rows
         return self.rows * max(1, min(8, torch.get_num_threads()))
 
-    def _mats(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        if x.dtype == torch.float64:  # buffers are stored in float32; use the float64 originals
-            return s2_grid_matrices(self.lmax, self.res, torch.float64, x.device, self.quadrature)
-        return self.to_grid.to(x.dtype), self.from_grid.to(x.dtype)
+    def _mats(self, dtype: torch.dtype, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+        if dtype == torch.float64:  # buffers are stored in float32; use the float64 originals
+            return s2_grid_matrices(self.lmax, self.res, torch.float64, device, self.quadrature)
+        return self.to_grid.to(dtype), self.from_grid.to(dtype)
 
     def _check(self, x: torch.Tensor) -> None:
         if x.shape[-1] != num_coeffs(self.lmax):
@@ -189,38 +190,43 @@ class S2Activation(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         self._check(x)
-        A, B = self._mats(x)
-        flat = x.reshape(-1, x.shape[-1])
+        dtype = compute_dtype(x)  # under autocast: its dtype throughout, forward and backward (sdp.so3._autocast)
+        A, B = self._mats(dtype, x.device)
+        flat = x.reshape(-1, x.shape[-1]).to(dtype)
         rows = self._chunk(x.device)
-        if not recording(flat):  # no graph: the chunk loop itself (also what a TorchScript trace can record)
-            return _grid_rows(flat, A, B, self.act, self.separable, rows).view(x.shape)
-        return _ChunkedGrid.apply(flat, A, B, self.act, self.separable, rows, self.act_name).view(x.shape)
+        with full_precision(x.device):
+            if not recording(flat):  # no graph: the chunk loop itself (also what a TorchScript trace can record)
+                return _grid_rows(flat, A, B, self.act, self.separable, rows).view(x.shape)
+            return _ChunkedGrid.apply(flat, A, B, self.act, self.separable, rows, self.act_name).view(x.shape)
 
     def forward_cm(self, z: torch.Tensor) -> torch.Tensor:
         """Coefficient-major ``(K, ..., C) -> (K, ..., C)``; equals :meth:`forward` in the other layout."""
         if z.shape[0] != num_coeffs(self.lmax):
             raise ValueError(f"{type(self).__name__}(lmax={self.lmax}).forward_cm expects ({num_coeffs(self.lmax)}, ..., C), "
                              f"got {tuple(z.shape)}")
-        A, B = self._mats(z)
-        At, Bt = cached(self, ("grid_t", z.dtype), lambda: (A.t(), B.t()), [self.to_grid, self.from_grid])
+        dtype = compute_dtype(z)
+        A, B = self._mats(dtype, z.device)
+        At, Bt = cached(self, ("grid_t", dtype), lambda: (A.t(), B.t()), [self.to_grid, self.from_grid])
+        z = z.to(dtype)
         flat = z.reshape(z.shape[0], -1)  # (K, M)
         cols = self._chunk(z.device)
-        if recording(z):
-            y = _ChunkedGridColumns.apply(flat, A, B, At, Bt, self.act_name, self.act, cols)
-        else:
-            y = _grid_columns(flat, At, Bt, self.act_name, self.act, cols)
-        y = y.view(z.shape)
-        if self.separable:  # degree 0 straight through the function
-            y0 = self.act(z[0])
+        with full_precision(z.device):
             if recording(z):
-                return torch.cat([y0[None], y[1:]])
-            y[0] = y0
-        return y
+                y = _ChunkedGridColumns.apply(flat, A, B, At, Bt, self.act_name, self.act, cols)
+            else:
+                y = _grid_columns(flat, At, Bt, self.act_name, self.act, cols)
+            y = y.view(z.shape)
+            if self.separable:  # degree 0 straight through the function
+                y0 = self.act(z[0])
+                if recording(z):
+                    return torch.cat([y0[None], y[1:]])
+                y[0] = y0
+            return y
 
     def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
         """Plain, unchunked path (autograd stores the grid values); equals :meth:`forward`."""
         self._check(x)
-        A, B = self._mats(x)
+        A, B = self._mats(x.dtype, x.device)
         return _grid_apply(x.reshape(-1, x.shape[-1]), A, B, self.act, self.separable).view(x.shape)
 
 

@@ -21,6 +21,7 @@ from collections.abc import Callable, Sequence
 import torch
 from torch import nn
 
+from ._autocast import compute_dtype, full_precision
 from ._layout import lmax_from_coeffs
 
 __all__ = ["to_coeff_major", "from_coeff_major", "recording", "cached", "degree_matmul"]
@@ -94,11 +95,16 @@ def degree_matmul(x: torch.Tensor, weights: Sequence[torch.Tensor], bias: torch.
         outs = [torch.addmm(bias, r, w) if (l == 0 and bias is not None) else r @ w
                 for l, (r, w) in enumerate(zip(rows, weights))]
         return torch.cat(outs).view(K, N, co)
-    out = x.new_empty(K, N, co)
-    for l, (r, w) in enumerate(zip(rows, weights)):
-        o = out[l * l:(l + 1) * (l + 1)].view(-1, co)
-        if l == 0 and bias is not None:
-            torch.addmm(bias, r, w, out=o)  # ((2l+1) N, C_in) @ (C_in, C_out) + bias
-        else:
-            torch.mm(r, w, out=o)
+    dtype = compute_dtype(x)  # out= products are not autocast: cast by hand (sdp.so3._autocast)
+    if dtype != x.dtype or any(w.dtype != dtype for w in weights):
+        rows, weights = [r.to(dtype) for r in rows], [w.to(dtype) for w in weights]
+        bias = None if bias is None else bias.to(dtype)
+    out = x.new_empty(K, N, co, dtype=dtype)
+    with full_precision(x.device):
+        for l, (r, w) in enumerate(zip(rows, weights)):
+            o = out[l * l:(l + 1) * (l + 1)].view(-1, co)
+            if l == 0 and bias is not None:
+                torch.addmm(bias, r, w, out=o)  # ((2l+1) N, C_in) @ (C_in, C_out) + bias
+            else:
+                torch.mm(r, w, out=o)
     return out

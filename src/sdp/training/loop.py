@@ -87,12 +87,25 @@ def _nonfinite_message(step: int, what: str, value: float, checkpoints: Path) ->
              else "no checkpoint was written before it")
     return f"step {step}: {what} is {value}; training stopped, {where}"
 
+def _allow_new_precision(mixed_precision: str) -> None:
+    """accelerate keeps one mixed-precision setting per process and refuses another: a second ``train`` in the same
+    single-process program (a notebook, a sweep) with a different ``mixed_precision`` forgets the old setting first.
+    Distributed runs are left alone (every process starts with the run's own setting)."""
+    from accelerate.state import AcceleratorState, PartialState
+
+    shared = AcceleratorState._shared_state
+    old = shared.get("_mixed_precision")
+    if old is not None and old != mixed_precision and PartialState().num_processes == 1:
+        AcceleratorState._reset_state()  # accelerate's own reset (internal API; the partial state stays)
+
+
 def _make_accelerator(config: TrainConfig):
     from accelerate import Accelerator
     from accelerate.utils import DistributedDataParallelKwargs
 
     handlers = [DistributedDataParallelKwargs(find_unused_parameters=config.ddp_find_unused_parameters)]
     cpu = config.cpu or not torch.cuda.is_available()
+    _allow_new_precision(config.mixed_precision)
     return Accelerator(cpu=cpu, mixed_precision=config.mixed_precision, kwargs_handlers=handlers)
 
 

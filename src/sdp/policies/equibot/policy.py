@@ -27,6 +27,7 @@ import torch
 import torch.nn.functional as F
 
 from sdp.encoders.vn_pointnet import POOLS, VNPointNetEncoder
+from sdp.so3 import full_precision
 
 from ..base import Policy
 from ..canonical import actions_to_relative, actions_to_world, canonicalize_obs
@@ -188,13 +189,17 @@ class EquiBotPolicy(Policy):
     # ---- the interface ----------------------------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """Epsilon-prediction MSE on a training batch (keys of docs/interfaces.md, ``action (B, H, A, 13)`` world)."""
-        batch = validate_batch(batch, self.config, with_action=True)  # checked, repaired on a copy
-        can = self._canonical(batch)
-        x0 = self._to_internal(batch["action"], can["current"])
-        noise = torch.randn_like(x0)
-        t = self.scheduler.sample_timesteps(x0.shape[0], x0.device)
-        pred = self._denoise(self.scheduler.add_noise(x0, noise, t), t, self._condition(can))
-        return F.mse_loss(pred, self.scheduler.target(x0, noise))
+        # all in full precision, also under autocast (--mixed-precision): the vector-neuron layers work on point
+        # coordinates and their differences, and in bf16 their gradients lose all precision (measured on cpu-small:
+        # relative error 1.0 against float32 for the direction weights and the edge layer); see sdp.so3._autocast
+        with full_precision(self.device):
+            batch = validate_batch(batch, self.config, with_action=True)  # checked, repaired on a copy
+            can = self._canonical(batch)
+            x0 = self._to_internal(batch["action"], can["current"])
+            noise = torch.randn_like(x0)
+            t = self.scheduler.sample_timesteps(x0.shape[0], x0.device)
+            pred = self._denoise(self.scheduler.add_noise(x0, noise, t), t, self._condition(can))
+            return F.mse_loss(pred, self.scheduler.target(x0, noise))
 
     @torch.no_grad()
     def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,
