@@ -42,3 +42,28 @@ def test_cli_writes_documented_json(tmp_path):
                      ("peak_mem_mb", float), ("params", int)]:
         assert isinstance(rec[key], typ), key
     assert rec["train_step_s"] is None or isinstance(rec["train_step_s"], float)
+
+
+def test_training_step_options_are_applied_and_recorded(monkeypatch):
+    """``--mixed-precision bf16``: the timed loss runs under autocast; ``--compile eager``: through torch.compile."""
+    seen, compiled = [], []
+    policy = make_policy("sdp", **TINY)
+    loss = policy.compute_loss
+
+    def recording_loss(batch, reference=False):
+        seen.append(torch.is_autocast_enabled("cpu"))
+        return loss(batch, reference)
+
+    monkeypatch.setattr(policy, "compute_loss", recording_loss)
+    real_compile = torch.compile
+
+    def counting_compile(fn, **kw):
+        compiled.append(kw.get("backend"))
+        return real_compile(fn, **kw)
+
+    monkeypatch.setattr(torch, "compile", counting_compile)
+    r = benchmark_policy(policy, "tiny", ddim_steps=2, train_batch=2, repeats=1, warmup=0, count_flops=False,
+                         train_compile="eager", mixed_precision="bf16", tf32_on=True)
+    assert seen and all(seen) and compiled == ["eager"]
+    assert (r.train_compile, r.mixed_precision, r.tf32) == ("eager", "bf16", True) and r.train_step_s > 0
+    assert "compile eager, autocast bf16, tf32 on" in format_results([r])

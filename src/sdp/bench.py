@@ -13,7 +13,8 @@ JSON layout (``sdp bench --json FILE``)::
      "results": [{"policy": str, "preset": str, "batch": int, "ddim_steps": int,
       "chunk_latency_s": float, "train_step_s": float | null, "peak_mem_mb": float, "params": int,
       "gflop_per_chunk": float | null, "chunk_cpu_s": float, "train_step_cpu_s": float | null,
-      "overrides": {str: str}, "load_avg": float}, ...]}
+      "overrides": {str: str}, "load_avg": float, "jit_inference": bool | null,
+      "train_compile": str, "mixed_precision": str, "tf32": bool}, ...]}
 """
 
 from __future__ import annotations
@@ -27,7 +28,10 @@ from typing import Any
 
 import torch
 
+from sdp.training.precision import tf32
 from sdp.training.schedule import make_optimizer
+
+_AUTOCAST = {"no": None, "bf16": torch.bfloat16, "fp16": torch.float16}
 
 __all__ = ["BenchResult", "benchmark_policy", "synthetic_batch", "format_results", "tune_malloc", "peak_memory",
            "count_parameters", "match_parameters", "load_average"]
@@ -49,6 +53,9 @@ class BenchResult:
     overrides: dict[str, str] = field(default_factory=dict)
     load_avg: float | None = None
     jit_inference: bool | None = None  # the chunk ran through traces (None: the policy has no such setting)
+    train_compile: str = "no"  # torch.compile backend of the training step's loss
+    mixed_precision: str = "no"  # autocast dtype of the training step
+    tf32: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -186,12 +193,18 @@ def _flops(fn) -> float | None:
 
 def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch: int = 1, train_batch: int | None = 32,
                      repeats: int = 5, warmup: int = 2, device: str | torch.device = "cpu",
-                     count_flops: bool = True) -> BenchResult:
+                     count_flops: bool = True, train_compile: str = "no", mixed_precision: str = "no",
+                     tf32_on: bool = False) -> BenchResult:
     """Measure one policy: median chunk latency at ``latency_batch``, one training step at ``train_batch``.
 
     The policy's normaliser is fitted on a synthetic batch; ``num_inference_steps`` is set to ``ddim_steps`` for the
-    latency measurement (DDIM sampling), and restored afterwards.
+    latency measurement (DDIM sampling), and restored afterwards. The training step can run its loss through
+    ``torch.compile`` (``train_compile``: a backend name; the compilation falls in the warm-up step), under autocast
+    (``mixed_precision``: ``"bf16"`` or ``"fp16"``, without loss scaling: a timing, not a training run) and with TF32
+    (``tf32_on``), as ``sdp train --compile / --mixed-precision / --tf32`` do.
     """
+    if mixed_precision not in _AUTOCAST:
+        raise ValueError(f"mixed_precision must be one of {sorted(_AUTOCAST)}, got {mixed_precision!r}")
     device = torch.device(device)
     policy = policy.to(device)
     cfg = policy.config
@@ -229,15 +242,21 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
             batch = synthetic_batch(cfg, train_batch, device, seed=2)
             policy.train()
             opt = make_optimizer(policy.parameters(), lr=1e-4, betas=(0.9, 0.999), weight_decay=1e-2)  # what training uses
+            loss_fn = policy.compute_loss if train_compile == "no" else torch.compile(policy.compute_loss,
+                                                                                       backend=train_compile)
+            low = _AUTOCAST[mixed_precision]
 
             def step():
                 opt.zero_grad(set_to_none=True)
-                policy.compute_loss(batch).backward()
+                with torch.autocast(device.type, dtype=low, enabled=low is not None):
+                    loss = loss_fn(batch)
+                loss.backward()
                 opt.step()
 
-            train_s, train_cpu = _median_time(step, max(1, repeats // 2), 1, device)
-            with peak_memory(device) as mem:
-                step()
+            with tf32(tf32_on):
+                train_s, train_cpu = _median_time(step, max(1, repeats // 2), 1, device)
+                with peak_memory(device) as mem:
+                    step()
             peak = max(peak, mem.mb)
     finally:
         if saved[0] is not None:
@@ -246,7 +265,8 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
             cfg.sampler = saved[1]
     return BenchResult(policy.name, preset, latency_batch, ddim_steps, latency, train_s, peak, count_parameters(policy),
                        gflop, latency_cpu, train_cpu, load_avg=load,
-                       jit_inference=getattr(cfg, "jit_inference", None))
+                       jit_inference=getattr(cfg, "jit_inference", None), train_compile=train_compile,
+                       mixed_precision=mixed_precision, tf32=tf32_on)
 
 
 def format_results(results: list[BenchResult], reference: str | None = "diffpo") -> str:
@@ -278,4 +298,8 @@ def format_results(results: list[BenchResult], reference: str | None = "diffpo")
              for r in results if r.overrides}
     modes = {r.policy: "traced" if r.jit_inference else "eager" for r in results}
     notes["inference: " + ", ".join(f"{k} {v}" for k, v in modes.items()) + " (jit_inference)"] = None
+    for r in results:
+        if r.train_step_s is not None and (r.train_compile != "no" or r.mixed_precision != "no" or r.tf32):
+            notes[f"{r.policy} training step: compile {r.train_compile}, autocast {r.mixed_precision}, "
+                  f"tf32 {'on' if r.tf32 else 'off'}"] = None
     return "\n".join(lines + list(notes))

@@ -4,6 +4,7 @@ import json
 import math
 import os
 import pathlib
+import shutil
 import signal
 import subprocess
 import sys
@@ -149,3 +150,35 @@ def test_runs_with_different_mixed_precision_in_one_process(demos, tmp_path):
     for i, precision in enumerate(("bf16", "no", "bf16")):
         res = train(_config(demos, tmp_path / f"run{i}", steps=3, mixed_precision=precision, cpu=True))
         assert len(res.losses) == 3 and all(math.isfinite(v) for _, v in res.losses)
+
+
+@pytest.mark.parametrize("backend", ["eager", "inductor"])
+def test_compiled_loss_trains_like_the_eager_one(demos, tmp_path, backend):
+    """``compile``: the loss through ``torch.compile`` gives the eager run's losses (``eager`` backend: the captured
+    graph itself; ``inductor``: generated kernels, float32 round-off)."""
+    if backend == "inductor" and shutil.which("g++") is None:
+        pytest.skip("inductor needs a C++ compiler on the CPU")
+    torch._dynamo.reset()
+    ref = train(_config(demos, tmp_path / "uncompiled", steps=4, ema=False))
+    res = train(_config(demos, tmp_path / backend, steps=4, ema=False, compile=backend))
+    tol = 0 if backend == "eager" else 1e-5
+    for (_, a), (_, b) in zip(ref.losses, res.losses):
+        assert abs(a - b) <= tol * max(1.0, abs(a)), (backend, ref.losses, res.losses)
+    assert json.loads((tmp_path / backend / "train_config.json").read_text())["compile"] == backend
+    with pytest.raises(ValueError, match="compile"):
+        _config(demos, tmp_path / "bad", compile="fast")
+
+
+def test_tf32_is_set_for_the_run_only():
+    from sdp.training.precision import tf32
+
+    before = (torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32)
+    torch.backends.cuda.matmul.allow_tf32 = False
+    try:
+        with tf32(True):
+            assert torch.backends.cuda.matmul.allow_tf32 and torch.backends.cudnn.allow_tf32
+        assert not torch.backends.cuda.matmul.allow_tf32
+        with tf32(False):
+            assert not torch.backends.cuda.matmul.allow_tf32
+    finally:
+        torch.backends.cuda.matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = before

@@ -19,6 +19,11 @@ def add_arguments(parser):
                         help="config overrides for one policy, e.g. diffpo:unet_dims=56,112,224")
     parser.add_argument("--match-params", action="store_true",
                         help="scale every other policy's unet_dims so its parameter count is closest to the first policy's")
+    parser.add_argument("--compile", default="no", metavar="BACKEND",
+                        help="torch.compile backend of the training step's loss (inductor, aot_eager, ...; default no)")
+    parser.add_argument("--mixed-precision", default="no", choices=("no", "bf16", "fp16"),
+                        help="autocast dtype of the training step (default no)")
+    parser.add_argument("--tf32", action="store_true", help="TF32 products and convolutions (NVIDIA GPUs)")
     parser.add_argument("--json", default=None, help="write results to this JSON file")
 
 
@@ -69,7 +74,8 @@ def run(args) -> int:
             policy = make_policy(name, preset=args.preset, **overrides[name])
             r = benchmark_policy(policy, args.preset, ddim_steps=k, latency_batch=args.batch,
                                  train_batch=args.train_batch if k == args.ddim_steps[0] else 0,
-                                 repeats=args.repeats, device=args.device)
+                                 repeats=args.repeats, device=args.device, train_compile=args.compile,
+                                 mixed_precision=args.mixed_precision, tf32_on=args.tf32)
             r.overrides = overrides[name]
             results.append(r)
     load = (load_start, load_average())

@@ -46,6 +46,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--resume", action="store_const", const=True, help="continue the run in --out from its last checkpoint")
     a("--cpu", action="store_const", const=True, help="train on the CPU even if a GPU is present")
     a("--mixed-precision", choices=("no", "fp16", "bf16"), help="autocast precision on GPUs (default no)")
+    a("--compile", metavar="BACKEND", help="torch.compile backend of the loss: inductor (GPUs), aot_eager, eager, "
+      "cudagraphs, or no (default)")
+    a("--tf32", action="store_const", const=True, help="TF32 products and convolutions on NVIDIA GPUs")
     a("--no-ema", dest="ema", action="store_const", const=False, help="save the raw weights instead of their EMA")
     a("--wandb", action="store_const", const=True, help="also log to Weights & Biases (pip install wandb)")
     a("--wandb-project", help="wandb project (default sdp)")
@@ -58,7 +61,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 _FIELDS = ("data", "policy", "preset", "steps", "batch_size", "lr", "warmup_steps", "seed", "augment_rotation_deg",
            "max_demos", "checkpoint_every", "log_every", "eval_task", "eval_every", "eval_episodes", "eval_tilts",
-           "resume", "cpu", "mixed_precision", "ema", "wandb", "wandb_project", "progress")
+           "resume", "cpu", "mixed_precision", "compile", "tf32", "ema", "wandb", "wandb_project", "progress")
 
 
 def _json_or_str(text: str):

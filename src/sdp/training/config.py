@@ -7,9 +7,10 @@ from typing import Any
 
 from .schedule import SCHEDULES
 
-__all__ = ["TrainConfig", "RESUME_MUST_MATCH"]
+__all__ = ["TrainConfig", "RESUME_MUST_MATCH", "COMPILE_BACKENDS"]
 
 _PRECISIONS = ("no", "fp16", "bf16")
+COMPILE_BACKENDS = ("no", "inductor", "aot_eager", "eager", "cudagraphs")
 _RESAMPLE = ("fps", "random")
 
 # Fields that change what a run computes: a resumed run must have the same values as the run it continues.
@@ -49,7 +50,11 @@ class TrainConfig:
             eval_every: steps between evaluations (``0``: only at the end when ``eval_task`` is set);
             eval_episodes, eval_tilts, eval_seed: episodes per tilt level, tilt levels in degrees, first episode seed.
         resume: continue from ``out/checkpoints`` (the settings in :data:`RESUME_MUST_MATCH` must agree).
-        cpu: train on the CPU even when a GPU is present; mixed_precision: ``"no"``, ``"fp16"`` or ``"bf16"``.
+        cpu: train on the CPU even when a GPU is present; mixed_precision: ``"no"``, ``"fp16"`` or ``"bf16"``
+            (autocast; what stays in float32 is listed in ``sdp.so3._autocast``).
+        compile: ``torch.compile`` backend for the loss (forward and backward), ``"no"`` to run eagerly; ``"inductor"``
+            fuses kernels on GPUs (on a CPU it compiles for minutes and was not faster for SDP, docs/performance.md).
+        tf32: TF32 matrix products and convolutions on NVIDIA GPUs (Ampere and later) for this run; no effect elsewhere.
         ddp_find_unused_parameters: pass to DDP when a policy has parameters its loss does not use.
         wandb: also log to Weights & Biases (needs ``pip install wandb``); wandb_project: its project name.
         progress: show a progress bar (main process only).
@@ -89,6 +94,8 @@ class TrainConfig:
     resume: bool = False
     cpu: bool = False
     mixed_precision: str = "no"
+    compile: str = "no"
+    tf32: bool = False
     ddp_find_unused_parameters: bool = False
     wandb: bool = False
     wandb_project: str = "sdp"
@@ -133,6 +140,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.resample must be one of {_RESAMPLE}, got {self.resample!r}")
         if self.mixed_precision not in _PRECISIONS:
             raise ValueError(f"TrainConfig.mixed_precision must be one of {_PRECISIONS}, got {self.mixed_precision!r}")
+        if self.compile not in COMPILE_BACKENDS:
+            raise ValueError(f"TrainConfig.compile must be one of {COMPILE_BACKENDS}, got {self.compile!r}")
         if self.eval_every and not self.eval_task:
             raise ValueError("TrainConfig.eval_every is set but eval_task is not: name the benchmark task to evaluate on")
         if not self.eval_tilts:

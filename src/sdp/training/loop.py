@@ -37,6 +37,7 @@ from .checkpoint import CHECKPOINT_NAME, load_checkpoint, rng_state, save_checkp
 from .config import TrainConfig
 from .ema import EMA
 from .logger import RunLogger
+from .precision import tf32
 from .schedule import make_optimizer, make_scheduler
 
 __all__ = ["train", "TrainResult"]
@@ -164,6 +165,11 @@ def train(config: TrainConfig, policy: Policy | None = None, dataset: DemoDatase
         dataset: an already loaded dataset instead of ``DemoDataset.for_policy(config.data, ...)``.
         runner: the evaluation runner (default: the benchmark's :func:`sdp.envs.runner.evaluate`).
     """
+    with tf32(config.tf32):
+        return _train(config, policy, dataset, runner)
+
+
+def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | None, runner) -> TrainResult:
     t_start = time.perf_counter()
     accelerator = _make_accelerator(config)
     main, rank, world = accelerator.is_main_process, accelerator.process_index, accelerator.num_processes
@@ -206,6 +212,8 @@ def train(config: TrainConfig, policy: Policy | None = None, dataset: DemoDatase
     del state
 
     module, optimizer = accelerator.prepare(_LossModule(policy), optimizer)
+    if config.compile != "no":  # after DDP's wrapper, as PyTorch recommends; the policy itself stays uncompiled
+        module = torch.compile(module, backend=config.compile)
     logger = RunLogger(out / "tb", enabled=main, wandb_project=config.wandb_project if config.wandb else None,
                        wandb_config=config.to_dict(), wandb_id=wandb_id, purge_step=start + 1 if start else None)
     if main:
