@@ -367,11 +367,13 @@ def _time(fn: Callable[[], Any], repeats: int) -> float:
 
 
 def measure_policy(spec: PolicySpec, preset: str | None, data: Path, batch_size: int, n_envs: int) -> dict[str, float]:
-    """Parameters, seconds per training step (AdamW, ``batch_size``) and per action chunk (batch 1 and ``n_envs``)."""
+    """Parameters, seconds per training step (the training loop's AdamW, ``batch_size``) and per action chunk (batch 1
+    and ``n_envs``)."""
     import torch
 
     from sdp.data.dataset import DemoDataset
     from sdp.policies import make_policy
+    from sdp.training.schedule import make_optimizer
 
     torch.manual_seed(0)
     policy = make_policy(spec.policy, preset, **spec.overrides)
@@ -380,7 +382,7 @@ def measure_policy(spec: PolicySpec, preset: str | None, data: Path, batch_size:
     load_s = time.perf_counter() - t0
     policy.fit_normalizer(dataset.normalizer_batch())
     batch = dataset.get_batch(list(range(min(batch_size, len(dataset)))))
-    opt = torch.optim.AdamW(policy.parameters(), lr=1e-6)
+    opt = make_optimizer(policy.parameters(), lr=1e-6, betas=(0.95, 0.999), weight_decay=1e-6)  # the one training uses
 
     def step() -> None:
         loss = policy.compute_loss(batch)
