@@ -64,6 +64,6 @@ def test_training_step_options_are_applied_and_recorded(monkeypatch):
     monkeypatch.setattr(torch, "compile", counting_compile)
     r = benchmark_policy(policy, "tiny", ddim_steps=2, train_batch=2, repeats=1, warmup=0, count_flops=False,
                          train_compile="eager", mixed_precision="bf16", tf32_on=True)
-    assert seen and all(seen) and compiled == ["eager"]
+    assert len(seen) > 1 and all(seen[1:]) and compiled == ["eager"]  # seen[0]: compile_loss's eager warm-up call
     assert (r.train_compile, r.mixed_precision, r.tf32) == ("eager", "bf16", True) and r.train_step_s > 0
     assert "compile eager, autocast bf16, tf32 on" in format_results([r])

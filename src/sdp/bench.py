@@ -28,6 +28,7 @@ from typing import Any
 
 import torch
 
+from sdp.training.compile import compile_loss
 from sdp.training.precision import tf32
 from sdp.training.schedule import make_optimizer
 
@@ -242,8 +243,8 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
             batch = synthetic_batch(cfg, train_batch, device, seed=2)
             policy.train()
             opt = make_optimizer(policy.parameters(), lr=1e-4, betas=(0.9, 0.999), weight_decay=1e-2)  # what training uses
-            loss_fn = policy.compute_loss if train_compile == "no" else torch.compile(policy.compute_loss,
-                                                                                       backend=train_compile)
+            loss_fn = policy.compute_loss if train_compile == "no" else compile_loss(policy.compute_loss, batch,
+                                                                                      train_compile)
             low = _AUTOCAST[mixed_precision]
 
             def step():

@@ -13,14 +13,12 @@ and the reference path (:func:`edge_frame_wigner_reference`) use :func:`sdp.so3.
 
 from __future__ import annotations
 
-from functools import cache
-
 import torch
 
 from sdp.so3 import edge_rotation, rand_rotation, wigner_D
 from sdp.so3._cache import constant_cache
 
-from ._so2_linear import m_major_index
+from ._so2_linear import m_major_index, m_major_order
 
 __all__ = ["SAFE_AXIS", "edge_frame_wigner", "edge_frame_wigner_reference", "to_edge_frame", "from_edge_frame"]
 
@@ -59,7 +57,7 @@ def _degree2_m0_map_cpu() -> torch.Tensor:
     return _exact_linear_map(nn2, D2)
 
 
-@cache
+@constant_cache
 def _m0_assembly_index(lmax: int) -> tuple[int, ...]:
     """For every entry of the ``m = 0`` rows ``(L+1, K)``, its column in ``[1, n (3), D^2 row (5), 0]``."""
     zero = 1 + (3 if lmax >= 1 else 0) + (5 if lmax >= 2 else 0)
@@ -71,13 +69,13 @@ def _m0_assembly_index(lmax: int) -> tuple[int, ...]:
     return tuple(out)
 
 
-@cache
+@constant_cache
 def _assembly_index(lmax: int, mmax: int) -> tuple[int, ...]:
     """For every entry of packed ``P (K', K)``, its column in ``[D^0 (1), D^1 (9), D^2 (25), 0]`` (the last is zero)."""
     offsets = {0: 0, 1: 1, 2: 10}
     zero = 10 + (25 if lmax >= 2 else 0) if lmax >= 1 else 1
     out = []
-    for row in m_major_index(lmax, mmax).tolist():
+    for row in m_major_order(lmax, mmax):
         lr = int(row**0.5)
         for col in range((lmax + 1) ** 2):
             lc = int(col**0.5)

@@ -21,18 +21,19 @@ product over all edges.
 from __future__ import annotations
 
 import math
-from functools import cache
 
 import torch
 from torch import nn
 
 from sdp.so3 import num_coeffs
+from sdp.so3._cache import constant_cache
 
-__all__ = ["SO2Linear", "m_major_index", "packed_degrees"]
+__all__ = ["SO2Linear", "m_major_index", "m_major_order", "packed_degrees"]
 
 
-@cache
-def _m_major(lmax: int, mmax: int) -> tuple[int, ...]:
+@constant_cache
+def m_major_order(lmax: int, mmax: int) -> tuple[int, ...]:
+    """For every packed position, its index in the standard ``l*l + l + m`` layout (:func:`m_major_index` as a tuple)."""
     idx = [l * l + l for l in range(lmax + 1)]
     for m in range(1, mmax + 1):
         idx += [l * l + l - m for l in range(m, lmax + 1)]
@@ -42,12 +43,12 @@ def _m_major(lmax: int, mmax: int) -> tuple[int, ...]:
 
 def m_major_index(lmax: int, mmax: int, device: torch.device | None = None) -> torch.Tensor:
     """``(K',)`` long: for every packed position, its index in the standard ``l*l + l + m`` layout (``K' <= (L+1)**2``)."""
-    return torch.tensor(_m_major(lmax, mmax), dtype=torch.long, device=device)
+    return torch.tensor(m_major_order(lmax, mmax), dtype=torch.long, device=device)
 
 
 def packed_degrees(lmax: int, mmax: int) -> torch.Tensor:
     """``(K',)`` long: the degree ``l`` of every packed coefficient."""
-    return torch.tensor([int(math.isqrt(i)) for i in _m_major(lmax, mmax)], dtype=torch.long)
+    return torch.tensor([int(math.isqrt(i)) for i in m_major_order(lmax, mmax)], dtype=torch.long)
 
 
 class SO2Linear(nn.Module):
@@ -85,7 +86,7 @@ class SO2Linear(nn.Module):
             bound = 1 / math.sqrt(2 * n * in_channels)
             self.weight_m.append(nn.Parameter(w.uniform_(-bound, bound)))
         self.bias = nn.Parameter(torch.zeros(out_channels + extra_m0)) if bias else None
-        self.packed_size = len(_m_major(lmax, mmax))
+        self.packed_size = len(m_major_order(lmax, mmax))
         # radial weights: (L+1) C_in for m = 0, then n_m C_in per order m > 0
         self.radial_size = sum((lmax - m + 1) * in_channels for m in range(mmax + 1))
 

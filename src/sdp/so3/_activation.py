@@ -193,8 +193,10 @@ class S2Activation(nn.Module):
         dtype = compute_dtype(x)  # under autocast: its dtype throughout, forward and backward (sdp.so3._autocast)
         A, B = self._mats(dtype, x.device)
         flat = x.reshape(-1, x.shape[-1]).to(dtype)
-        rows = self._chunk(x.device)
         with full_precision(x.device):
+            if torch.compiler.is_compiling():  # one plain graph for the compiler to fuse (no chunks, no custom backward)
+                return _grid_apply(flat, A, B, self.act, self.separable).view(x.shape)
+            rows = self._chunk(x.device)
             if not recording(flat):  # no graph: the chunk loop itself (also what a TorchScript trace can record)
                 return _grid_rows(flat, A, B, self.act, self.separable, rows).view(x.shape)
             return _ChunkedGrid.apply(flat, A, B, self.act, self.separable, rows, self.act_name).view(x.shape)
@@ -209,16 +211,17 @@ class S2Activation(nn.Module):
         At, Bt = cached(self, ("grid_t", dtype), lambda: (A.t(), B.t()), [self.to_grid, self.from_grid])
         z = z.to(dtype)
         flat = z.reshape(z.shape[0], -1)  # (K, M)
-        cols = self._chunk(z.device)
         with full_precision(z.device):
-            if recording(z):
-                y = _ChunkedGridColumns.apply(flat, A, B, At, Bt, self.act_name, self.act, cols)
+            if torch.compiler.is_compiling():  # the plain products, for the compiler to fuse
+                y = Bt @ self.act(At @ flat)
+            elif recording(z):
+                y = _ChunkedGridColumns.apply(flat, A, B, At, Bt, self.act_name, self.act, self._chunk(z.device))
             else:
-                y = _grid_columns(flat, At, Bt, self.act_name, self.act, cols)
+                y = _grid_columns(flat, At, Bt, self.act_name, self.act, self._chunk(z.device))
             y = y.view(z.shape)
             if self.separable:  # degree 0 straight through the function
                 y0 = self.act(z[0])
-                if recording(z):
+                if recording(z) or torch.compiler.is_compiling():
                     return torch.cat([y0[None], y[1:]])
                 y[0] = y0
             return y

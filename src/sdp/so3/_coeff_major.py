@@ -55,7 +55,7 @@ def cached(module: nn.Module, key, build: Callable[[], torch.Tensor | tuple[torc
     ``load_state_dict``) bumps its version counter, ``.to()`` changes its storage, dtype or device. The cache is a plain
     attribute, not part of the state dict; its tensors are ordinary ones even when built under ``torch.inference_mode``.
     """
-    if recording(*sources):
+    if recording(*sources) or torch.compiler.is_compiling():  # a compiled graph derives (and folds) them itself
         return build()
     try:
         stamp = _stamp(sources)

@@ -13,9 +13,9 @@ Glossary of axis letters used in docstrings across the package:
 
 from __future__ import annotations
 
-from functools import cache
-
 import torch
+
+from ._cache import constant_cache
 
 __all__ = [
     "num_coeffs",
@@ -51,7 +51,7 @@ def degree_slice(l: int) -> slice:
     return slice(l * l, (l + 1) * (l + 1))
 
 
-@cache
+@constant_cache
 def _degree_list(lmax: int) -> tuple[int, ...]:
     return tuple(l for l in range(lmax + 1) for _ in range(2 * l + 1))
 

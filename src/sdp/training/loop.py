@@ -34,6 +34,7 @@ from sdp.policies.base import Policy
 
 from .augment import augment_rotation
 from .checkpoint import CHECKPOINT_NAME, load_checkpoint, rng_state, save_checkpoint, seed_step, set_rng_state
+from .compile import compile_loss
 from .config import TrainConfig
 from .ema import EMA
 from .logger import RunLogger
@@ -213,7 +214,8 @@ def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | No
 
     module, optimizer = accelerator.prepare(_LossModule(policy), optimizer)
     if config.compile != "no":  # after DDP's wrapper, as PyTorch recommends; the policy itself stays uncompiled
-        module = torch.compile(module, backend=config.compile)
+        example = {k: v.to(device) for k, v in dataset.get_batch(stream.indices(start)).items()}
+        module = compile_loss(module, example, config.compile)
     logger = RunLogger(out / "tb", enabled=main, wandb_project=config.wandb_project if config.wandb else None,
                        wandb_config=config.to_dict(), wandb_id=wandb_id, purge_step=start + 1 if start else None)
     if main:

@@ -1,0 +1,28 @@
+"""``torch.compile`` of a training loss (``sdp train --compile``, ``sdp bench --compile``).
+
+The network compiles to one graph per shape: its fast paths take their plain form while compiling (``S2Activation``,
+``cached``, the small-row layer norm) and its constant tables (edge-frame Wigner maps, degree sums) are read from the
+process-wide cache (:func:`sdp.so3._cache.constant_cache`) as constants. Those tables must exist before tracing: a builder
+traced inside the encoder's loop over levels would break the graph there and send the whole loop back to eager mode.
+:func:`compile_loss` therefore runs the loss once eagerly first. Only the input checks at the start of a loss break the
+graph (they read tensor values).
+
+Measured on the 2-core development CPU (SDP ``cpu-small``, B = 32): inductor compiles for about 5 minutes and the step
+is slower than the eager fast paths (1088 vs 909 ms); the option is meant for GPUs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+__all__ = ["compile_loss"]
+
+
+def compile_loss(loss: Callable, example, backend: str) -> Callable:
+    """``torch.compile(loss, backend=backend)`` after one eager call ``loss(example)`` without autograd (random state
+    restored afterwards), so every constant table the loss reads is built before tracing."""
+    with torch.no_grad(), torch.random.fork_rng():
+        loss(example)
+    return torch.compile(loss, backend=backend)
