@@ -8,11 +8,15 @@ traced inside the encoder's loop over levels would break the graph there and sen
 graph (they read tensor values).
 
 Measured on the 2-core development CPU (SDP ``cpu-small``, B = 32): inductor compiles for about 5 minutes and the step
-is slower than the eager fast paths (1088 vs 909 ms); the option is meant for GPUs.
+is slower than the eager fast paths (1088 vs 909 ms); the option is meant for GPUs. Worse, with PyTorch 2.13 inductor's
+generated CPU code for the small test SDP's origin block (32 points onto one query, after the block's RMS norms)
+corrupted memory (``free(): invalid next size``; each part alone, and ``aot_eager``, ran correctly), so inductor on a CPU
+device gets a warning.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 
 import torch
@@ -23,6 +27,11 @@ __all__ = ["compile_loss"]
 def compile_loss(loss: Callable, example, backend: str) -> Callable:
     """``torch.compile(loss, backend=backend)`` after one eager call ``loss(example)`` without autograd (random state
     restored afterwards), so every constant table the loss reads is built before tracing."""
+    devices = {v.device.type for v in example.values() if torch.is_tensor(v)} if isinstance(example, dict) else set()
+    if backend == "inductor" and "cpu" in devices:
+        warnings.warn("torch.compile with inductor on the CPU: slower than the eager fast paths here, and with PyTorch "
+                      "2.13 its generated code crashed on the SDP encoder (docs/performance.md); meant for GPUs",
+                      RuntimeWarning, stacklevel=2)
     with torch.no_grad(), torch.random.fork_rng():
         loss(example)
     return torch.compile(loss, backend=backend)
