@@ -2,7 +2,7 @@ import json
 
 import torch
 
-from sdp.bench import benchmark_policy, format_results, peak_memory
+from sdp.bench import benchmark_policy, format_results, interleaved_latency, peak_memory
 from sdp.cli import main
 from sdp.policies import make_policy
 
@@ -67,3 +67,28 @@ def test_training_step_options_are_applied_and_recorded(monkeypatch):
     assert len(seen) > 1 and all(seen[1:]) and compiled == ["eager"]  # seen[0]: compile_loss's eager warm-up call
     assert (r.train_compile, r.mixed_precision, r.tf32) == ("eager", "bf16", True) and r.train_step_s > 0
     assert "compile eager, autocast bf16, tf32 on" in format_results([r])
+
+
+def test_interleaved_latency_times_every_run_round_robin(monkeypatch, tmp_path):
+    """``--interleave``: every (policy, K) row is timed once per round, in turn, and the rows record it."""
+    order = []
+    policy = make_policy("sdp", **TINY)
+    benchmark_policy(policy, "tiny", ddim_steps=2, train_batch=0, repeats=1, warmup=0, count_flops=False)
+    before = (policy.config.num_inference_steps, policy.config.sampler)
+    predict = policy.predict_action
+
+    def recording_predict(obs, *a, **k):
+        order.append(policy.config.num_inference_steps)
+        return predict(obs, *a, **k)
+
+    monkeypatch.setattr(policy, "predict_action", recording_predict)
+    out = interleaved_latency([(policy, 2), (policy, 3)], repeats=3, warmup=1)
+    assert order == [2, 3] * 4  # one warm-up round, then three timed rounds, alternating
+    assert len(out) == 2 and all(w > 0 and c > 0 for w, c in out)
+    assert (policy.config.num_inference_steps, policy.config.sampler) == before  # settings restored
+    sets = [f"{k}={','.join(map(str, v)) if isinstance(v, tuple) else v}" for k, v in TINY.items()]
+    path = tmp_path / "bench.json"
+    assert main(["bench", "--policies", "sdp", "--ddim-steps", "2", "3", "--repeats", "1", "--train-batch", "0",
+                 "--interleave", "--json", str(path), "--set", *sets]) == 0
+    rows = json.loads(path.read_text())["results"]
+    assert [r["ddim_steps"] for r in rows] == [2, 3] and all(r["interleaved"] for r in rows)

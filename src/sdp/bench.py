@@ -14,15 +14,17 @@ JSON layout (``sdp bench --json FILE``)::
       "chunk_latency_s": float, "train_step_s": float | null, "peak_mem_mb": float, "params": int,
       "gflop_per_chunk": float | null, "chunk_cpu_s": float, "train_step_cpu_s": float | null,
       "overrides": {str: str}, "load_avg": float, "jit_inference": bool | null,
-      "train_compile": str, "mixed_precision": str, "tf32": bool}, ...]}
+      "train_compile": str, "mixed_precision": str, "tf32": bool, "interleaved": bool}, ...]}
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import statistics
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -34,7 +36,7 @@ from sdp.training.schedule import make_optimizer
 
 _AUTOCAST = {"no": None, "bf16": torch.bfloat16, "fp16": torch.float16}
 
-__all__ = ["BenchResult", "benchmark_policy", "synthetic_batch", "format_results", "tune_malloc", "peak_memory",
+__all__ = ["BenchResult", "benchmark_policy", "interleaved_latency", "synthetic_batch", "format_results", "tune_malloc", "peak_memory",
            "count_parameters", "match_parameters", "load_average"]
 
 
@@ -57,6 +59,7 @@ class BenchResult:
     train_compile: str = "no"  # torch.compile backend of the training step's loss
     mixed_precision: str = "no"  # autocast dtype of the training step
     tf32: bool = False
+    interleaved: bool = False  # chunk latency measured round-robin with the other rows (interleaved_latency)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -192,6 +195,60 @@ def _flops(fn) -> float | None:
     return counter.get_total_flops() / 1e9
 
 
+@contextlib.contextmanager
+def _ddim(cfg, ddim_steps: int) -> Iterator[None]:
+    """Within the block the policy samples with DDIM and ``ddim_steps`` steps (settings restored after)."""
+    saved = (getattr(cfg, "num_inference_steps", None), getattr(cfg, "sampler", None))
+    if saved[0] is not None:
+        cfg.num_inference_steps = ddim_steps
+    if saved[1] is not None:
+        cfg.sampler = "ddim"
+    try:
+        yield
+    finally:
+        if saved[0] is not None:
+            cfg.num_inference_steps = saved[0]
+        if saved[1] is not None:
+            cfg.sampler = saved[1]
+
+
+def _observation(cfg, batch: int, device: torch.device) -> dict[str, torch.Tensor]:
+    return {k: v for k, v in synthetic_batch(cfg, batch, device, seed=1).items() if k != "action"}
+
+
+def interleaved_latency(runs: list[tuple[Any, int]], repeats: int = 5, latency_batch: int = 1, warmup: int = 2,
+                        device: str | torch.device = "cpu") -> list[tuple[float, float]]:
+    """Median chunk latency ``(wall s, CPU s)`` of every ``(policy, ddim_steps)`` in ``runs``, measured round-robin: each
+    round times one chunk of every run in turn, so a slow phase of a shared machine slows all runs alike and the ratios
+    between them stay fair (measured one after the other, the same chunk drifted by up to 1.8x on the development CPU).
+    The policies must have fitted normalisers (as :func:`benchmark_policy` leaves them)."""
+    device = torch.device(device)
+    calls = []
+    for policy, k in runs:
+        obs = _observation(policy.config, latency_batch, device)
+
+        def call(policy=policy, k=k, obs=obs):
+            with _ddim(policy.config, k), torch.no_grad():
+                policy.predict_action(obs)
+
+        policy.eval()
+        calls.append(call)
+    for _ in range(warmup):
+        for call in calls:
+            call()
+    walls: list[list[float]] = [[] for _ in calls]
+    cpus: list[list[float]] = [[] for _ in calls]
+    for _ in range(repeats):
+        for i, call in enumerate(calls):
+            _sync(device)
+            c0, t0 = time.process_time(), time.perf_counter()
+            call()
+            _sync(device)
+            walls[i].append(time.perf_counter() - t0)
+            cpus[i].append(time.process_time() - c0)
+    return [(statistics.median(w), statistics.median(c)) for w, c in zip(walls, cpus)]
+
+
 def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch: int = 1, train_batch: int | None = 32,
                      repeats: int = 5, warmup: int = 2, device: str | torch.device = "cpu",
                      count_flops: bool = True, train_compile: str = "no", mixed_precision: str = "no",
@@ -210,13 +267,8 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
     policy = policy.to(device)
     cfg = policy.config
     policy.fit_normalizer(synthetic_batch(cfg, 64, device))
-    saved = (getattr(cfg, "num_inference_steps", None), getattr(cfg, "sampler", None))
-    if saved[0] is not None:
-        cfg.num_inference_steps = ddim_steps
-    if saved[1] is not None:
-        cfg.sampler = "ddim"
-    try:
-        obs = {k: v for k, v in synthetic_batch(cfg, latency_batch, device, seed=1).items() if k != "action"}
+    with _ddim(cfg, ddim_steps):
+        obs = _observation(cfg, latency_batch, device)
         policy.eval()
 
         def chunk():
@@ -259,11 +311,6 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
                 with peak_memory(device) as mem:
                     step()
             peak = max(peak, mem.mb)
-    finally:
-        if saved[0] is not None:
-            cfg.num_inference_steps = saved[0]
-        if saved[1] is not None:
-            cfg.sampler = saved[1]
     return BenchResult(policy.name, preset, latency_batch, ddim_steps, latency, train_s, peak, count_parameters(policy),
                        gflop, latency_cpu, train_cpu, load_avg=load,
                        jit_inference=getattr(cfg, "jit_inference", None), train_compile=train_compile,
@@ -299,6 +346,8 @@ def format_results(results: list[BenchResult], reference: str | None = "diffpo")
              for r in results if r.overrides}
     modes = {r.policy: "traced" if r.jit_inference else "eager" for r in results}
     notes["inference: " + ", ".join(f"{k} {v}" for k, v in modes.items()) + " (jit_inference)"] = None
+    if any(r.interleaved for r in results):
+        notes["chunk latencies measured round-robin over all rows (--interleave)"] = None
     for r in results:
         if r.train_step_s is not None and (r.train_compile != "no" or r.mixed_precision != "no" or r.tf32):
             notes[f"{r.policy} training step: compile {r.train_compile}, autocast {r.mixed_precision}, "

@@ -24,6 +24,8 @@ def add_arguments(parser):
     parser.add_argument("--mixed-precision", default="no", choices=("no", "bf16", "fp16"),
                         help="autocast dtype of the training step (default no)")
     parser.add_argument("--tf32", action="store_true", help="TF32 products and convolutions (NVIDIA GPUs)")
+    parser.add_argument("--interleave", action="store_true",
+                        help="measure the chunk latencies again round-robin over all rows (fair ratios on a busy machine)")
     parser.add_argument("--json", default=None, help="write results to this JSON file")
 
 
@@ -46,7 +48,15 @@ def run(args) -> int:
     import torch
 
     from sdp._atomic import atomic_write_bytes
-    from sdp.bench import benchmark_policy, count_parameters, format_results, load_average, match_parameters, tune_malloc
+    from sdp.bench import (
+        benchmark_policy,
+        count_parameters,
+        format_results,
+        interleaved_latency,
+        load_average,
+        match_parameters,
+        tune_malloc,
+    )
     from sdp.policies import make_policy
 
     if args.threads:
@@ -67,7 +77,7 @@ def run(args) -> int:
             dims = match_parameters(build, target, tuple(base.unet_dims), multiple=getattr(base, "n_groups", 1))
             overrides[name]["unet_dims"] = ",".join(map(str, dims))
     load_start = load_average()
-    results = []
+    results, runs = [], []
     for name in args.policies:
         for k in args.ddim_steps:
             torch.manual_seed(0)
@@ -78,6 +88,10 @@ def run(args) -> int:
                                  mixed_precision=args.mixed_precision, tf32_on=args.tf32)
             r.overrides = overrides[name]
             results.append(r)
+            runs.append((policy, k))
+    if args.interleave:
+        for r, (wall, cpu) in zip(results, interleaved_latency(runs, args.repeats, args.batch, device=args.device)):
+            r.chunk_latency_s, r.chunk_cpu_s, r.interleaved = wall, cpu, True
     load = (load_start, load_average())
     device = args.device if args.device != "cpu" else f"cpu ({torch.get_num_threads()} threads)"
     print(f"device: {device}; malloc tuning: {'on' if tuned else 'off'}; load average {load[0]:.2f} -> {load[1]:.2f}")
