@@ -31,13 +31,11 @@ from typing import Any
 import torch
 
 from sdp.training.compile import compile_loss
-from sdp.training.precision import tf32
+from sdp.training.precision import AUTOCAST_DTYPES, tf32
 from sdp.training.schedule import make_optimizer
 
-_AUTOCAST = {"no": None, "bf16": torch.bfloat16, "fp16": torch.float16}
-
-__all__ = ["BenchResult", "benchmark_policy", "interleaved_latency", "synthetic_batch", "format_results", "tune_malloc", "peak_memory",
-           "count_parameters", "match_parameters", "load_average"]
+__all__ = ["BenchResult", "benchmark_policy", "interleaved_latency", "synthetic_batch", "format_results", "tune_malloc",
+           "peak_memory", "count_parameters", "match_parameters", "load_average"]
 
 
 @dataclass
@@ -261,8 +259,8 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
     (``mixed_precision``: ``"bf16"`` or ``"fp16"``, without loss scaling: a timing, not a training run) and with TF32
     (``tf32_on``), as ``sdp train --compile / --mixed-precision / --tf32`` do.
     """
-    if mixed_precision not in _AUTOCAST:
-        raise ValueError(f"mixed_precision must be one of {sorted(_AUTOCAST)}, got {mixed_precision!r}")
+    if mixed_precision not in AUTOCAST_DTYPES:
+        raise ValueError(f"mixed_precision must be one of {sorted(AUTOCAST_DTYPES)}, got {mixed_precision!r}")
     device = torch.device(device)
     policy = policy.to(device)
     cfg = policy.config
@@ -297,7 +295,7 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
             opt = make_optimizer(policy.parameters(), lr=1e-4, betas=(0.9, 0.999), weight_decay=1e-2)  # what training uses
             loss_fn = policy.compute_loss if train_compile == "no" else compile_loss(policy.compute_loss, batch,
                                                                                       train_compile)
-            low = _AUTOCAST[mixed_precision]
+            low = AUTOCAST_DTYPES[mixed_precision]
 
             def step():
                 opt.zero_grad(set_to_none=True)

@@ -244,8 +244,7 @@ class SphericalDiffusionPolicy(Policy):
         scene = self._scene_condition(can, reference)
         projected = None if reference else self.denoiser.project_condition(scene)
         pred = self._denoise(xt, t, projected, scene=scene)
-        with full_precision(self.device):
-            return F.mse_loss(pred.to(x0.dtype), self.scheduler.target(x0, noise))
+        return F.mse_loss(pred.to(x0.dtype), self.scheduler.target(x0, noise))  # in x0's dtype, also under autocast
 
     @torch.no_grad()
     def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,

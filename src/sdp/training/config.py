@@ -5,11 +5,12 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from .precision import AUTOCAST_DTYPES
 from .schedule import SCHEDULES
 
 __all__ = ["TrainConfig", "RESUME_MUST_MATCH", "COMPILE_BACKENDS"]
 
-_PRECISIONS = ("no", "fp16", "bf16")
+_PRECISIONS = tuple(AUTOCAST_DTYPES)
 COMPILE_BACKENDS = ("no", "inductor", "aot_eager", "eager", "cudagraphs")
 _RESAMPLE = ("fps", "random")
 

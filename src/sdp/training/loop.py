@@ -89,6 +89,7 @@ def _nonfinite_message(step: int, what: str, value: float, checkpoints: Path) ->
              else "no checkpoint was written before it")
     return f"step {step}: {what} is {value}; training stopped, {where}"
 
+
 def _allow_new_precision(mixed_precision: str) -> None:
     """accelerate keeps one mixed-precision setting per process and refuses another: a second ``train`` in the same
     single-process program (a notebook, a sweep) with a different ``mixed_precision`` forgets the old setting first.

@@ -1,4 +1,5 @@
-"""TF32 for a block of code: ``with tf32(True): ...`` (NVIDIA GPUs of the Ampere generation and later).
+"""Precision settings: TF32 for a block of code, ``with tf32(True): ...`` (NVIDIA GPUs of the Ampere generation and
+later), and the mixed-precision names.
 
 TF32 keeps float32 storage and rounds the inputs of matrix products and convolutions to a 10-bit mantissa; PyTorch
 leaves it off for matrix products by default. It is a process-wide switch, so it is set for the run and restored after.
@@ -11,7 +12,10 @@ from collections.abc import Iterator
 
 import torch
 
-__all__ = ["tf32"]
+__all__ = ["tf32", "AUTOCAST_DTYPES"]
+
+AUTOCAST_DTYPES = {"no": None, "bf16": torch.bfloat16, "fp16": torch.float16}
+"""``mixed_precision`` settings (``sdp train``, ``sdp bench``) and the autocast dtype each one means."""
 
 
 @contextlib.contextmanager

@@ -190,8 +190,8 @@ class EquiBotPolicy(Policy):
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """Epsilon-prediction MSE on a training batch (keys of docs/interfaces.md, ``action (B, H, A, 13)`` world)."""
         # all in full precision, also under autocast (--mixed-precision): the vector-neuron layers work on point
-        # coordinates and their differences, and in bf16 their gradients lose all precision (measured on cpu-small:
-        # relative error 1.0 against float32 for the direction weights and the edge layer); see sdp.so3._autocast
+        # coordinates and their differences, and in bf16 their gradients lose all precision (default config: relative
+        # error 1.0 against float32 for the direction weights and the edge layer); see sdp.so3._autocast
         with full_precision(self.device):
             batch = validate_batch(batch, self.config, with_action=True)  # checked, repaired on a copy
             can = self._canonical(batch)
