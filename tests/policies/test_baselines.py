@@ -155,3 +155,16 @@ def test_bad_inputs_name_the_key(variant):
         policy.predict_action({k: v for k, v in obs.items() if k != "ee_rot"})
     with pytest.raises(ValueError, match="gripper"):
         policy.predict_action({**obs, "gripper": obs["gripper"][..., :0]})
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_roundtrip_returns_the_actions_and_binary_gripper_snaps_them(variant):
+    policy = build(variant)
+    batch = make_batch(b=4, horizon=8)
+    obs = {k: v for k, v in batch.items() if k != "action"}
+    action = batch["action"]
+    assert torch.allclose(policy.roundtrip_actions(obs, action), action, atol=1e-9)
+    action = action.clone()
+    action[..., 12] = 0.3 * action[..., 12]  # hesitant commands: binary execution restores the ends of the range
+    policy.set_inference({"binary_gripper": True})
+    assert torch.allclose(policy.roundtrip_actions(obs, action)[..., 12], batch["action"][..., 12], atol=1e-9)

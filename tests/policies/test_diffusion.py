@@ -60,3 +60,12 @@ def test_ddim_is_deterministic_given_the_noise():
     a = s.sample(den, noise, 8, "ddim", clip=clip_pose13)
     b = s.sample(den, noise.clone(), 8, "ddim", clip=clip_pose13)
     assert torch.equal(a, b)
+
+
+def test_norm_clip_bounds_positions_by_their_own_limit():
+    x = 5 * torch.randn(4, 7, 2, 13, dtype=D64)
+    assert_equivariant(lambda v: clip_pose13(v, position_max_norm=3.0), (x,), (noise_type,), noise_type)
+    y = clip_pose13(x, position_max_norm=3.0)
+    norms = y[..., :12].unflatten(-1, (4, 3)).norm(dim=-1)
+    assert norms[..., 0].max() <= 3 + 1e-12 and norms[..., 0].max() > 1.5  # positions up to 3, not to 1
+    assert norms[..., 1:].max() <= 1 + 1e-12

@@ -175,3 +175,58 @@ def test_training_after_a_first_prediction_in_a_fresh_process(tiny_sdp_kwargs):
     code = PREDICT_THEN_TRAIN.format(fixtures=str(Path(__file__).parent), kwargs=tiny_sdp_kwargs)
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert res.returncode == 0 and "ok" in res.stdout, res.stderr[-3000:]
+
+
+@pytest.mark.parametrize("arms", [1, 2])
+@pytest.mark.parametrize("options", [dict(position_scale="rms"), dict(prediction_type="sample"),
+                                     dict(position_scale="rms", prediction_type="sample", binary_gripper=True)])
+def test_recipe_options_keep_exact_se3_equivariance(tiny_sdp_kwargs, arms, options):
+    policy = train_briefly(build(tiny_sdp_kwargs, arms, **options))
+    err = assert_policy_equivariant(policy, make_obs(arms=arms), noise_for(policy), tol=1e-6)
+    assert err < 1e-9, err
+
+
+def test_rms_position_scale_spreads_positions_and_clips_to_the_data_range(tiny_sdp_kwargs):
+    batch = make_batch(b=16, horizon=8)
+    plain, rms = build(tiny_sdp_kwargs), build(tiny_sdp_kwargs, position_scale="rms")
+    s_max, s_rms = float(plain.normalizer.position__scale), float(rms.normalizer.position__scale)
+    assert s_rms < s_max
+    assert plain.normalizer.bound("position") == pytest.approx(1.0)
+    assert rms.normalizer.bound("position") == pytest.approx(s_max / s_rms, rel=1e-6)
+    x = rms._to_internal(batch["action"], batch["ee_pos"][:, -1])
+    assert torch.equal(rms._clip(x)[..., :3], x[..., :3])  # the data itself is inside the clip
+    far = x.clone()
+    far[..., :3] *= 10
+    assert rms._clip(far)[..., :3].norm(dim=-1).max() <= rms.normalizer.bound("position") + 1e-9
+
+
+def test_sample_prediction_trains_towards_the_clean_chunk(tiny_sdp_kwargs):
+    policy = build(tiny_sdp_kwargs, prediction_type="sample")
+    assert policy.scheduler.prediction_type == "sample"
+    batch = make_batch(b=4, horizon=8)
+    policy.train()
+    opt = torch.optim.Adam(policy.parameters(), lr=1e-2)
+    first = None
+    for _ in range(30):
+        opt.zero_grad()
+        loss = policy.compute_loss(batch)
+        loss.backward()
+        opt.step()
+        first = first or loss.item()
+    assert loss.item() < 0.5 * first
+
+
+@pytest.mark.parametrize("arms", [1, 2])
+def test_roundtrip_returns_the_actions_and_binary_gripper_snaps_them(tiny_sdp_kwargs, arms):
+    batch = make_batch(b=4, horizon=8, arms=arms)
+    obs = {k: v for k, v in batch.items() if k != "action"}
+    action = batch["action"].clone()
+    action[..., 12] = torch.linspace(-0.9, 0.9, action[..., 12].numel(), dtype=D64).reshape(action[..., 12].shape)
+    policy = build(tiny_sdp_kwargs, arms, position_scale="rms")
+    assert torch.allclose(policy.roundtrip_actions(obs, action), action, atol=1e-9)
+    policy.set_inference({"binary_gripper": "true"})
+    out = policy.roundtrip_actions(obs, action)
+    assert torch.allclose(out[..., :12], action[..., :12], atol=1e-9)
+    lo, hi = batch["action"][..., 12].min(), batch["action"][..., 12].max()  # the training range of the command
+    mid = (lo + hi) / 2
+    assert torch.equal(out[..., 12], torch.where(action[..., 12] > mid, hi, lo))

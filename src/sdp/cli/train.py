@@ -37,6 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--augment-deg", type=float, dest="augment_rotation_deg",
       help="maximum angle of random SO(3) augmentation of whole samples (default 0: off)")
     a("--max-demos", type=int, help="use only the first N demos of each file")
+    a("--val-demos", type=int, help="hold out the last N demos as a validation split with offline action metrics "
+      "(default 0)")
+    a("--val-every", type=int, help="steps between offline metrics on the validation split (default 500)")
     a("--checkpoint-every", type=int, help="steps between checkpoints (default 1000)")
     a("--log-every", type=int, help="steps between log entries (default 20)")
     a("--eval-task", help="benchmark task to evaluate on during training")
@@ -60,7 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 _FIELDS = ("data", "policy", "preset", "steps", "batch_size", "lr", "warmup_steps", "seed", "augment_rotation_deg",
-           "max_demos", "checkpoint_every", "log_every", "eval_task", "eval_every", "eval_episodes", "eval_tilts",
+           "max_demos", "val_demos", "val_every", "checkpoint_every", "log_every", "eval_task", "eval_every", "eval_episodes", "eval_tilts",
            "resume", "cpu", "mixed_precision", "compile", "tf32", "ema", "wandb", "wandb_project", "progress")
 
 

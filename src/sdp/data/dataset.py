@@ -196,6 +196,39 @@ class DemoDataset(torch.utils.data.Dataset):
             idx = np.sort(np.random.default_rng(seed).choice(len(self), size=max_windows, replace=False))
         return self.get_batch(idx, with_point_cloud=with_point_cloud)
 
+    # ---- splits -------------------------------------------------------------------------------------------------------
+    def subset(self, episodes: Sequence[int]) -> DemoDataset:
+        """A dataset of the episodes ``episodes`` (indices into :attr:`episode_names`, in the given order) with the same
+        window settings; the arrays are copied, so the two datasets are independent."""
+        eps = [int(e) for e in episodes]
+        if not eps:
+            raise ValueError("subset: give at least one episode")
+        if len(set(eps)) != len(eps) or min(eps) < 0 or max(eps) >= self.n_episodes:
+            raise ValueError(f"subset: episodes must be distinct indices in [0, {self.n_episodes}), got {eps}")
+        rows = np.concatenate([np.arange(self.offsets[e], self.offsets[e] + self.lengths[e]) for e in eps])
+        out = object.__new__(type(self))
+        out.__dict__.update(self.__dict__)
+        out.episode_names = [self.episode_names[e] for e in eps]
+        out.lengths = self.lengths[eps].copy()
+        out.offsets = np.concatenate([[0], np.cumsum(out.lengths)[:-1]]).astype(np.int64)
+        out.arrays = {k: np.ascontiguousarray(a[rows]) for k, a in self.arrays.items()}
+        out.starts = window_starts(out.lengths, self.horizon, self.pad_before, self.pad_after)
+        out.frames = window_frames(out.starts, out.lengths, out.offsets, self.horizon)
+        return out
+
+    def split(self, val_demos: int) -> tuple[DemoDataset, DemoDataset | None]:
+        """``(train, validation)``: the last ``val_demos`` episodes (in file order, then demo order) held out; ``(self,
+        None)`` for ``val_demos = 0``. Raises when nothing would be left to train on."""
+        if val_demos < 0:
+            raise ValueError(f"val_demos must be >= 0, got {val_demos}")
+        if val_demos == 0:
+            return self, None
+        if val_demos >= self.n_episodes:
+            raise ValueError(f"val_demos={val_demos} holds out every one of the {self.n_episodes} demos; "
+                             f"keep at least one for training")
+        n = self.n_episodes - val_demos
+        return self.subset(range(n)), self.subset(range(n, self.n_episodes))
+
     def episode_of(self, window: int) -> tuple[str, int]:
         """``(demo name, start frame)`` of a window (start may be negative: padding)."""
         ep, s = self.starts[window]

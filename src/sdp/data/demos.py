@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["DemoWriter", "read_demo", "list_demos", "read_env_args", "actions_to_env", "env_to_actions"]
+__all__ = ["DemoWriter", "read_demo", "demo_seeds", "list_demos", "read_env_args", "actions_to_env", "env_to_actions"]
 
 
 def _attr_value(v: Any):
@@ -182,6 +182,16 @@ def read_env_args(path: str | os.PathLike) -> dict:
 
     with h5py.File(path, "r") as f:
         return json.loads(f["data"].attrs["env_args"])
+
+
+def demo_seeds(path: str | os.PathLike) -> dict[str, int | None]:
+    """``{demo name: episode seed}`` of a file written by ``sdp collect`` (``None`` where a demo has no ``seed``
+    attribute), in demo order."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        names = sorted((k for k in f["data"] if k.startswith("demo_")), key=lambda n: int(n.split("_")[1]))
+        return {n: (int(f["data"][n].attrs["seed"]) if "seed" in f["data"][n].attrs else None) for n in names}
 
 
 def read_demo(path: str | os.PathLike, name: str) -> dict[str, Any]:

@@ -171,6 +171,11 @@ class TiltedTableEnv(gym.Env):
         return self.sim.table
 
     @property
+    def steps(self) -> int:
+        """Control steps taken in the current episode."""
+        return self._steps
+
+    @property
     def episode(self) -> dict:
         """Facts of the current episode (seed, drawn tilt in degrees, task placement)."""
         return dict(self._episode)

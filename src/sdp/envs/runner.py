@@ -10,6 +10,9 @@ optionally ``n_points``), ``reset()`` and ``predict_action(obs) -> {"action": (B
     an episode ends at its first success (success = the task's check at any step) or at the task's step limit
 
 Episode ``e`` meets the same object placement (in the table frame) at every tilt level: only the table pose changes.
+``seeds`` replaces ``seed + e`` by an explicit list (for example the seeds a demonstration file was collected with:
+the replay check). ``step_api=True`` drives the policy the way a robot does, one ``select_action(observation)`` per
+control step (the policy's own observation and action queues), instead of the runner's history and chunk loop.
 Finished envs still appear in the batch (with their last observation) until the wave ends, so ``B`` never changes.
 A policy that defines ``attach_envs(envs)`` is given the wave's environments after each reset (scripted policies that
 read the simulator; in-process envs only).
@@ -47,12 +50,15 @@ def _policy_device(policy):
 def evaluate(policy, task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), episodes: int = 50,
              seed: int = DEFAULT_EVAL_SEED, n_envs: int | None = None, workers: int = 0, video: int = 0,
              video_dir: str | Path | None = None, n_points: int | None = None, device=None, dtype=None,
-             progress: bool = True, env_kwargs: dict | None = None) -> dict:
+             progress: bool = True, env_kwargs: dict | None = None, seeds: Sequence[int] | None = None,
+             step_api: bool = False) -> dict:
     """Run ``episodes`` episodes of ``task`` per tilt level in ``tilts`` (degrees) and return the success rates.
 
     Args:
         policy: see the module docstring.
         seed: episode ``e`` starts from ``reset(seed=seed + e)`` at every tilt level.
+        seeds: explicit episode seeds (``episodes`` of them), instead of ``seed + e``.
+        step_api: call ``policy.select_action`` once per control step (see the module docstring).
         n_envs: environments stepped in lockstep (the policy's batch ``B``; default ``min(episodes, 10)``).
         workers: worker processes stepping the envs (0 or 1: in this process).
         video: record the first ``video`` episodes of each tilt level (overview camera) as GIF + PNG strip in ``video_dir``.
@@ -72,6 +78,11 @@ def evaluate(policy, task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), epis
         raise ValueError(f"unknown task {task!r}; known tasks: {', '.join(TASK_CLASSES)}")
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if seeds is not None:
+        seeds = [int(s) for s in seeds]
+        if len(seeds) != episodes:
+            raise ValueError(f"seeds: {len(seeds)} given for {episodes} episodes")
+    seed_of = (lambda e: seed + e) if seeds is None else seeds.__getitem__
     cfg = policy.config
     To, H, n_act = int(cfg.n_obs_steps), int(cfg.horizon), int(cfg.n_action_steps)
     A = TASK_CLASSES[task].n_arms
@@ -98,8 +109,8 @@ def evaluate(policy, task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), epis
         try:
             for first in range(0, episodes, B):
                 ids = list(range(first, min(episodes, first + B)))
-                seeds = [seed + e for e in ids] + [seed + ids[0]] * (B - len(ids))
-                out = pool.reset(seeds)
+                wave = [seed_of(e) for e in ids] + [seed_of(ids[0])] * (B - len(ids))
+                out = pool.reset(wave)
                 policy.reset()
                 if attach is not None:
                     attach(pool.envs)
@@ -109,15 +120,24 @@ def evaluate(policy, task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), epis
                 steps, success = [0] * B, [False] * B
                 frames = {b: [pool.frame(b, OVERVIEW_CAMERA.name)] for b in range(len(ids)) if ids[b] < video}
                 while any(active):
-                    obs = {k: torch.from_numpy(np.stack([np.stack([h[t][k] for t in range(To)]) for h in hist]))
-                           .to(device=device, dtype=dtype) for k in OBS_KEYS}
-                    with torch.no_grad():
-                        action = policy.predict_action(obs)["action"]
+                    if step_api:  # one select_action per control step; the policy keeps its own queues
+                        obs = {k: torch.from_numpy(np.stack([h[-1][k] for h in hist])).to(device=device, dtype=dtype)
+                               for k in OBS_KEYS}
+                        with torch.no_grad():
+                            action = policy.select_action(obs)[:, None]
+                        chunk = 1
+                    else:
+                        obs = {k: torch.from_numpy(np.stack([np.stack([h[t][k] for t in range(To)]) for h in hist]))
+                               .to(device=device, dtype=dtype) for k in OBS_KEYS}
+                        with torch.no_grad():
+                            action = policy.predict_action(obs)["action"][:, start:]
+                        chunk = n_act
                     action = action.detach().to("cpu", torch.float64).numpy()
-                    if action.shape[0] != B or action.shape[1] < start + n_act or action.shape[2:] != (A, 13):
-                        raise ValueError(f"predict_action returned {tuple(action.shape)}, expected ({B}, {H}, {A}, 13)")
-                    for k in range(n_act):
-                        stepped = pool.step(action[:, start + k], active)
+                    if action.shape[0] != B or action.shape[1] < chunk or action.shape[2:] != (A, 13):
+                        raise ValueError(f"the policy returned actions {tuple(action.shape)}, expected ({B}, {H}, {A}, 13)"
+                                         f" from predict_action or ({B}, {A}, 13) from select_action")
+                    for k in range(chunk):
+                        stepped = pool.step(action[:, k], active)
                         for b, res in enumerate(stepped):
                             if res is None:
                                 continue
@@ -133,7 +153,7 @@ def evaluate(policy, task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), epis
                         if not any(active):
                             break
                 for b, e in enumerate(ids):
-                    records.append({"tilt_level_deg": float(tilt), "episode": e, "seed": seed + e, "success": success[b],
+                    records.append({"tilt_level_deg": float(tilt), "episode": e, "seed": seed_of(e), "success": success[b],
                                     "steps": steps[b], "tilt_deg": infos[b].get("tilt_deg"),
                                     "tilt_axis_deg": infos[b].get("tilt_axis_deg")})
                     succ_tilt.append(success[b])

@@ -28,7 +28,7 @@ __all__ = ["Policy", "OBS_KEYS", "ACTION_KEY", "INFERENCE_FIELDS"]
 
 OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")
 ACTION_KEY = "action"
-INFERENCE_FIELDS = ("num_inference_steps", "sampler", "clip_sample", "n_action_steps", "jit_inference")
+INFERENCE_FIELDS = ("num_inference_steps", "sampler", "clip_sample", "n_action_steps", "jit_inference", "binary_gripper")
 """Config fields that only change how a trained policy samples or executes (no weight depends on them)."""
 
 
@@ -56,6 +56,20 @@ class Policy(nn.Module):
     def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,
                        generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:  # pragma: no cover
         raise NotImplementedError
+
+    def roundtrip_actions(self, obs: dict[str, torch.Tensor], action: torch.Tensor) -> torch.Tensor:
+        """World-frame actions ``(B, H, A, 13)`` turned into the network's layout for observations ``obs`` (frames,
+        normaliser, layout) and back by the steps that turn a sampled chunk into actions (un-normalisation, rotation
+        projection, gripper execution). A correct pipeline returns ``action`` up to those projections; the oracle of
+        :mod:`sdp.diagnose` runs demonstrations through it."""  # pragma: no cover - abstract
+        raise NotImplementedError(f"{type(self).__name__} does not implement roundtrip_actions")
+
+    def executed_gripper(self, g: torch.Tensor) -> torch.Tensor:
+        """Normalised gripper commands (training range at ``[-1, 1]``) as executed: unchanged, or the nearer end of the
+        range with ``binary_gripper``."""
+        if not getattr(self.config, "binary_gripper", False):
+            return g
+        return torch.where(g > 0, torch.ones_like(g), -torch.ones_like(g))
 
     # ---- deployment -------------------------------------------------------------------------------------------------
     def reset(self) -> None:

@@ -51,6 +51,9 @@ class PolicyConfig:
         horizon: predicted action steps ``H``.
         n_action_steps: actions executed per prediction (``<= horizon - n_obs_steps + 1``).
         n_points: points ``N`` per point cloud the model expects.
+        binary_gripper: execute each predicted gripper command as fully open or fully closed (the nearer end of the
+            training range: the sign of the normalised command) instead of the sampled value. Demonstrated commands
+            are usually binary; a hesitant sample in between makes a weak grasp.
     """
 
     n_arms: int = 1
@@ -58,6 +61,7 @@ class PolicyConfig:
     horizon: int = 16
     n_action_steps: int = 8
     n_points: int = 1024
+    binary_gripper: bool = False
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {}
 

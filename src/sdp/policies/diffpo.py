@@ -187,13 +187,18 @@ class DiffusionPolicyC(Policy):
     def _to_world(self, x: torch.Tensor, origin: torch.Tensor, axes: torch.Tensor) -> torch.Tensor:
         """Internal ``(B, H, A, 10)`` -> world actions ``(B, H, A, 13)`` with proper rotations (Gram-Schmidt)."""
         p = self.normalizer.unnormalize("action_position", x[..., :3].flatten(-2)).unflatten(-1, (-1, 3))
-        g = self.normalizer.unnormalize("action_gripper", x[..., 9])[..., None]
+        g = self.normalizer.unnormalize("action_gripper", self.executed_gripper(x[..., 9]))[..., None]
         # 6-D rotation -> Gram-Schmidt; the SVD projection only changes degenerate (parallel or zero) column pairs
         R = project_to_so3(gram_schmidt(x[..., 3:6], x[..., 6:9]))  # (B, H, A, 3, 3) in the frame
         b = x.shape[0]
         p_world = torch.einsum("bij,bnj->bni", axes, p.reshape(b, -1, 3)).reshape(p.shape) + origin[:, None, None]
         R_world = torch.einsum("bij,bnjk->bnik", axes, R.reshape(b, -1, 3, 3)).reshape(R.shape)  # (B,3,3) @ (B,n,3,3)
         return pose13_join(p_world, R_world, g)
+
+    def roundtrip_actions(self, obs: dict[str, torch.Tensor], action: torch.Tensor) -> torch.Tensor:
+        """World actions -> internal layout in the policy's frame -> world actions (:meth:`Policy.roundtrip_actions`)."""
+        origin, axes = self._frame(validate_batch(obs, self.config, with_action=False))
+        return self._to_world(self._to_internal(action, origin, axes), origin, axes)
 
     def _condition(self, obs: dict[str, torch.Tensor], origin: torch.Tensor, axes: torch.Tensor) -> torch.Tensor:
         """Global condition ``(B, G)``: PointNet feature of every history step, then the encoded robot state."""

@@ -17,16 +17,22 @@ from collections.abc import Callable
 
 import torch
 
-__all__ = ["NoiseScheduler", "SAMPLERS", "clip_pose13"]
+__all__ = ["NoiseScheduler", "SAMPLERS", "PREDICTION_TYPES", "clip_pose13"]
 
 SAMPLERS = ("ddim", "ddpm")
+PREDICTION_TYPES = ("epsilon", "sample")
 
 
-def clip_pose13(x: torch.Tensor, max_norm: float = 1.0) -> torch.Tensor:
-    """Equivariant clip of the ``(..., 13)`` layout ``[p, r0, r1, r2, g]``: every 3-vector scaled to norm ``<= max_norm``,
-    the gripper clamped to ``[-max_norm, max_norm]``. Commutes with rotations (norms are invariant)."""
+def clip_pose13(x: torch.Tensor, max_norm: float = 1.0, position_max_norm: float | None = None) -> torch.Tensor:
+    """Equivariant clip of the ``(..., 13)`` layout ``[p, r0, r1, r2, g]``: every 3-vector scaled to norm ``<= max_norm``
+    (the position to ``position_max_norm`` if given: the largest normalised position norm of the data when positions
+    are not scaled into the unit ball), the gripper clamped to ``[-max_norm, max_norm]``. Commutes with rotations (norms
+    are invariant)."""
     v = x[..., :12].unflatten(-1, (4, 3))
-    scale = (max_norm / v.norm(dim=-1, keepdim=True).clamp_min(1e-12)).clamp(max=1.0)
+    limit = torch.full((4, 1), float(max_norm), dtype=x.dtype, device=x.device)
+    if position_max_norm is not None:
+        limit[0] = float(position_max_norm)
+    scale = (limit / v.norm(dim=-1, keepdim=True).clamp_min(1e-12)).clamp(max=1.0)
     return torch.cat([(v * scale).flatten(-2), x[..., 12:].clamp(-max_norm, max_norm)], dim=-1)
 
 

@@ -31,8 +31,8 @@ from ._traced import TraceCache
 from .base import Policy
 from .canonical import actions_to_relative, actions_to_world, canonicalize_obs
 from .config import PolicyConfig
-from .diffusion import SAMPLERS, NoiseScheduler, clip_pose13
-from .normalizer import Normalizer
+from .diffusion import PREDICTION_TYPES, SAMPLERS, NoiseScheduler, clip_pose13
+from .normalizer import STATISTICS, Normalizer
 from .rotation import pose13_join, pose13_split, project_to_so3
 from .spherical_io import CHANNELS_PER_ARM, features_to_pose, pose_to_features
 from .validation import validate_batch
@@ -68,6 +68,13 @@ class SDPConfig(PolicyConfig):
             of the normalised data, rotation columns to norm 1, gripper to [-1, 1]); equivariant, and needed: without
             it the first step (``abar`` about 2.4e-7) amplifies the noise-prediction error about 2000-fold.
         relative_actions: gripper-relative (translation-invariant) positions; ``False`` is the paper's absolute ablation.
+        position_scale: the isotropic position scale (one number, so equivariant): ``max`` (the largest relative
+            position norm of the training data: normalised positions in the unit ball) or ``rms`` (the root mean
+            square norm: normalised positions as spread as the unit-variance diffusion noise). The clip of
+            ``clip_sample`` then bounds positions by the largest normalised norm of the data.
+        prediction_type: what the SDTU regresses: ``epsilon`` (the noise, as the paper) or ``sample`` (the clean
+            action chunk, as DP3).
+
         jit_inference: run each denoising step of :meth:`~SphericalDiffusionPolicy.predict_action` through a frozen
             TorchScript trace (:mod:`sdp.policies._traced`; same operations, less interpreter time per operation,
             a denoising step about 1.9x and a chunk about 1.5x faster at batch 1 on a CPU; traced again after any weight
@@ -93,6 +100,8 @@ class SDPConfig(PolicyConfig):
     sampler: str = "ddim"
     clip_sample: bool = True
     relative_actions: bool = True
+    position_scale: str = "max"
+    prediction_type: str = "epsilon"
     jit_inference: bool = True
 
     # end-to-end equivariance error (float64, DDIM, untrained / briefly trained): cpu-small 1e-7 / 5e-10 with the
@@ -116,6 +125,10 @@ class SDPConfig(PolicyConfig):
         for name in ("encoder_activation", "unet_activation"):
             if getattr(self, name) not in ("s2", "separable", "gate"):
                 raise ValueError(f"{name} must be 's2', 'separable' or 'gate', got {getattr(self, name)!r}")
+        if self.position_scale not in STATISTICS:
+            raise ValueError(f"position_scale must be one of {STATISTICS}, got {self.position_scale!r}")
+        if self.prediction_type not in PREDICTION_TYPES:
+            raise ValueError(f"prediction_type must be one of {PREDICTION_TYPES}, got {self.prediction_type!r}")
         if self.sampler not in SAMPLERS:
             raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
         if not 1 <= self.num_inference_steps <= self.num_train_timesteps:
@@ -144,9 +157,9 @@ class SphericalDiffusionPolicy(Policy):
             CHANNELS_PER_ARM * a, CHANNELS_PER_ARM * a, self.scene_channels, lmax=c.lmax, dims=c.unet_dims,
             kernel_size=c.kernel_size, time_channels=c.time_channels, activation=c.unet_activation, s2_res=c.unet_s2_res,
         )
-        self.normalizer = Normalizer({"position": ("isotropic", 3), "gripper_action": ("minmax", 1),
+        self.normalizer = Normalizer({"position": ("isotropic", 3, c.position_scale), "gripper_action": ("minmax", 1),
                                       "gripper_state": ("minmax", 1)})
-        self.scheduler = NoiseScheduler(c.num_train_timesteps, c.beta_schedule)
+        self.scheduler = NoiseScheduler(c.num_train_timesteps, c.beta_schedule, c.prediction_type)
         self._traces = TraceCache()
 
     # ---- frames and normalisation -----------------------------------------------------------------------------------
@@ -192,9 +205,18 @@ class SphericalDiffusionPolicy(Policy):
 
     def _to_world(self, x: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
         p, R, g = pose13_split(x)
+        g = self.executed_gripper(g)
         rel = pose13_join(self.normalizer.unnormalize("position", p), project_to_so3(R),
                           self.normalizer.unnormalize("gripper_action", g))
         return actions_to_world(rel, current)
+
+    def roundtrip_actions(self, obs: dict[str, torch.Tensor], action: torch.Tensor) -> torch.Tensor:
+        """World actions -> the SDTU's feature layout (gripper-relative, normalised) -> world actions, by the same
+        steps as a sampled chunk (:meth:`Policy.roundtrip_actions`)."""
+        can = self._canonical(validate_batch(obs, self.config, with_action=False))
+        x = self._to_internal(action, can["current"])
+        x = features_to_pose(pose_to_features(x, self.config.lmax), self.config.n_arms)
+        return self._to_world(x, can["current"])
 
     def _denoise(self, x: torch.Tensor, t: torch.Tensor, projected: list[torch.Tensor] | None,
                  time_projected: list[torch.Tensor] | None = None, scene: torch.Tensor | None = None) -> torch.Tensor:
@@ -229,9 +251,14 @@ class SphericalDiffusionPolicy(Policy):
         parts = self.denoiser.project_time(t)  # [(S B, 1, 2C)]
         return {v: [p[i * batch:(i + 1) * batch] for p in parts] for i, v in enumerate(steps)}
 
+    def _clip(self, x: torch.Tensor) -> torch.Tensor:
+        """The equivariant clip of a clean-sample estimate (internal layout) to the range of the training data."""
+        return clip_pose13(x, position_max_norm=self.normalizer.bound("position"))
+
     # ---- the interface ----------------------------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, torch.Tensor], reference: bool = False) -> torch.Tensor:
-        """Epsilon-prediction MSE on a training batch (keys of docs/interfaces.md, ``action (B, H, A, 13)`` world).
+        """Denoising MSE (noise or clean sample, ``prediction_type``) on a training batch (keys of
+        docs/interfaces.md, ``action (B, H, A, 13)`` world).
 
         ``reference=True`` runs the plain reference paths (same value and gradients, slower)."""
         with full_precision(self.device):  # frames, noise and loss in full precision under autocast (sdp.so3._autocast)
@@ -303,7 +330,7 @@ class SphericalDiffusionPolicy(Policy):
                 return self._denoise(x, t, projected, tp)
 
         x = self.scheduler.sample(denoise, initial_noise, c.num_inference_steps, c.sampler, generator=generator,
-                                  clip=clip_pose13 if c.clip_sample else None)
+                                  clip=self._clip if c.clip_sample else None)
         action = self._to_world(x, can["current"])
         if not torch.isfinite(action).all():
             raise FloatingPointError("SDP produced NaN/inf actions; refusing to return them (check the checkpoint)")

@@ -19,7 +19,7 @@ RESUME_MUST_MATCH = (
     "data", "policy", "preset", "policy_overrides", "batch_size", "lr", "betas", "weight_decay", "adam_eps",
     "lr_schedule", "warmup_steps", "grad_clip_norm", "ema", "ema_power", "ema_max_decay", "ema_min_decay",
     "ema_inv_gamma", "ema_update_after_step", "augment_rotation_deg", "seed", "max_demos", "resample",
-    "mixed_precision",
+    "mixed_precision", "val_demos",
 )
 
 
@@ -45,6 +45,10 @@ class TrainConfig:
         seed: seeds the policy initialisation, the batch order and every step's randomness.
         max_demos: use only the first ``max_demos`` demos of each file; resample: ``"fps"`` or ``"random"``
             resampling of point clouds whose count differs from the policy's ``n_points``.
+        val_demos: hold out the last ``val_demos`` demos of the data (after ``max_demos``; in file order) as a
+            validation split: never trained on, not used by the normaliser; offline action metrics of the (EMA)
+            policy's sampled chunks on its windows (:mod:`sdp.training.offline`) every ``val_every`` steps and at the
+            end, on ``val_windows`` windows spread over the split.
         checkpoint_every: steps between checkpoints (one is always written at the end).
         log_every: steps between TensorBoard / progress-bar updates.
         eval_task: benchmark task to evaluate on during training (``None``: no evaluation);
@@ -85,6 +89,9 @@ class TrainConfig:
     seed: int = 0
     max_demos: int | None = None
     resample: str = "fps"
+    val_demos: int = 0
+    val_every: int = 500
+    val_windows: int = 64
     checkpoint_every: int = 1000
     log_every: int = 20
     eval_task: str | None = None
@@ -113,7 +120,8 @@ class TrainConfig:
         if not self.data:
             raise ValueError("TrainConfig.data: give at least one hdf5 file")
         positive = {"steps": self.steps, "batch_size": self.batch_size, "checkpoint_every": self.checkpoint_every,
-                    "log_every": self.log_every, "eval_episodes": self.eval_episodes}
+                    "log_every": self.log_every, "eval_episodes": self.eval_episodes, "val_every": self.val_every,
+                    "val_windows": self.val_windows}
         for name, value in positive.items():
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"TrainConfig.{name} must be an integer >= 1, got {value!r}")
@@ -121,7 +129,7 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.lr must be > 0, got {self.lr}")
         if len(self.betas) != 2 or not all(0.0 <= b < 1.0 for b in self.betas):
             raise ValueError(f"TrainConfig.betas must be two numbers in [0, 1), got {self.betas}")
-        for name in ("weight_decay", "grad_clip_norm", "warmup_steps", "eval_every", "ema_update_after_step"):
+        for name in ("weight_decay", "grad_clip_norm", "warmup_steps", "eval_every", "ema_update_after_step", "val_demos"):
             if getattr(self, name) < 0:
                 raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)}")
         if self.lr_schedule not in SCHEDULES:

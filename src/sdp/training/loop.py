@@ -12,6 +12,7 @@ main process only; the others wait at barriers. A run folder::
 
     RUN_DIR/train_config.json   RUN_DIR/checkpoints/last.pt (+ last.json)   RUN_DIR/policy/ (EMA policy)
     RUN_DIR/tb/                 RUN_DIR/eval/ (evaluations during training)  RUN_DIR/policy_best/ (best evaluation)
+    RUN_DIR/offline_metrics.json (validation split)   RUN_DIR/learning_curves.png (offline metrics and success)
 """
 
 from __future__ import annotations
@@ -36,8 +37,10 @@ from .augment import augment_rotation
 from .checkpoint import CHECKPOINT_NAME, load_checkpoint, rng_state, save_checkpoint, seed_step, set_rng_state
 from .compile import compile_loss
 from .config import TrainConfig
+from .curves import OFFLINE_METRICS_FILE, plot_learning_curves
 from .ema import EMA
 from .logger import RunLogger
+from .offline import METRIC_NAMES, offline_metrics, select_windows
 from .precision import tf32
 from .schedule import make_optimizer, make_scheduler
 
@@ -183,6 +186,7 @@ def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | No
     if dataset is None:
         dataset = DemoDataset.for_policy(config.data, policy.config, resample=config.resample, max_demos=config.max_demos,
                                          seed=config.seed)
+    dataset, val_set = dataset.split(config.val_demos)
     if state is None:
         policy.fit_normalizer(dataset.normalizer_batch())
     device = accelerator.device
@@ -196,6 +200,7 @@ def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | No
     stream = BatchStream(len(dataset), config.batch_size, seed=config.seed, num_replicas=world, rank=rank)
     best = {"score": -1.0, "step": None}
     evaluations: list[dict[str, Any]] = []
+    validations: list[dict[str, Any]] = []
     wandb_id = None
     if state is not None:
         optimizer.load_state_dict(state["optimizer"])
@@ -206,6 +211,7 @@ def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | No
         set_rng_state(state["rng"])
         best = state.get("best", best)
         evaluations = list(state.get("evaluations", []))
+        validations = list(state.get("validations", []))
         wandb_id = state.get("wandb_id")
         if int(state["sampler"].get("num_replicas", world)) != world:
             log.warning("resuming on %d processes instead of %d: the batch order changes", world,
@@ -231,7 +237,7 @@ def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | No
                 "train_config": config.to_dict(), "model": policy.state_dict(),
                 "ema": None if ema is None else ema.state_dict(), "optimizer": optimizer.state_dict(),
                 "scheduler": scheduler.state_dict(), "sampler": stream.state_dict(), "rng": rng_state(),
-                "best": best, "evaluations": evaluations, "wandb_id": logger.wandb_id,
+                "best": best, "evaluations": evaluations, "validations": validations, "wandb_id": logger.wandb_id,
             })
         accelerator.wait_for_everyone()
 
@@ -249,6 +255,22 @@ def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | No
             if score > best["score"]:
                 best.update(score=score, step=step)
                 model.save_pretrained(out / "policy_best")
+            plot_learning_curves(out)
+        accelerator.wait_for_everyone()
+
+    val_windows = None if val_set is None else select_windows(len(val_set), config.val_windows)
+
+    def validate(step: int, train_loss: float | None) -> None:
+        if main:
+            model = ema.model if ema is not None else policy
+            record = {"train_step": step, "train_loss": train_loss,
+                      **offline_metrics(model, val_set, val_windows, seed=config.seed)}
+            validations.append(record)
+            atomic_write_bytes(out / OFFLINE_METRICS_FILE, json.dumps(validations, indent=2).encode())
+            logger.log({f"val/{k}": record[k] for k in (*METRIC_NAMES, "loss")}, step)
+            log.info("step %d: validation %.2f cm, %.2f deg, gripper %.0f %%, loss %.4f", step, record["position_cm"],
+                     record["rotation_deg"], 100 * record["gripper_agreement"], record["loss"])
+            plot_learning_curves(out)
         accelerator.wait_for_everyone()
 
     from tqdm.auto import tqdm
@@ -259,6 +281,7 @@ def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | No
     data_s = step_s = 0.0
     window_loss = torch.zeros((), device=device)
     window_n = 0
+    mean_loss = None
     module.train()
     for step in range(start, config.steps):
         seed_step(config.seed, step, rank)
@@ -306,6 +329,8 @@ def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | No
             window_loss.zero_()
             window_n = 0
         bar.update(1)
+        if val_set is not None and (done % config.val_every == 0 or done == config.steps):
+            validate(done, mean_loss)
         if config.eval_task and ((config.eval_every and done % config.eval_every == 0) or done == config.steps):
             evaluate(done)  # before the checkpoint, so that it holds this evaluation and the best score
         if done % config.checkpoint_every == 0 or done == config.steps:

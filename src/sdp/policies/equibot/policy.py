@@ -175,9 +175,15 @@ class EquiBotPolicy(Policy):
 
     def _to_world(self, x: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
         p, R, g = pose13_split(x)
+        g = self.executed_gripper(g)
         rel = pose13_join(self.normalizer.unnormalize("position", p), project_to_so3(R),
                           self.normalizer.unnormalize("gripper_action", g))
         return actions_to_world(rel, current)
+
+    def roundtrip_actions(self, obs: dict[str, torch.Tensor], action: torch.Tensor) -> torch.Tensor:
+        """World actions -> internal layout -> world actions (:meth:`Policy.roundtrip_actions`)."""
+        can = self._canonical(validate_batch(obs, self.config, with_action=False))
+        return self._to_world(self._to_internal(action, can["current"]), can["current"])
 
     def _denoise(self, x: torch.Tensor, t: torch.Tensor, cond: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
         """``x (B, H, A, 13)`` internal layout -> prediction in the same layout."""
