@@ -98,3 +98,40 @@ def test_time_projection_of_several_steps_at_once():
         tp = [p[2 * i: 2 * i + 2] for p in both]
         assert torch.allclose(m(x, tt, projected=projected, time_projected=tp), m.forward_reference(x, tt, s),
                               atol=1e-12)
+
+
+def _with_random_gains(m):
+    with torch.no_grad():  # the gains start at zero; make them matter
+        for b in m.res_blocks():
+            b.time_proj.weight[2 * b.out_channels:].normal_(0, 0.5)
+    return m
+
+
+def test_time_gain_is_exactly_equivariant_and_fast_path_equals_reference():
+    m = _with_random_gains(make("gate", time_gain=True))
+    x, t, s = inputs()
+    assert_equivariant(lambda x, s: m(x, t, s), (x, s), ("sph", "sph"), "sph")
+    assert torch.allclose(m(x, t, s), m.forward_reference(x, t, s), atol=1e-12)
+    assert torch.allclose(m(x, t, projected=m.project_condition(s), time_projected=m.project_time(t)),
+                          m.forward_reference(x, t, s), atol=1e-12)
+
+
+def test_time_gain_scales_vector_features_with_the_diffusion_step():
+    """Without the gain, the degree >= 1 part of every SFiLM ignores the step; with it the step reaches it directly."""
+    plain, gained = make("gate"), _with_random_gains(make("gate", time_gain=True))
+    assert plain.res_blocks()[0].time_proj.out_features == 2 * 8
+    assert gained.res_blocks()[0].time_proj.out_features == 2 * 8 + 2 * 8
+    x, t, s = inputs()
+    zero = make("gate", time_gain=True)  # plain's weights and zero gains: the same function as without them
+    state = plain.state_dict()
+    for k, v in zero.state_dict().items():
+        if k.endswith("time_proj.weight"):
+            state[k] = torch.cat([state[k], torch.zeros(v.shape[0] - state[k].shape[0], v.shape[1], dtype=D64)])
+    zero.load_state_dict(state)
+    assert torch.allclose(zero(x, t, s), plain(x, t, s), atol=1e-12)
+    film = gained.res_blocks()[0].film
+    h = torch.randn(2, 16, 8, K, dtype=D64)
+    cond = film.project(s)[:, None]
+    g1, g2 = torch.zeros(2, 1, 8, 2, dtype=D64), torch.ones(2, 1, 8, 2, dtype=D64)
+    d = film.modulate(h, cond, g2) - film.modulate(h, cond, g1)
+    assert torch.allclose(d[..., 1:], h[..., 1:]) and d[..., 0].abs().max() == 0  # s_l h_l on l >= 1 only

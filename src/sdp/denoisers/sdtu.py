@@ -61,17 +61,24 @@ class SphericalResBlock(nn.Module):
 
     The SFiLM condition is ``[scene (C_s channels, all degrees), timestep embedding (C_t channels, degree 0)]``; its
     projection is split into :meth:`project_scene` (once per chunk) and the timestep part (per denoising step).
+    ``time_gain``: the timestep part also gives every channel of every degree ``l >= 1`` an invariant gain
+    (:func:`~sdp.so3.spherical_film`'s ``s_l``; zero at initialisation), so that the vector features can be scaled by
+    the noise level, which the paper's SFiLM leaves to the scene's degree-``l`` part alone.
     Shapes: ``x (B, T, C_in, K)``, scene projection ``(B, 1, 2 C_out, K)``, ``t_emb (B, C_t)`` -> ``(B, T, C_out, K)``;
     :meth:`forward_cm` is the same on the coefficient-major layout.
     """
 
     def __init__(self, in_channels: int, out_channels: int, scene_channels: int, time_channels: int, lmax: int,
-                 kernel_size: int, activation: str, s2_res: tuple[int, int]):
+                 kernel_size: int, activation: str, s2_res: tuple[int, int], time_gain: bool = False):
         super().__init__()
-        self.out_channels = out_channels
+        self.out_channels, self.lmax, self.time_gain = out_channels, lmax, time_gain
         self.block1 = SphericalConvBlock(in_channels, out_channels, lmax, kernel_size, activation, s2_res)
         self.film = SphericalFiLM(scene_channels, out_channels, lmax)
-        self.time_proj = nn.Linear(time_channels, 2 * out_channels, bias=False)
+        n_gain = lmax * out_channels if time_gain else 0
+        self.time_proj = nn.Linear(time_channels, 2 * out_channels + n_gain, bias=False)
+        if time_gain:
+            with torch.no_grad():
+                self.time_proj.weight[2 * out_channels:].zero_()
         self.block2 = SphericalConvBlock(out_channels, out_channels, lmax, kernel_size, activation, s2_res)
         self.skip = SO3Linear(in_channels, out_channels, lmax, bias=False) if in_channels != out_channels else nn.Identity()
 
@@ -79,10 +86,17 @@ class SphericalResBlock(nn.Module):
         """``scene (B, C_s, K) -> (B, 1, 2 C_out, K)`` (with the degree-0 bias)."""
         return self.film.project(scene)[:, None]
 
+    def _split_time(self, tp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Timestep projection ``(..., 2C [+ L C])`` -> degree-0 shift ``(..., 2C)`` and gains ``(..., L, C)`` or None."""
+        c = 2 * self.out_channels
+        if not self.time_gain:
+            return tp, None
+        return tp[..., :c], tp[..., c:].unflatten(-1, (self.lmax, self.out_channels))
+
     def forward(self, x: torch.Tensor, scene_proj: torch.Tensor, t_emb: torch.Tensor) -> torch.Tensor:
-        tp = self.time_proj(t_emb)[:, None, :]  # (B, 1, 2 C_out): degree 0 only
+        tp, gain = self._split_time(self.time_proj(t_emb)[:, None, :])  # (B, 1, 2 C_out): degree 0 only
         cond = torch.cat([scene_proj[..., :1] + tp[..., None], scene_proj[..., 1:]], dim=-1)
-        h = self.film.modulate(self.block1(x), cond)
+        h = self.film.modulate(self.block1(x), cond, None if gain is None else gain.transpose(-1, -2))
         return self.block2(h) + self.skip(x)
 
     def project_scene_cm(self, scene: torch.Tensor) -> torch.Tensor:
@@ -90,12 +104,16 @@ class SphericalResBlock(nn.Module):
         return self.film.project_cm(scene)[:, :, None]
 
     def project_time(self, t_emb: torch.Tensor) -> torch.Tensor:
-        """Timestep part of the SFiLM condition: ``t_emb (..., C_t) -> (..., 1, 2 C_out)`` (degree 0 only)."""
+        """Timestep part of the SFiLM condition: ``t_emb (..., C_t) -> (..., 1, 2 C_out [+ L C_out])`` (degree 0
+        shift, then the gains of ``time_gain``)."""
         return self.time_proj(t_emb)[..., None, :]
 
     def forward_cm(self, z: torch.Tensor, scene_proj: torch.Tensor, time_proj: torch.Tensor) -> torch.Tensor:
-        """``z (K, B, T, C_in)``, ``scene_proj (K, B, 1, 2 C_out)``, ``time_proj (B, 1, 2 C_out)`` -> ``(K, B, T, C_out)``."""
-        h = self.film.modulate_cm(self.block1.forward_cm(z), scene_proj, time_proj)
+        """``z (K, B, T, C_in)``, ``scene_proj (K, B, 1, 2 C_out)``, ``time_proj (B, 1, 2 C_out [+ L C_out])`` ->
+        ``(K, B, T, C_out)``."""
+        shift, gain = self._split_time(time_proj)
+        gain = None if gain is None else gain.movedim(-2, 0)  # (L, B, 1, C_out)
+        h = self.film.modulate_cm(self.block1.forward_cm(z), scene_proj, shift, gain)
         skip = z if isinstance(self.skip, nn.Identity) else self.skip.forward_cm(z)
         return self.block2.forward_cm(h) + skip
 
@@ -114,6 +132,8 @@ class SDTU(nn.Module):
         activation: ``"s2"`` (full S2 grid activation, every degree reaches degree 0), ``"gate"`` (exact) or
             ``"separable"`` (EquiformerV2's; no geometry reaches degree 0, kept for ablation).
         s2_res: S2 grid ``(res_beta, res_alpha)`` for the grid activations.
+        time_gain: timestep-dependent invariant gains on the degrees ``l >= 1`` in every SFiLM
+            (:class:`SphericalResBlock`).
 
     Shapes: ``x (B, T, C_in, K)``, ``t (B,)``, scene ``(B, C_s, K)`` -> ``(B, T, C_out, K)``; ``T`` divisible by
     ``2**(len(dims)-1)``.
@@ -121,14 +141,15 @@ class SDTU(nn.Module):
 
     def __init__(self, in_channels: int, out_channels: int, scene_channels: int, lmax: int = 2,
                  dims: tuple[int, ...] = (200, 400, 800), kernel_size: int = 5, time_channels: int = 64,
-                 activation: str = "s2", s2_res: tuple[int, int] = (16, 32)):
+                 activation: str = "s2", s2_res: tuple[int, int] = (16, 32), time_gain: bool = False):
         super().__init__()
         self.lmax, self.dims = lmax, tuple(dims)
         self.in_channels, self.out_channels, self.scene_channels = in_channels, out_channels, scene_channels
         self.time_embedding = TimestepEmbedding(time_channels, lmax)
 
         def res(cin: int, cout: int) -> SphericalResBlock:
-            return SphericalResBlock(cin, cout, scene_channels, time_channels, lmax, kernel_size, activation, s2_res)
+            return SphericalResBlock(cin, cout, scene_channels, time_channels, lmax, kernel_size, activation, s2_res,
+                                     time_gain)
 
         widths = [in_channels, *dims]
         n = len(dims)

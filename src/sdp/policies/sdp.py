@@ -72,6 +72,8 @@ class SDPConfig(PolicyConfig):
             position norm of the training data: normalised positions in the unit ball) or ``rms`` (the root mean
             square norm: normalised positions as spread as the unit-variance diffusion noise). The clip of
             ``clip_sample`` then bounds positions by the largest normalised norm of the data.
+        time_gain: let the diffusion step scale every degree ``l >= 1`` feature in the SDTU's SFiLM (an invariant
+            gain per channel and degree; exactly equivariant). Without it only the scene's degree-``l`` part does.
         prediction_type: what the SDTU regresses: ``epsilon`` (the noise, as the paper) or ``sample`` (the clean
             action chunk, as DP3).
 
@@ -102,6 +104,7 @@ class SDPConfig(PolicyConfig):
     relative_actions: bool = True
     position_scale: str = "max"
     prediction_type: str = "epsilon"
+    time_gain: bool = False
     jit_inference: bool = True
 
     # end-to-end equivariance error (float64, DDIM, untrained / briefly trained): cpu-small 1e-7 / 5e-10 with the
@@ -156,6 +159,7 @@ class SphericalDiffusionPolicy(Policy):
         self.denoiser = SDTU(
             CHANNELS_PER_ARM * a, CHANNELS_PER_ARM * a, self.scene_channels, lmax=c.lmax, dims=c.unet_dims,
             kernel_size=c.kernel_size, time_channels=c.time_channels, activation=c.unet_activation, s2_res=c.unet_s2_res,
+            time_gain=c.time_gain,
         )
         self.normalizer = Normalizer({"position": ("isotropic", 3, c.position_scale), "gripper_action": ("minmax", 1),
                                       "gripper_state": ("minmax", 1)})

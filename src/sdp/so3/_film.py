@@ -13,13 +13,17 @@ from ._linear import SO3Linear
 __all__ = ["spherical_film", "spherical_film_cm", "SphericalFiLM"]
 
 
-def spherical_film(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+def spherical_film(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, eps: float = 1e-6,
+                   gain: torch.Tensor | None = None) -> torch.Tensor:
     r"""``SFiLM(h | gamma, beta)`` per channel and degree.
 
     - ``l = 0``: ``gamma_0 h_0 + beta_0`` (plain FiLM: keeps the sign of ``h_0``, which the ``l > 0`` formula would drop).
-    - ``l > 0``: ``<gamma_l, h_l> h_l / sqrt(|h_l|^2 + eps^2) + beta_l``.
+    - ``l > 0``: ``(<gamma_l, h_l> / sqrt(|h_l|^2 + eps^2) + s_l) h_l + beta_l``, with ``s_l`` an optional invariant
+      gain (``gain``, e.g. a function of the diffusion step: without it nothing but the scene's degree-``l`` part
+      scales the degree-``l`` features).
 
-    Shapes: ``h, gamma, beta (..., C, K)`` (broadcastable). Equivariant when ``h``, ``gamma`` and ``beta`` rotate together.
+    Shapes: ``h, gamma, beta (..., C, K)`` (broadcastable), ``gain (..., C, L)`` for degrees ``1 .. L``. Equivariant
+    when ``h``, ``gamma`` and ``beta`` rotate together (``gain`` is invariant).
     """
     lmax = int(round(h.shape[-1] ** 0.5)) - 1
     deg = degree_of_coeff(lmax, h.device)
@@ -29,14 +33,16 @@ def spherical_film(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, eps
     sq = torch.zeros(*h.shape[:-1], lmax + 1, dtype=h.dtype, device=h.device).index_add_(-1, deg, h * h)
     scale = dots / (sq + eps * eps).sqrt()  # (..., C, L+1)
     g0 = torch.broadcast_to(gamma[..., :1], scale[..., :1].shape)
-    scale = torch.cat([g0, scale[..., 1:]], dim=-1)
+    rest = scale[..., 1:] if gain is None else scale[..., 1:] + gain
+    scale = torch.cat([g0, rest], dim=-1)
     return h * scale[..., deg] + beta
 
 
 def spherical_film_cm(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, eps: float = 1e-6,
-                      gamma0: torch.Tensor | None = None, beta0: torch.Tensor | None = None) -> torch.Tensor:
+                      gamma0: torch.Tensor | None = None, beta0: torch.Tensor | None = None,
+                      gain: torch.Tensor | None = None) -> torch.Tensor:
     """:func:`spherical_film` on the coefficient-major layout: ``h (K, ..., C)``, ``gamma, beta`` broadcastable to it
-    (the output has the shape of ``h``).
+    (the output has the shape of ``h``), ``gain (L, ..., C)`` broadcastable to ``h[1:L+1]``.
 
     ``gamma0, beta0 (..., C)`` (optional) replace ``gamma[0], beta[0]`` for degree 0 (so a caller adding a per-step term
     to degree 0 does not rebuild the whole condition). The per-degree sums over the orders and their expansion back to
@@ -53,7 +59,10 @@ def spherical_film_cm(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, 
     shape = hr.shape
     dots = S @ (gamma[1:] * hr).reshape(K - 1, -1)  # (L, K-1) @ (K-1, N) -> (L, N): <gamma_l, h_l>
     sq = S @ hr.square().reshape(K - 1, -1)  # |h_l|^2
-    scale = S.t() @ (dots * torch.rsqrt(sq + eps * eps))  # (K-1, L) @ (L, N) -> (K-1, N): per coefficient
+    per_degree = dots * torch.rsqrt(sq + eps * eps)  # (L, N)
+    if gain is not None:
+        per_degree = per_degree + torch.broadcast_to(gain, (lmax, *shape[1:])).reshape(lmax, -1)
+    scale = S.t() @ per_degree  # (K-1, L) @ (L, N) -> (K-1, N): per coefficient
     scale = scale.view(shape)
     if recording(h, gamma, beta, gamma0, beta0):
         return torch.cat([torch.addcmul(beta0, gamma0, h0.squeeze(0))[None], torch.addcmul(beta[1:], hr, scale)])
@@ -101,29 +110,31 @@ class SphericalFiLM(nn.Module):
         """Linear projection ``cond (..., C_c, K) -> (..., 2C, K)`` (with or without the degree-0 bias)."""
         return self.proj(cond, with_bias=bias)
 
-    def modulate(self, h: torch.Tensor, projected: torch.Tensor) -> torch.Tensor:
-        """Apply SFiLM with an already projected condition ``(..., 2C, K)``."""
+    def modulate(self, h: torch.Tensor, projected: torch.Tensor, gain: torch.Tensor | None = None) -> torch.Tensor:
+        """Apply SFiLM with an already projected condition ``(..., 2C, K)`` (and an invariant ``gain (..., C, L)``)."""
         gamma, beta = projected.split(self.channels, dim=-2)
-        return spherical_film(h, gamma, beta, self.eps)
+        return spherical_film(h, gamma, beta, self.eps, gain)
 
     def project_cm(self, cond: torch.Tensor, bias: bool = True) -> torch.Tensor:
         """Coefficient-major projection ``cond (K, ..., C_c) -> (K, ..., 2C)``."""
         return self.proj.forward_cm(cond, with_bias=bias)
 
-    def modulate_cm(self, h: torch.Tensor, projected: torch.Tensor, shift0: torch.Tensor | None = None) -> torch.Tensor:
+    def modulate_cm(self, h: torch.Tensor, projected: torch.Tensor, shift0: torch.Tensor | None = None,
+                    gain: torch.Tensor | None = None) -> torch.Tensor:
         """SFiLM on ``h (K, ..., C)`` with a projected condition ``(K, ..., 2C)`` (broadcast against ``h``).
 
         ``shift0 (..., 2C)``: an extra term added to the projection's degree 0 (e.g. the timestep part, projected per
-        denoising step, while the scene part is projected once per chunk).
+        denoising step, while the scene part is projected once per chunk); ``gain (L, ..., C)``: invariant gains of
+        the degrees ``1 .. L`` (:func:`spherical_film`).
         """
         c = self.channels
         if h.shape[0] != num_coeffs(self.lmax) or h.shape[-1] != c:
             raise ValueError(f"SphericalFiLM.modulate_cm expects h ({num_coeffs(self.lmax)}, ..., {c}), got {tuple(h.shape)}")
         gamma, beta = projected[..., :c], projected[..., c:]
         if shift0 is None:
-            return spherical_film_cm(h, gamma, beta, self.eps)
+            return spherical_film_cm(h, gamma, beta, self.eps, gain=gain)
         p0 = projected[0] + shift0  # (..., 2C)
-        return spherical_film_cm(h, gamma, beta, self.eps, p0[..., :c], p0[..., c:])
+        return spherical_film_cm(h, gamma, beta, self.eps, p0[..., :c], p0[..., c:], gain=gain)
 
     def forward(self, h: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         if h.shape[-2:] != (self.channels, num_coeffs(self.lmax)):
