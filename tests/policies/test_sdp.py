@@ -231,3 +231,19 @@ def test_roundtrip_returns_the_actions_and_binary_gripper_snaps_them(tiny_sdp_kw
     lo, hi = batch["action"][..., 12].min(), batch["action"][..., 12].max()  # the training range of the command
     mid = (lo + hi) / 2
     assert torch.equal(out[..., 12], torch.where(action[..., 12] > mid, hi, lo))
+
+
+def test_noise_samples_encode_once_and_average_the_loss(tiny_sdp_kwargs):
+    """S noise draws per window equal the loss of the batch with every window repeated S times (same random draws)."""
+    batch = make_batch(b=3, horizon=8)
+    many = build(tiny_sdp_kwargs, noise_samples=4)
+    one = build(tiny_sdp_kwargs)
+    one.load_state_dict(many.state_dict())
+    calls = []
+    many.encoder.register_forward_hook(lambda m, i, o: calls.append(i[0].shape[0]))
+    torch.manual_seed(5)
+    a = many.compute_loss(batch)
+    torch.manual_seed(5)
+    b = one.compute_loss({k: v.repeat_interleave(4, dim=0) for k, v in batch.items()})
+    assert calls == [3]  # the encoder saw the 3 windows once
+    assert torch.allclose(a, b, atol=1e-10)

@@ -74,6 +74,9 @@ class SDPConfig(PolicyConfig):
             ``clip_sample`` then bounds positions by the largest normalised norm of the data.
         time_gain: let the diffusion step scale every degree ``l >= 1`` feature in the SDTU's SFiLM (an invariant
             gain per channel and degree; exactly equivariant). Without it only the scene's degree-``l`` part does.
+        noise_samples: noise draws (and diffusion steps) per training window in :meth:`compute_loss`: the scene is
+            encoded once per window and the SDTU denoises ``noise_samples`` noisy copies of its chunk, which averages
+            the diffusion loss's noise at a fraction of the encoder's cost.
         prediction_type: what the SDTU regresses: ``epsilon`` (the noise, as the paper) or ``sample`` (the clean
             action chunk, as DP3).
 
@@ -105,6 +108,7 @@ class SDPConfig(PolicyConfig):
     position_scale: str = "max"
     prediction_type: str = "epsilon"
     time_gain: bool = False
+    noise_samples: int = 1
     jit_inference: bool = True
 
     # end-to-end equivariance error (float64, DDIM, untrained / briefly trained): cpu-small 1e-7 / 5e-10 with the
@@ -130,6 +134,8 @@ class SDPConfig(PolicyConfig):
                 raise ValueError(f"{name} must be 's2', 'separable' or 'gate', got {getattr(self, name)!r}")
         if self.position_scale not in STATISTICS:
             raise ValueError(f"position_scale must be one of {STATISTICS}, got {self.position_scale!r}")
+        if self.noise_samples < 1:
+            raise ValueError(f"noise_samples must be >= 1, got {self.noise_samples}")
         if self.prediction_type not in PREDICTION_TYPES:
             raise ValueError(f"prediction_type must be one of {PREDICTION_TYPES}, got {self.prediction_type!r}")
         if self.sampler not in SAMPLERS:
@@ -264,15 +270,21 @@ class SphericalDiffusionPolicy(Policy):
         """Denoising MSE (noise or clean sample, ``prediction_type``) on a training batch (keys of
         docs/interfaces.md, ``action (B, H, A, 13)`` world).
 
-        ``reference=True`` runs the plain reference paths (same value and gradients, slower)."""
+        ``reference=True`` runs the plain reference paths (same value and gradients, slower). With ``noise_samples``
+        ``S > 1`` every window's chunk is noised ``S`` times (the batch of the SDTU is ``S B``; the encoder's ``B``)."""
+        k = self.config.noise_samples
         with full_precision(self.device):  # frames, noise and loss in full precision under autocast (sdp.so3._autocast)
             batch = validate_batch(batch, self.config, with_action=True)
             can = self._canonical(batch)
             x0 = self._to_internal(batch["action"], can["current"])
+            if k > 1:
+                x0 = x0.repeat_interleave(k, dim=0)
             noise = torch.randn_like(x0)
             t = self.scheduler.sample_timesteps(x0.shape[0], x0.device)
             xt = self.scheduler.add_noise(x0, noise, t)
         scene = self._scene_condition(can, reference)
+        if k > 1:
+            scene = scene.repeat_interleave(k, dim=0)
         projected = None if reference else self.denoiser.project_condition(scene)
         pred = self._denoise(xt, t, projected, scene=scene)
         return F.mse_loss(pred.to(x0.dtype), self.scheduler.target(x0, noise))  # in x0's dtype, also under autocast
