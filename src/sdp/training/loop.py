@@ -13,6 +13,7 @@ main process only; the others wait at barriers. A run folder::
     RUN_DIR/train_config.json   RUN_DIR/checkpoints/last.pt (+ last.json)   RUN_DIR/policy/ (EMA policy)
     RUN_DIR/tb/                 RUN_DIR/eval/ (evaluations during training)  RUN_DIR/policy_best/ (best evaluation)
     RUN_DIR/offline_metrics.json (validation split)   RUN_DIR/learning_curves.png (offline metrics and success)
+    RUN_DIR/train_summary.json (steps, wall and CPU seconds)
 """
 
 from __future__ import annotations
@@ -44,7 +45,11 @@ from .offline import METRIC_NAMES, offline_metrics, select_windows
 from .precision import tf32
 from .schedule import make_optimizer, make_scheduler
 
-__all__ = ["train", "TrainResult"]
+__all__ = ["train", "TrainResult", "SUMMARY_FILE"]
+
+SUMMARY_FILE = "train_summary.json"
+"""Written at the end of a run: steps, wall and CPU seconds of training (this process, all calls of a resumed run),
+threads, processes, final loss, windows and demos trained on."""
 
 log = logging.getLogger("sdp.train")
 
@@ -175,7 +180,7 @@ def train(config: TrainConfig, policy: Policy | None = None, dataset: DemoDatase
 
 
 def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | None, runner) -> TrainResult:
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), time.process_time()
     accelerator = _make_accelerator(config)
     main, rank, world = accelerator.is_main_process, accelerator.process_index, accelerator.num_processes
     out = Path(config.out)
@@ -201,6 +206,7 @@ def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | No
     best = {"score": -1.0, "step": None}
     evaluations: list[dict[str, Any]] = []
     validations: list[dict[str, Any]] = []
+    spent = {"wall_s": 0.0, "cpu_s": 0.0}  # training time of the earlier calls of a resumed run
     wandb_id = None
     if state is not None:
         optimizer.load_state_dict(state["optimizer"])
@@ -213,6 +219,7 @@ def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | No
         evaluations = list(state.get("evaluations", []))
         validations = list(state.get("validations", []))
         wandb_id = state.get("wandb_id")
+        spent.update(state.get("spent", {}))
         if int(state["sampler"].get("num_replicas", world)) != world:
             log.warning("resuming on %d processes instead of %d: the batch order changes", world,
                         state["sampler"]["num_replicas"])
@@ -230,6 +237,10 @@ def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | No
         log.info("training %s (%.2f M parameters) on %s x %d, %s", policy.name, n_params / 1e6, device, world,
                  dataset.describe())
 
+    def totals() -> dict[str, float]:
+        return {"wall_s": spent["wall_s"] + time.perf_counter() - t_start,
+                "cpu_s": spent["cpu_s"] + time.process_time() - cpu_start}
+
     def checkpoint(step: int) -> None:
         if main:
             save_checkpoint(out / "checkpoints", {
@@ -238,6 +249,7 @@ def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | No
                 "ema": None if ema is None else ema.state_dict(), "optimizer": optimizer.state_dict(),
                 "scheduler": scheduler.state_dict(), "sampler": stream.state_dict(), "rng": rng_state(),
                 "best": best, "evaluations": evaluations, "validations": validations, "wandb_id": logger.wandb_id,
+                "spent": totals(),
             })
         accelerator.wait_for_everyone()
 
@@ -342,6 +354,10 @@ def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | No
     if main:
         (ema.model if ema is not None else policy).save_pretrained(policy_dir)
         logger.close()
+        summary = {"steps": max(start, config.steps), **{k: round(v, 1) for k, v in totals().items()},
+                   "threads": torch.get_num_threads(), "processes": world,
+                   "final_loss": mean_loss, "windows": len(dataset), "demos": dataset.n_episodes}
+        atomic_write_bytes(out / SUMMARY_FILE, json.dumps(summary, indent=2).encode())
     accelerator.wait_for_everyone()
     return TrainResult(run_dir=out, policy_dir=policy_dir, step=max(start, config.steps), losses=losses,
                        evaluations=evaluations, seconds=time.perf_counter() - t_start, data_seconds=data_s,
