@@ -66,7 +66,7 @@ class BenchResult:
 def tune_malloc(mmap_threshold: int = 1 << 30, trim_threshold: int = 1 << 31) -> bool:
     """Raise glibc's mmap and trim thresholds (``mallopt``) so large tensors reuse heap memory instead of fresh pages.
 
-    Large-batch CPU runs otherwise spend much time in page faults (DESIGN.md section 9). Returns False off glibc.
+    Large-batch CPU runs otherwise spend much time in page faults (docs/design.md section 9). Returns False off glibc.
     """
     try:
         libc = ctypes.CDLL("libc.so.6")

@@ -41,7 +41,7 @@ def test_cached_condition_projection_matches_direct_path():
 
 @pytest.mark.parametrize("activation", ["gate", "s2", "separable"])
 def test_degree_zero_output_depends_on_trajectory_geometry(activation):
-    """DESIGN.md rule 10: the gripper (degree 0) prediction must see where the trajectory goes."""
+    """docs/design.md rule 10: the gripper (degree 0) prediction must see where the trajectory goes."""
     m = make(activation)
     x, t, s = inputs()
     x2 = x.clone()

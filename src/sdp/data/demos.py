@@ -1,4 +1,4 @@
-"""Writing and reading robomimic-style hdf5 demonstrations (DESIGN.md section 6, docs/interfaces.md).
+"""Writing and reading robomimic-style hdf5 demonstrations (docs/design.md section 6, docs/interfaces.md).
 
 Layout written by :class:`DemoWriter` (``A`` arms, ``T`` steps, ``N`` points; world frame, metres)::
 

@@ -1,6 +1,6 @@
 """Read robomimic-style hdf5 demonstrations into memory, converted to the training layout of docs/interfaces.md.
 
-File schema (DESIGN.md section 6), per demo ``data/demo_K`` with ``T`` frames and ``A`` arms (``robot1_*`` for the second)::
+File schema (docs/design.md section 6), per demo ``data/demo_K`` with ``T`` frames and ``A`` arms (``robot1_*`` for the second)::
 
     obs/point_cloud          (T, N, 6)   xyz (world frame, metres), rgb in [0, 1]
     obs/robot{i}_eef_pos     (T, 3)      gripper position, world frame, metres

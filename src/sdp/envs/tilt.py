@@ -1,7 +1,7 @@
 """Table tilts and the table frame.
 
 A tilt level ``T`` (degrees) draws the table rotation ``R = Rz(d) Rx(t) Rz(d)^T`` with ``t ~ U[-T, T]`` and
-``d ~ U[-180, 180]`` degrees: a tilt by ``t`` about the horizontal axis ``Rz(d) e_x`` (DESIGN.md section 8). The table
+``d ~ U[-180, 180]`` degrees: a tilt by ``t`` about the horizontal axis ``Rz(d) e_x`` (docs/design.md section 8). The table
 frame has its origin at the centre of the table top and its ``z`` axis along the surface normal ``R e_z``.
 """
 

@@ -1,6 +1,6 @@
 """Gripper-frame canonicalisation: translation invariance by expressing positions relative to the gripper.
 
-(DESIGN.md rule 5, the paper's canonicalised state and action.) For arm ``i`` with current gripper position ``e_i``
+(docs/design.md rule 5, the paper's canonicalised state and action.) For arm ``i`` with current gripper position ``e_i``
 (the last observation step):
 
 - every history step's end-effector position becomes ``e_i[t] - e_i`` (the current one is zero);

@@ -14,7 +14,7 @@ Pipeline of one prediction (frames in brackets):
 Internal action layout per arm (10 numbers, as Diffusion Policy's absolute actions): ``[p~ (3), r0 (3), r1 (3), g~]``
 with ``p~`` per-axis min-max normalised positions, ``r0, r1`` the first two rotation columns (left as they are,
 already in ``[-1, 1]``) and ``g~`` the min-max normalised gripper command. Per-axis min-max of positions breaks rotation
-equivariance (DESIGN.md rule 1): that is the point of this baseline.
+equivariance (docs/design.md rule 1): that is the point of this baseline.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """DDPM training and DDIM / DDPM sampling through ``diffusers`` schedulers, shared by every diffusion policy.
 
-The schedulers' own per-coordinate ``clip_sample`` is always off (DESIGN.md rule 2: it breaks rotation equivariance),
+The schedulers' own per-coordinate ``clip_sample`` is always off (docs/design.md rule 2: it breaks rotation equivariance),
 and so is thresholding. Sampling is a plain loop ``x <- step(denoise(x, t), t, x)`` over the scheduler's timesteps;
 clipping of the clean-sample estimate is done here instead, by a function the policy chooses
 (:meth:`NoiseScheduler.clip_prediction`): per coordinate for the non-equivariant baselines, by vector norm

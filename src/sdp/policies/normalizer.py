@@ -2,7 +2,7 @@
 
 Kinds (chosen per field by the policy):
 
-- ``"isotropic"``: one scale for a whole vector field, no offset: ``x / s``. Commutes with rotations (DESIGN.md rule 1);
+- ``"isotropic"``: one scale for a whole vector field, no offset: ``x / s``. Commutes with rotations (docs/design.md rule 1);
   use it for every 3-vector of an equivariant policy. ``s`` is a rotation-invariant statistic of the vector norms
   (the field's third entry): ``"max"`` (the largest norm: normalised vectors lie in the unit ball) or ``"rms"`` (the
   root mean square norm: normalised vectors have unit mean square norm, like unit-variance data in every direction

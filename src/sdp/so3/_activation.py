@@ -238,7 +238,7 @@ class SeparableS2Activation(S2Activation):
 
     ``forward(x, scalars=None)``: degree-0 output is ``act(scalars)`` (``scalars (..., C)``, default: ``x``'s own
     degree 0); degrees ``l > 0`` come from the grid activation of the whole of ``x``. Degree 0 of the output gets no
-    information from degrees ``>= 1`` here (see DESIGN.md rule 10).
+    information from degrees ``>= 1`` here (see docs/design.md rule 10).
     """
 
     separable = True
@@ -261,7 +261,7 @@ class GatedActivation(nn.Module):
     with ``n_l = |x_l|`` the (rotation-invariant) norm of the channel's degree-``l`` block and learnable per-channel,
     per-degree ``a, b, d, e``. Channel mixing happens in the surrounding linear layers, so this costs a few operations
     per coefficient (an S2 grid activation costs hundreds). ``e`` lets geometry reach the invariant channels
-    (DESIGN.md rule 10: with a separable activation nothing of degree ``>= 1`` would ever reach degree 0).
+    (docs/design.md rule 10: with a separable activation nothing of degree ``>= 1`` would ever reach degree 0).
 
     Shapes: ``x (..., C, K) -> (..., C, K)``.
     """

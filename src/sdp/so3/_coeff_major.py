@@ -1,6 +1,6 @@
 """The coefficient-major layout ``(K, ..., C)`` of the fast paths: conversions, the per-degree product, a weight cache.
 
-The package's public layout is ``(..., C, K)`` (DESIGN.md section 3). Layers that mix channels within each degree (per-degree
+The package's public layout is ``(..., C, K)`` (docs/design.md section 3). Layers that mix channels within each degree (per-degree
 linear maps, temporal convolutions) need, for every degree ``l``, a matrix of rows ``(m, position)`` by channels; in
 ``(..., C, K)`` each such product needs a transposed copy of its input and of its output, and the degrees' results a
 concatenation. With the coefficient axis first and channels last, the degree-``l`` block ``z[l*l:(l+1)**2]`` of a

@@ -25,7 +25,7 @@ RESUME_MUST_MATCH = (
 
 @dataclasses.dataclass
 class TrainConfig:
-    """Everything a training run needs. Defaults follow Diffusion Policy / SDP (DESIGN.md section 5).
+    """Everything a training run needs. Defaults follow Diffusion Policy / SDP (docs/design.md section 5).
 
     Attributes:
         data: hdf5 demonstration files (robomimic layout), used together.

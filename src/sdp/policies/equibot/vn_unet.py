@@ -5,7 +5,7 @@ Features are pairs ``(v, s)``: ``v (B, T, C, 3)`` vectors (rotating, :mod:`sdp.e
 
 - temporal convs mix channels over a kernel of steps with the same weights on x, y, z and no vector bias;
 - a residual block is conv block (conv, VN layer norm / LayerNorm, VN leaky ReLU / Mish), FiLM, ``s += W inv(v)``
-  (invariants of the vectors, so geometry reaches the gripper output: DESIGN.md rule 10), conv block, skip;
+  (invariants of the vectors, so geometry reaches the gripper output: docs/design.md rule 10), conv block, skip;
 - FiLM kept equivariant: vectors are scaled by invariant per-channel factors and shifted by a learned linear map of the
   condition vectors, ``v <- gamma(c_s) v + W c_v``; scalars get a plain FiLM ``gamma(c_s) s + beta(c_s)``;
 - the invariant condition ``c_s`` = [diffusion-step embedding, invariants of the condition vectors, condition scalars].
