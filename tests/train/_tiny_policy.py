@@ -32,6 +32,7 @@ class TinyConfig(PolicyConfig):
     hidden: int = 32
 
     PRESETS: ClassVar[dict] = {"test": {"hidden": 16}}
+    TRAIN_RECIPES: ClassVar[dict] = {"test": {"steps": 3, "batch_size": 2, "lr": 2e-3, "threads": 1}}
 
 
 class TinyPolicy(Policy):

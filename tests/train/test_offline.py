@@ -134,3 +134,28 @@ def test_training_loop_writes_offline_metrics_and_curves(tmp_path):
     (tmp_path / "run" / "offline_metrics.json").write_text(json.dumps(records))
     plot_learning_curves(tmp_path / "run")
     assert (tmp_path / "run" / "learning_curves.png").read_bytes() != before
+
+
+def test_sdp_train_takes_the_presets_recipe_for_settings_not_given(tmp_path):
+    import torch
+
+    from sdp.cli import build_parser
+    from sdp.cli.train import config_from_args
+
+    data = write_demo_file(tmp_path / "d.hdf5", lengths=(9, 11), n_points=16)
+    parse = build_parser().parse_args
+    cfg = config_from_args(parse(["train", "--data", str(data), "--policy", "tiny", "--preset", "test", "--out",
+                                  str(tmp_path / "r")]))
+    assert (cfg.steps, cfg.batch_size, cfg.lr, cfg.threads) == (3, 2, 2e-3, 1)
+    cfg = config_from_args(parse(["train", "--data", str(data), "--policy", "tiny", "--preset", "test", "--out",
+                                  str(tmp_path / "r"), "--steps", "5", "--threads", "2"]))
+    assert (cfg.steps, cfg.batch_size, cfg.threads) == (5, 2, 2)
+    cfg = config_from_args(parse(["train", "--data", str(data), "--policy", "tiny", "--out", str(tmp_path / "r")]))
+    assert cfg.steps == 20000 and cfg.threads is None  # no preset: the defaults
+    before = torch.get_num_threads()
+    from sdp.train import train
+
+    train(config_from_args(parse(["train", "--data", str(data), "--policy", "tiny", "--preset", "test", "--out",
+                                  str(tmp_path / "r2"), "--no-progress"])))
+    assert json.loads((tmp_path / "r2" / "train_summary.json").read_text())["threads"] == 1
+    assert torch.get_num_threads() == before  # restored after the run

@@ -56,15 +56,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--wandb", action="store_const", const=True, help="also log to Weights & Biases (pip install wandb)")
     a("--wandb-project", help="wandb project (default sdp)")
     a("--no-progress", dest="progress", action="store_const", const=False, help="no progress bar")
-    a("--threads", type=int, help="torch CPU threads per process (default: torch's choice; 1 is often fastest on a "
-      "shared CPU)")
+    a("--threads", type=int, help="torch CPU threads per process (default: the preset's recipe, else torch's choice)")
     a("--train-set", dest="train_set", type=_key_value, action="append", metavar="KEY=VALUE",
       help="set any TrainConfig field (value parsed as JSON, else taken as a string), e.g. ema_power=0.5")
 
 
 _FIELDS = ("data", "policy", "preset", "steps", "batch_size", "lr", "warmup_steps", "seed", "augment_rotation_deg",
            "max_demos", "val_demos", "val_every", "checkpoint_every", "log_every", "eval_task", "eval_every", "eval_episodes", "eval_tilts",
-           "resume", "cpu", "mixed_precision", "compile", "tf32", "ema", "wandb", "wandb_project", "progress")
+           "resume", "cpu", "mixed_precision", "compile", "tf32", "ema", "wandb", "wandb_project", "progress", "threads")
 
 
 def _json_or_str(text: str):
@@ -75,7 +74,8 @@ def _json_or_str(text: str):
 
 
 def config_from_args(args):
-    """The :class:`TrainConfig` the arguments ask for; with ``--resume`` unspecified settings come from the saved run."""
+    """The :class:`TrainConfig` the arguments ask for. Settings not given come from the saved run (``--resume``),
+    else from the preset's recipe (:meth:`TrainConfig.recipe`), else from the defaults."""
     from pathlib import Path
 
     from sdp.train import TrainConfig
@@ -91,6 +91,8 @@ def config_from_args(args):
         base = json.loads(saved.read_text())
     elif "data" not in given:
         raise SystemExit("sdp train: --data is required (unless --resume continues a run that has a train_config.json)")
+    else:
+        base = TrainConfig.recipe(given.get("policy", "sdp"), given.get("preset"))
     merged = {**base, **given, "out": args.out}
     unknown = sorted(set(merged) - set(TrainConfig.__dataclass_fields__))
     if unknown:
@@ -104,10 +106,6 @@ def run(args) -> int:
     from sdp.train import train
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
-    if args.threads:
-        import torch
-
-        torch.set_num_threads(args.threads)
     config = config_from_args(args)
     result = train(config)
     from accelerate import PartialState

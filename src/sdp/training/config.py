@@ -63,6 +63,12 @@ class TrainConfig:
         ddp_find_unused_parameters: pass to DDP when a policy has parameters its loss does not use.
         wandb: also log to Weights & Biases (needs ``pip install wandb``); wandb_project: its project name.
         progress: show a progress bar (main process only).
+        threads: torch CPU threads of this process during the run (``torch.set_num_threads``, restored afterwards);
+            ``None`` leaves torch's choice. On a CPU shared with other work one thread per process avoids the
+            collapse of multi-threaded steps (docs/learning.md).
+
+    :meth:`recipe` gives the training settings recommended for a policy preset (its ``TRAIN_RECIPES``), which
+    ``sdp train`` uses for every setting not given on the command line.
     """
 
     data: tuple[str, ...]
@@ -108,6 +114,16 @@ class TrainConfig:
     wandb: bool = False
     wandb_project: str = "sdp"
     progress: bool = True
+    threads: int | None = None
+
+    @staticmethod
+    def recipe(policy: str, preset: str | None) -> dict[str, Any]:
+        """Training settings recommended for ``policy`` with ``preset`` (``{}`` if it has none): the policy config
+        class's ``TRAIN_RECIPES[preset]``, measured in docs/learning.md."""
+        from sdp.policies import policy_class
+
+        recipes = getattr(policy_class(policy).config_class, "TRAIN_RECIPES", {})
+        return dict(recipes.get(preset, {})) if preset else {}
 
     def __post_init__(self) -> None:
         if isinstance(self.data, str):
@@ -151,6 +167,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.mixed_precision must be one of {_PRECISIONS}, got {self.mixed_precision!r}")
         if self.compile not in COMPILE_BACKENDS:
             raise ValueError(f"TrainConfig.compile must be one of {COMPILE_BACKENDS}, got {self.compile!r}")
+        if self.threads is not None and (not isinstance(self.threads, int) or self.threads < 1):
+            raise ValueError(f"TrainConfig.threads must be an integer >= 1 or None, got {self.threads!r}")
         if self.eval_every and not self.eval_task:
             raise ValueError("TrainConfig.eval_every is set but eval_task is not: name the benchmark task to evaluate on")
         if not self.eval_tilts:

@@ -175,8 +175,14 @@ def train(config: TrainConfig, policy: Policy | None = None, dataset: DemoDatase
         dataset: an already loaded dataset instead of ``DemoDataset.for_policy(config.data, ...)``.
         runner: the evaluation runner (default: the benchmark's :func:`sdp.envs.runner.evaluate`).
     """
-    with tf32(config.tf32):
-        return _train(config, policy, dataset, runner)
+    threads = torch.get_num_threads()
+    if config.threads is not None:
+        torch.set_num_threads(config.threads)
+    try:
+        with tf32(config.tf32):
+            return _train(config, policy, dataset, runner)
+    finally:
+        torch.set_num_threads(threads)
 
 
 def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | None, runner) -> TrainResult:
