@@ -18,6 +18,7 @@ VARIANTS = {
     "dp3-canonical": ("dp3", {"canonical": True}),
     "equibot": ("equibot", {}),
     "equibot-abs": ("equibot", {"relative_actions": False}),
+    "equibot-sample-rms": ("equibot", {"position_scale": "rms", "prediction_type": "sample"}),
 }
 
 
@@ -80,9 +81,9 @@ def test_trains_and_predicts_world_frame_rotations(variant, arms):
         lo = n.unnormalize("action_position", -torch.ones(3 * arms, dtype=D64)).unflatten(-1, (arms, 3))
         hi = n.unnormalize("action_position", torch.ones(3 * arms, dtype=D64)).unflatten(-1, (arms, 3))
         assert ((local >= lo - 1e-9) & (local <= hi + 1e-9)).all()
-    else:  # |p - reference| <= s: the reference is each current gripper (Rel.) or the world origin (Abs.)
-        s = n.unnormalize("position", torch.ones(1, dtype=D64))
-        ref = cur if variant == "equibot" else torch.zeros_like(cur)
+    else:  # |p - reference| <= s * bound: the reference is each current gripper (Rel.) or the world origin (Abs.)
+        s = n.unnormalize("position", torch.ones(1, dtype=D64)) * n.bound("position")
+        ref = torch.zeros_like(cur) if variant == "equibot-abs" else cur
         assert (p - ref).norm(dim=-1).max() <= s + 1e-9
 
 

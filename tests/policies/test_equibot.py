@@ -90,8 +90,9 @@ def test_vn_unet_is_equivariant_and_geometry_reaches_the_scalars():
 
 @pytest.mark.parametrize("arms", [1, 2])
 @pytest.mark.parametrize("trained", [False, True])
-def test_whole_policy_is_se3_equivariant_float64(arms, trained):
-    policy = build(arms)
+@pytest.mark.parametrize("options", [{}, {"position_scale": "rms", "prediction_type": "sample"}])
+def test_whole_policy_is_se3_equivariant_float64(arms, trained, options):
+    policy = build(arms, **options)
     if trained:
         train(policy)
     noise = torch.randn(2, 8, arms, 13, dtype=D64)

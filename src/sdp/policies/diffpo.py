@@ -33,7 +33,7 @@ from sdp.so3 import full_precision
 from ._traced import TraceCache
 from .base import Policy
 from .config import PolicyConfig
-from .diffusion import SAMPLERS, NoiseScheduler
+from .diffusion import PREDICTION_TYPES, SAMPLERS, NoiseScheduler
 from .normalizer import Normalizer
 from .rotation import gram_schmidt, pose13_join, pose13_split, project_to_so3
 from .validation import validate_batch
@@ -41,7 +41,6 @@ from .validation import validate_batch
 __all__ = ["DiffPoConfig", "DiffusionPolicyC", "INTERNAL_PER_ARM", "PREDICTION_TYPES", "clip_prediction"]
 
 INTERNAL_PER_ARM = 10
-PREDICTION_TYPES = ("epsilon", "sample")
 
 
 def clip_prediction(scheduler: NoiseScheduler, pred: torch.Tensor, x: torch.Tensor, t: torch.Tensor,

@@ -33,8 +33,8 @@ from ..base import Policy
 from ..canonical import actions_to_relative, actions_to_world, canonicalize_obs
 from ..config import PolicyConfig
 from ..diffpo import clip_prediction
-from ..diffusion import SAMPLERS, NoiseScheduler, clip_pose13
-from ..normalizer import Normalizer
+from ..diffusion import PREDICTION_TYPES, SAMPLERS, NoiseScheduler, clip_pose13
+from ..normalizer import STATISTICS, Normalizer
 from ..rotation import pose13_join, pose13_split, project_to_so3
 from ..validation import validate_batch
 from .vn_unet import VNUnet1D
@@ -60,8 +60,11 @@ class EquiBotConfig(PolicyConfig):
         cond_invariants: invariant scalars drawn from the condition vectors; negative_slope: of the VN leaky ReLUs.
         num_train_timesteps, beta_schedule: DDPM training schedule.
         num_inference_steps: denoising steps at inference; sampler: ``ddpm`` (published) or ``ddim`` (eta 0).
-        clip_sample: clip the clean-sample estimate of every denoising step equivariantly: each 3-vector to norm <= 1,
-            the gripper to ``[-1, 1]`` (:func:`~sdp.policies.diffpo.clip_prediction`, :func:`clip_by_norm`).
+        clip_sample: clip the clean-sample estimate of every denoising step equivariantly: each 3-vector to norm <= 1
+            (positions: to the largest normalised norm of the data), the gripper to ``[-1, 1]``
+            (:func:`~sdp.policies.diffpo.clip_prediction`, :func:`clip_by_norm`).
+        position_scale: ``max`` or ``rms`` isotropic position scale, as SDP's (:class:`~sdp.policies.sdp.SDPConfig`).
+        prediction_type: ``epsilon`` (published) or ``sample``.
     """
 
     relative_actions: bool = True
@@ -80,6 +83,8 @@ class EquiBotConfig(PolicyConfig):
     num_inference_steps: int = 100
     sampler: str = "ddpm"
     clip_sample: bool = True
+    position_scale: str = "max"
+    prediction_type: str = "epsilon"
 
     PRESETS: ClassVar[dict] = {
         "paper": {},
@@ -110,6 +115,10 @@ class EquiBotConfig(PolicyConfig):
             raise ValueError(f"negative_slope must be in [0, 1), got {self.negative_slope}")
         if self.sampler not in SAMPLERS:
             raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if self.position_scale not in STATISTICS:
+            raise ValueError(f"position_scale must be one of {STATISTICS}, got {self.position_scale!r}")
+        if self.prediction_type not in PREDICTION_TYPES:
+            raise ValueError(f"prediction_type must be one of {PREDICTION_TYPES}, got {self.prediction_type!r}")
         if not 1 <= self.num_inference_steps <= self.num_train_timesteps:
             raise ValueError(f"num_inference_steps must be in [1, {self.num_train_timesteps}], got {self.num_inference_steps}")
 
@@ -129,9 +138,9 @@ class EquiBotPolicy(Policy):
         cond_vectors = c.n_cloud_steps * c.encoder_out_channels + 4 * a * to
         self.denoiser = VNUnet1D(4 * a, a, cond_vectors, a * to, c.unet_dims, c.kernel_size, c.time_channels,
                                  c.cond_invariants, c.negative_slope)
-        self.normalizer = Normalizer({"position": ("isotropic", 3), "gripper_action": ("minmax", 1),
+        self.normalizer = Normalizer({"position": ("isotropic", 3, c.position_scale), "gripper_action": ("minmax", 1),
                                       "gripper_state": ("minmax", 1)})
-        self.scheduler = NoiseScheduler(c.num_train_timesteps, c.beta_schedule)
+        self.scheduler = NoiseScheduler(c.num_train_timesteps, c.beta_schedule, c.prediction_type)
 
     # ---- frames and normalisation -----------------------------------------------------------------------------------
     def _canonical(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -180,6 +189,10 @@ class EquiBotPolicy(Policy):
                           self.normalizer.unnormalize("gripper_action", g))
         return actions_to_world(rel, current)
 
+    def _clip(self, x: torch.Tensor) -> torch.Tensor:
+        """The equivariant clip of a clean-sample estimate (internal layout) to the range of the training data."""
+        return clip_by_norm(x, position_max_norm=self.normalizer.bound("position"))
+
     def roundtrip_actions(self, obs: dict[str, torch.Tensor], action: torch.Tensor) -> torch.Tensor:
         """World actions -> internal layout -> world actions (:meth:`Policy.roundtrip_actions`)."""
         can = self._canonical(validate_batch(obs, self.config, with_action=False))
@@ -194,7 +207,7 @@ class EquiBotPolicy(Policy):
 
     # ---- the interface ----------------------------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Epsilon-prediction MSE on a training batch (keys of docs/interfaces.md, ``action (B, H, A, 13)`` world)."""
+        """Denoising MSE (noise or clean sample) on a training batch (keys of docs/interfaces.md, ``action (B, H, A, 13)``)."""
         # all in full precision, also under autocast (--mixed-precision): the vector-neuron layers work on point
         # coordinates and their differences, and in bf16 their gradients lose all precision (default config: relative
         # error 1.0 against float32 for the direction weights and the edge layer); see sdp.so3._autocast
@@ -227,7 +240,7 @@ class EquiBotPolicy(Policy):
 
         def denoise(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
             pred = self._denoise(x, t, cond)
-            return clip_prediction(self.scheduler, pred, x, t, clip_by_norm) if c.clip_sample else pred
+            return clip_prediction(self.scheduler, pred, x, t, self._clip) if c.clip_sample else pred
 
         x = self.scheduler.sample(denoise, initial_noise, c.num_inference_steps, c.sampler, generator=generator)
         action = self._to_world(x, can["current"])
