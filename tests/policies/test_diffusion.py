@@ -1,5 +1,6 @@
 """The shared noise scheduler: forward noising, clipping of the clean-sample estimate, deterministic DDIM."""
 
+import pytest
 import torch
 
 from sdp.policies.diffusion import NoiseScheduler, clip_pose13
@@ -69,3 +70,38 @@ def test_norm_clip_bounds_positions_by_their_own_limit():
     norms = y[..., :12].unflatten(-1, (4, 3)).norm(dim=-1)
     assert norms[..., 0].max() <= 3 + 1e-12 and norms[..., 0].max() > 1.5  # positions up to 3, not to 1
     assert norms[..., 1:].max() <= 1 + 1e-12
+
+
+@pytest.mark.parametrize("kind", ["epsilon", "sample", "v_prediction"])
+def test_every_prediction_type_recovers_the_clean_sample_and_clips_it(kind):
+    s = NoiseScheduler(prediction_type=kind)
+    x0, eps = 2 * torch.randn(6, 16, 1, 13, dtype=D64), torch.randn(6, 16, 1, 13, dtype=D64)
+    t = torch.tensor([0, 10, 40, 70, 90, 99])
+    xt = s.add_noise(x0, eps, t)
+    target = s.target(x0, eps, t)
+    abar = s.ddpm.alphas_cumprod.to(D64)[t].reshape(-1, 1, 1, 1)
+    implied = {"epsilon": (xt - (1 - abar).sqrt() * target) / abar.sqrt(), "sample": target,
+               "v_prediction": abar.sqrt() * xt - (1 - abar).sqrt() * target}[kind]
+    assert torch.allclose(implied[1:], x0[1:], atol=1e-6) if kind == "epsilon" else torch.allclose(implied, x0)
+    clipped = s.clip_prediction(target, xt, t, clip_pose13)
+    implied_c = {"epsilon": (xt - (1 - abar).sqrt() * clipped) / abar.sqrt(), "sample": clipped,
+                 "v_prediction": abar.sqrt() * xt - (1 - abar).sqrt() * clipped}[kind]
+    assert torch.allclose(implied_c, clip_pose13(x0), atol=1e-5)
+
+
+def test_min_snr_weighting_counts_each_sample_by_its_capped_snr_of_the_clean_error():
+    s = NoiseScheduler(prediction_type="sample")
+    x0, eps = torch.randn(2, 8, 1, 13, dtype=D64), torch.randn(2, 8, 1, 13, dtype=D64)
+    t = torch.tensor([5, 95])
+    pred = x0 + 0.1
+    plain = s.loss(pred, x0, eps, t)
+    assert torch.allclose(plain, torch.tensor(0.01, dtype=D64))
+    abar = s.ddpm.alphas_cumprod.to(D64)[t]
+    snr = abar / (1 - abar)
+    assert torch.allclose(s.loss(pred, x0, eps, t, "min_snr", gamma=5.0), 0.01 * snr.clamp(max=5).mean())
+    e = NoiseScheduler(prediction_type="epsilon")  # the same clean-sample error weighs the same for epsilon
+    xt = e.add_noise(x0, eps, t)
+    eps_pred = (xt - abar.sqrt().reshape(-1, 1, 1, 1) * pred) / (1 - abar).sqrt().reshape(-1, 1, 1, 1)
+    assert torch.allclose(e.loss(eps_pred, x0, eps, t, "min_snr"), s.loss(pred, x0, eps, t, "min_snr"))
+    with pytest.raises(ValueError, match="weighting"):
+        s.loss(pred, x0, eps, t, "bogus")

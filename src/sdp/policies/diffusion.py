@@ -17,10 +17,11 @@ from collections.abc import Callable
 
 import torch
 
-__all__ = ["NoiseScheduler", "SAMPLERS", "PREDICTION_TYPES", "clip_pose13"]
+__all__ = ["NoiseScheduler", "SAMPLERS", "PREDICTION_TYPES", "LOSS_WEIGHTINGS", "clip_pose13"]
 
 SAMPLERS = ("ddim", "ddpm")
-PREDICTION_TYPES = ("epsilon", "sample")
+PREDICTION_TYPES = ("epsilon", "sample", "v_prediction")
+LOSS_WEIGHTINGS = ("none", "min_snr")
 
 
 def clip_pose13(x: torch.Tensor, max_norm: float = 1.0, position_max_norm: float | None = None) -> torch.Tensor:
@@ -42,7 +43,8 @@ class NoiseScheduler:
     Args:
         num_train_timesteps: diffusion steps of training (100 in the paper).
         beta_schedule: ``diffusers`` schedule name (``squaredcos_cap_v2`` in the paper).
-        prediction_type: ``epsilon`` (the network predicts the noise) or ``sample``.
+        prediction_type: ``epsilon`` (the network predicts the noise), ``sample`` (the clean sample) or
+            ``v_prediction`` (``v = sqrt(abar) eps - sqrt(1 - abar) x0``).
     """
 
     def __init__(self, num_train_timesteps: int = 100, beta_schedule: str = "squaredcos_cap_v2",
@@ -77,13 +79,47 @@ class NoiseScheduler:
         """
         if self.prediction_type == "sample":
             return clip(pred)
-        abar = self.ddpm.alphas_cumprod.to(device=x.device, dtype=x.dtype)[t].reshape(-1, *([1] * (x.dim() - 1)))
+        abar = self._abar(t, x)
+        if self.prediction_type == "v_prediction":  # x0 = sqrt(abar) x - sqrt(1 - abar) v
+            x0 = abar.sqrt() * x - (1 - abar).sqrt() * pred
+            return (abar.sqrt() * x - clip(x0)) / (1 - abar).sqrt()
         x0 = (x - (1 - abar).sqrt() * pred) / abar.sqrt()
         return (x - abar.sqrt() * clip(x0)) / (1 - abar).sqrt()
 
-    def target(self, x0: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-        """What the network regresses: the noise (``epsilon``) or the clean sample (``sample``)."""
-        return noise if self.prediction_type == "epsilon" else x0
+    def _abar(self, t: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+        """``abar_t`` shaped to broadcast against ``like (B, ...)``."""
+        abar = self.ddpm.alphas_cumprod.to(device=like.device, dtype=like.dtype)[t]
+        return abar.reshape(-1, *([1] * (like.dim() - 1)))
+
+    def target(self, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
+        """What the network regresses: the noise (``epsilon``), the clean sample (``sample``) or ``v`` (needs ``t``)."""
+        if self.prediction_type == "epsilon":
+            return noise
+        if self.prediction_type == "sample":
+            return x0
+        if t is None:
+            raise ValueError("the v_prediction target needs the timesteps t")
+        abar = self._abar(t, x0)
+        return abar.sqrt() * noise - (1 - abar).sqrt() * x0
+
+    def loss(self, pred: torch.Tensor, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor,
+             weighting: str = "none", gamma: float = 5.0) -> torch.Tensor:
+        """Mean squared error of ``pred`` against :meth:`target`, per sample weighted by ``weighting``.
+
+        ``min_snr`` (Hang et al. 2023): the weight that makes every sample count as ``min(SNR_t, gamma)`` times its
+        clean-sample error, ``SNR_t = abar / (1 - abar)``; it keeps the irreducible error of the noisiest steps from
+        dominating. ``none``: the plain mean."""
+        err = (pred - self.target(x0, noise, t)).square()
+        if weighting == "none":
+            return err.mean()
+        if weighting != "min_snr":
+            raise ValueError(f"unknown loss weighting {weighting!r}; choose one of {LOSS_WEIGHTINGS}")
+        abar = self.ddpm.alphas_cumprod.to(device=x0.device, dtype=x0.dtype)[t]
+        snr = abar / (1 - abar)
+        # error of the target per unit of clean-sample error: 1 (sample), SNR (epsilon), 1 + SNR (v)
+        per_x0 = {"sample": torch.ones_like(snr), "epsilon": snr, "v_prediction": 1 + snr}[self.prediction_type]
+        w = snr.clamp(max=gamma) / per_x0
+        return (err.flatten(1).mean(1) * w).mean()
 
     @torch.no_grad()
     def sample(self, denoise: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], initial_noise: torch.Tensor,

@@ -22,7 +22,6 @@ import dataclasses
 from typing import ClassVar
 
 import torch
-import torch.nn.functional as F
 
 from sdp.denoisers import SDTU
 from sdp.so3 import full_precision
@@ -31,7 +30,7 @@ from ._traced import TraceCache
 from .base import Policy
 from .canonical import actions_to_relative, actions_to_world, canonicalize_obs
 from .config import PolicyConfig
-from .diffusion import PREDICTION_TYPES, SAMPLERS, NoiseScheduler, clip_pose13
+from .diffusion import LOSS_WEIGHTINGS, PREDICTION_TYPES, SAMPLERS, NoiseScheduler, clip_pose13
 from .normalizer import STATISTICS, Normalizer
 from .rotation import pose13_join, pose13_split, project_to_so3
 from .spherical_io import CHANNELS_PER_ARM, features_to_pose, pose_to_features
@@ -77,8 +76,9 @@ class SDPConfig(PolicyConfig):
         noise_samples: noise draws (and diffusion steps) per training window in :meth:`compute_loss`: the scene is
             encoded once per window and the SDTU denoises ``noise_samples`` noisy copies of its chunk, which averages
             the diffusion loss's noise at a fraction of the encoder's cost.
-        prediction_type: what the SDTU regresses: ``epsilon`` (the noise, as the paper) or ``sample`` (the clean
-            action chunk, as DP3).
+        prediction_type: what the SDTU regresses: ``epsilon`` (the noise, as the paper), ``sample`` (the clean
+            action chunk, as DP3) or ``v_prediction``.
+        loss_weighting: ``none`` (plain mean squared error) or ``min_snr`` (:meth:`NoiseScheduler.loss`).
 
         jit_inference: run each denoising step of :meth:`~SphericalDiffusionPolicy.predict_action` through a frozen
             TorchScript trace (:mod:`sdp.policies._traced`; same operations, less interpreter time per operation,
@@ -109,6 +109,7 @@ class SDPConfig(PolicyConfig):
     prediction_type: str = "epsilon"
     time_gain: bool = False
     noise_samples: int = 1
+    loss_weighting: str = "none"
     jit_inference: bool = True
 
     # end-to-end equivariance error (float64, DDIM, untrained / briefly trained): cpu-small 1e-7 / 5e-10 with the
@@ -134,6 +135,8 @@ class SDPConfig(PolicyConfig):
                 raise ValueError(f"{name} must be 's2', 'separable' or 'gate', got {getattr(self, name)!r}")
         if self.position_scale not in STATISTICS:
             raise ValueError(f"position_scale must be one of {STATISTICS}, got {self.position_scale!r}")
+        if self.loss_weighting not in LOSS_WEIGHTINGS:
+            raise ValueError(f"loss_weighting must be one of {LOSS_WEIGHTINGS}, got {self.loss_weighting!r}")
         if self.noise_samples < 1:
             raise ValueError(f"noise_samples must be >= 1, got {self.noise_samples}")
         if self.prediction_type not in PREDICTION_TYPES:
@@ -287,7 +290,8 @@ class SphericalDiffusionPolicy(Policy):
             scene = scene.repeat_interleave(k, dim=0)
         projected = None if reference else self.denoiser.project_condition(scene)
         pred = self._denoise(xt, t, projected, scene=scene)
-        return F.mse_loss(pred.to(x0.dtype), self.scheduler.target(x0, noise))  # in x0's dtype, also under autocast
+        # in x0's dtype, also under autocast
+        return self.scheduler.loss(pred.to(x0.dtype), x0, noise, t, self.config.loss_weighting)
 
     @torch.no_grad()
     def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,
