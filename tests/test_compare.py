@@ -153,8 +153,9 @@ def test_compare_trains_every_policy_on_the_same_data_and_seeds(tmp_path):
         assert saved["policy"] == c.policy
     assert len(result.records) == 2 * 2 * 2
     text = result.markdown.read_text()
-    assert "| dp | **50** | **20** | **50** | **20** | **50** | **20** |" in text and "sdp compare ..." in text
-    assert "| eb | 20 | 0 | 20 | 0 | 20 | 0 |" in text
+    # rates with the 95 % interval of the recorded successes (1 of 4 here); the average columns without one
+    assert "| dp | **50 [5-70]** | **20 [5-70]** | **50 [5-70]** | **20 [5-70]** | **50** | **20** |" in text
+    assert "| eb | 20 [5-70] | 0 [5-70] | 20 [5-70] | 0 [5-70] | 20 | 0 |" in text and "sdp compare ..." in text
     assert json.loads(result.json.read_text()) == result.records
     assert result.plot.is_file()
     # a second run in the same folder reuses the trained policies and the evaluation records
@@ -177,3 +178,37 @@ def test_cli_redraws_from_results(tmp_path, capsys):
     assert args.policies == ["sdp", "dp3-canonical"] and args.budget == 30.0
     with pytest.raises(SystemExit, match="unknown policy variant"):
         main(["compare", "--policies", "nonesuch", "--out", str(tmp_path / "x")])
+
+
+def test_equal_time_steps_give_each_policy_the_same_minutes():
+    from sdp.compare import equal_time_steps
+
+    steps = equal_time_steps(10.0, {"sdp": 0.9, "diffpo": 0.06}, safety=1.2, min_steps=20, max_steps=50000)
+    assert steps == {"sdp": int(600 // (1.2 * 0.9)), "diffpo": int(600 // (1.2 * 0.06))}
+    assert equal_time_steps(1.0, {"slow": 100.0}, min_steps=20)["slow"] == 20
+    plan = Plan(steps=5, episodes=2, train_s=0, eval_s=0, notes=[], steps_per_policy={"sdp": 7})
+    assert plan.steps_for("sdp") == 7 and plan.steps_for("other") == 5
+    with pytest.raises(ValueError, match="train_minutes"):
+        CompareConfig(train_minutes=5, steps=10)
+
+
+def test_compare_with_per_policy_steps_trains_each_for_its_own_steps(tmp_path):
+    seen = {}
+
+    def collect(config, task, n_points, path):
+        _write_demos(path, n_points=n_points)
+
+    def train_fn(cfg):
+        seen[cfg.policy] = cfg.steps
+
+    def evaluate(run_dir, task, tilts, episodes, seed, **kw):
+        return [{"task": task, "tilt_deg": float(t), "episodes": episodes, "successes": 0, "success_rate": 0.0}
+                for t in tilts]
+
+    config = CompareConfig(policies=(TINY_DIFFPO, TINY_EQUIBOT), tasks=("lift",), tilts=(0,), demos=2, preset=None,
+                           episodes=2, n_envs=2, out=str(tmp_path / "cmp"), progress=False, train_minutes=1.0)
+    plan = Plan(steps=2, episodes=2, train_s=0, eval_s=0, notes=[], steps_per_policy={"dp": 30, "eb": 3})
+    result = compare(config, train_fn=train_fn, evaluate_fn=evaluate, collect_fn=collect, plan=plan)
+    assert seen == {"diffpo": 30, "equibot": 3}
+    assert {r["label"]: r["train_steps"] for r in result.records} == {"dp": 30, "eb": 3}
+    assert "dp 30, eb 3" in result.markdown.read_text()

@@ -31,7 +31,7 @@ from typing import Any
 from sdp._atomic import atomic_write_bytes
 
 __all__ = ["VARIANTS", "PolicySpec", "parse_policy_spec", "CompareConfig", "CompareResult", "Plan", "plan_budget",
-           "compare", "results_table", "plot_results", "aggregate"]
+           "compare", "results_table", "plot_results", "aggregate", "equal_time_steps"]
 
 log = logging.getLogger(__name__)
 
@@ -99,7 +99,9 @@ class CompareConfig:
         tasks: benchmark tasks; tilts: evaluation tilt levels (degrees).
         demo_tilt: tilt level of the demonstrations (tables tilted within ``[-demo_tilt, demo_tilt]``); demos: per task.
         preset: config preset of every policy (each policy defines ``cpu-small`` and ``paper``; ``None``: defaults).
-        steps: training steps of every run (``None``: from ``budget_minutes``, else 300).
+        steps: training steps of every run (``None``: from ``train_minutes`` or ``budget_minutes``, else 300).
+        train_minutes: train every policy for the same time instead of the same steps: each run gets the steps that
+            its measured step time (times ``budget_safety``) fits into this many minutes (an equal CPU budget).
         episodes: evaluation episodes per task and tilt level (reduced to fit ``budget_minutes`` when needed).
         budget_minutes: wall-clock budget of the whole comparison, collection included (``None``: no budget).
         eval_fraction: at most this share of the budget goes to evaluation.
@@ -121,6 +123,7 @@ class CompareConfig:
     demos: int = 40
     preset: str | None = "cpu-small"
     steps: int | None = None
+    train_minutes: float | None = None
     episodes: int = 10
     budget_minutes: float | None = None
     eval_fraction: float = 0.4
@@ -155,6 +158,9 @@ class CompareConfig:
             raise ValueError(f"CompareConfig.threads must be >= 1 or None, got {self.threads}")
         if self.steps is not None and self.steps < 1:
             raise ValueError(f"CompareConfig.steps must be >= 1 or None, got {self.steps}")
+        if self.train_minutes is not None and (self.train_minutes <= 0 or self.steps is not None):
+            raise ValueError(f"CompareConfig.train_minutes must be > 0 and excludes steps, got {self.train_minutes}, "
+                             f"steps={self.steps}")
         if self.budget_minutes is not None and self.budget_minutes <= 0:
             raise ValueError(f"CompareConfig.budget_minutes must be > 0, got {self.budget_minutes}")
         if self.budget_safety < 1.0:
@@ -171,13 +177,25 @@ class CompareConfig:
 
 @dataclasses.dataclass
 class Plan:
-    """What the budget chose: ``steps`` per run, ``episodes`` per task and tilt, and the estimated seconds."""
+    """What the budget chose: ``steps`` per run (or per policy label in ``steps_per_policy``, for an equal training
+    time), ``episodes`` per task and tilt, and the estimated seconds."""
 
     steps: int
     episodes: int
     train_s: float
     eval_s: float
     notes: list[str]
+    steps_per_policy: dict[str, int] = dataclasses.field(default_factory=dict)
+
+    def steps_for(self, label: str) -> int:
+        """Training steps of the runs of policy ``label``."""
+        return int(self.steps_per_policy.get(label, self.steps))
+
+
+def equal_time_steps(train_minutes: float, step_s: dict[str, float], safety: float = 1.0, min_steps: int = 20,
+                     max_steps: int = 20000) -> dict[str, int]:
+    """Steps per policy label that fit ``train_minutes`` at each policy's measured ``step_s`` (times ``safety``)."""
+    return {k: int(min(max(60 * train_minutes // (safety * v), min_steps), max_steps)) for k, v in step_s.items()}
 
 
 def plan_budget(budget_s: float | None, step_s: dict[str, float], episode_s: dict[tuple[str, str], float],
@@ -254,13 +272,23 @@ def _ordered(values: Sequence[Any]) -> list[Any]:
 
 
 def results_table(records: Sequence[dict[str, Any]], labels: Sequence[str] | None = None,
-                  tasks: Sequence[str] | None = None, tilts: Sequence[float] | None = None) -> str:
+                  tasks: Sequence[str] | None = None, tilts: Sequence[float] | None = None,
+                  intervals: bool = False) -> str:
     """Markdown table like the paper's: one row per label, success rate (%) per task and tilt, then the task average.
 
     Cells without a record read ``-``; the best value of each column is bold (ties: all of them; none where every
-    value is the same).
+    value is the same). ``intervals``: each task cell also gives the 95 % Wilson interval of the successes over all
+    episodes of its records (``"63 [49-75]"``).
     """
+    from sdp.stats import wilson_interval
+
     mean = aggregate(records)
+    counts: dict[tuple[str, str, float], list[int]] = {}
+    for r in records:
+        if "successes" in r and "episodes" in r:
+            c = counts.setdefault((r["label"], r["task"], float(r["tilt_deg"])), [0, 0])
+            c[0] += int(r["successes"])
+            c[1] += int(r["episodes"])
     labels = list(labels or _ordered([r["label"] for r in records]))
     tasks = list(tasks or _ordered([r["task"] for r in records]))
     tilts = [float(t) for t in (tilts or sorted({float(r["tilt_deg"]) for r in records}))]
@@ -274,21 +302,27 @@ def results_table(records: Sequence[dict[str, Any]], labels: Sequence[str] | Non
         groups.append(("average", avg))
     n = len(tilts)
     columns: list[list[float | None]] = []  # per (group, tilt): the labels' values
-    for _, flat in groups:
+    keys: list[tuple[str, float]] = []
+    for g, flat in groups:
         for j in range(n):
             columns.append([flat[i * n + j] for i in range(len(labels))])
+            keys.append((g, tilts[j]))
     head = "| policy | " + " | ".join(f"{g} {t:g}°" for g, _ in groups for t in tilts) + " |"
     rule = "|---|" + "---:|" * len(columns)
     rows = [head, rule]
     for i, lab in enumerate(labels):
         cells = []
-        for col in columns:
+        for col, (g, t) in zip(columns, keys):
             v = col[i]
             if v is None:
                 cells.append("-")
                 continue
             shown = [round(100 * x) for x in col if x is not None]
             text = f"{100 * v:.0f}"
+            k, m = counts.get((lab, g, t), (0, 0))
+            if intervals and m:
+                lo, hi = wilson_interval(k, m)
+                text += f" [{100 * lo:.0f}-{100 * hi:.0f}]"
             bold = len(set(shown)) > 1 and round(100 * v) == max(shown)  # no bold where every value ties
             cells.append(f"**{text}**" if bold else text)
         rows.append(f"| {lab} | " + " | ".join(cells) + " |")
@@ -422,7 +456,8 @@ def measure_env_step(task: str, tilt: float, n_points: int, steps: int = 20) -> 
 
 
 def _fingerprint(config: CompareConfig) -> dict[str, Any]:
-    keep = ("policies", "tasks", "tilts", "demo_tilt", "demos", "preset", "steps", "episodes", "budget_minutes",
+    keep = ("policies", "tasks", "tilts", "demo_tilt", "demos", "preset", "steps", "train_minutes", "episodes",
+            "budget_minutes",
             "batch_size", "lr", "seeds", "eval_seed", "n_envs", "threads",
             "budget_safety", "eval_fraction")
     return {k: (list(v) if isinstance(v := getattr(config, k), tuple) else v) for k in keep}
@@ -455,9 +490,15 @@ def _plan(config: CompareConfig, data: dict[str, Path], budget_left_s: float | N
     for t, v in env_s.items():
         costs[f"env:{t}"] = {"step_s": v}
     overhead = max(c["load_s"] for c in costs.values() if "load_s" in c) * config.demos / 4 + 5.0
-    plan = plan_budget(budget_left_s, {s.label: costs[s.label]["step_s"] for s in specs}, episode_s, len(config.tilts),
+    step_s = {s.label: costs[s.label]["step_s"] for s in specs}
+    plan = plan_budget(budget_left_s, step_s, episode_s, len(config.tilts),
                        len(config.seeds), config.steps, config.episodes, config.eval_fraction, config.min_steps,
                        config.max_steps, config.min_episodes, run_overhead_s=overhead, safety=config.budget_safety)
+    if config.train_minutes is not None:
+        plan.steps_per_policy = equal_time_steps(config.train_minutes, step_s, config.budget_safety, config.min_steps,
+                                                 config.max_steps)
+        plan.train_s = len(config.tasks) * len(config.seeds) * len(specs) * 60 * config.train_minutes
+        plan.notes.append(f"every policy trains about {config.train_minutes:g} min per run (equal time)")
     atomic_write_bytes(path, json.dumps({"config": _fingerprint(config), "plan": dataclasses.asdict(plan),
                                          "costs": costs}, indent=2).encode())
     return plan, costs
@@ -465,19 +506,21 @@ def _plan(config: CompareConfig, data: dict[str, Path], budget_left_s: float | N
 
 def _train_and_evaluate(config: CompareConfig, spec: PolicySpec, task: str, seed: int, data: Path, plan: Plan,
                         run_dir: Path, train_fn: Callable, evaluate_fn: Callable) -> list[dict[str, Any]]:
-    """One run: train (unless its saved policy already has ``plan.steps``), evaluate (unless recorded), return records."""
+    """One run: train (unless its saved policy already has its planned steps), evaluate (unless recorded), return
+    records."""
     from sdp.train import TrainConfig
 
+    steps = plan.steps_for(spec.label)
     saved = run_dir / "train_config.json"
     done = (run_dir / "policy" / "config.json").is_file() and saved.is_file() and \
-        json.loads(saved.read_text()).get("steps") == plan.steps and (run_dir / "train_seconds.json").is_file()
+        json.loads(saved.read_text()).get("steps") == steps and (run_dir / "train_seconds.json").is_file()
     if done:
         train_s = json.loads((run_dir / "train_seconds.json").read_text())["seconds"]
     else:
         tcfg = TrainConfig(data=[str(data)], out=str(run_dir), policy=spec.policy, preset=config.preset,
-                           policy_overrides=dict(spec.overrides), steps=plan.steps, batch_size=config.batch_size,
-                           lr=config.lr, seed=seed, max_demos=config.demos, checkpoint_every=max(1, plan.steps // 4),
-                           log_every=max(1, min(20, plan.steps // 10)), progress=config.progress,
+                           policy_overrides=dict(spec.overrides), steps=steps, batch_size=config.batch_size,
+                           lr=config.lr, seed=seed, max_demos=config.demos, checkpoint_every=max(1, steps // 4),
+                           log_every=max(1, min(20, steps // 10)), progress=config.progress,
                            resume=(run_dir / "checkpoints" / "last.pt").is_file())
         t0 = time.perf_counter()
         train_fn(tcfg)
@@ -492,8 +535,15 @@ def _train_and_evaluate(config: CompareConfig, spec: PolicySpec, task: str, seed
         records = evaluate_fn(run_dir, task, config.tilts, plan.episodes, seed=config.eval_seed,
                               n_envs=min(config.n_envs, plan.episodes), workers=config.workers, progress=config.progress)
         atomic_write_bytes(cache, json.dumps({**want, "records": records}, indent=2).encode())
-    return [{**r, "label": spec.label, "policy": spec.policy, "train_seed": seed, "train_steps": plan.steps,
+    return [{**r, "label": spec.label, "policy": spec.policy, "train_seed": seed, "train_steps": steps,
              "train_s": round(train_s, 1)} for r in records]
+
+
+def _steps_text(config: CompareConfig, plan: Plan) -> str:
+    if not plan.steps_per_policy:
+        return f"{plan.steps} steps"
+    each = ", ".join(f"{s.label} {plan.steps_for(s.label)}" for s in config.specs)
+    return f"about {config.train_minutes:g} min per run (steps: {each})"
 
 
 def _report(config: CompareConfig, records: list[dict[str, Any]], plan: Plan, costs: dict[str, dict[str, float]],
@@ -503,20 +553,20 @@ def _report(config: CompareConfig, records: list[dict[str, Any]], plan: Plan, co
         lines += ["Command:", "", "```", config.command, "```", ""]
     lines += [f"Wall time: {seconds / 60:.1f} min (collection, measuring, training and evaluation). "
               f"Demos: {config.demos} per task at tilt level {config.demo_tilt:g} (tables tilted within "
-              f"±{config.demo_tilt:g}°), the same files for every policy. Training: {plan.steps} steps, batch "
+              f"±{config.demo_tilt:g}°), the same files for every policy. Training: {_steps_text(config, plan)}, batch "
               f"{config.batch_size}, lr {config.lr:g}, seeds {list(config.seeds)}, preset {config.preset or 'defaults'}. "
               f"Evaluation: {plan.episodes} episodes per task and tilt level from seed {config.eval_seed} "
               f"(the same scenes for every policy). Torch threads: {config.threads or 'default'}.", "",
               "Success rate (%), mean over training seeds; best of each column in bold:", "", table, ""]
-    info = ["| policy | parameters | train step (ms) | chunk, batch 1 (ms) | train time per run (min) |",
-            "|---|---:|---:|---:|---:|"]
+    info = ["| policy | parameters | train step (ms) | chunk, batch 1 (ms) | steps | train time per run (min) |",
+            "|---|---:|---:|---:|---:|---:|"]
     for spec in config.specs:
         c = costs.get(spec.label, {})
         runs = [r["train_s"] for r in records if r["label"] == spec.label and r["tilt_deg"] == config.tilts[0]]
         t_run = sum(runs) / len(runs) / 60 if runs else 0.0
         cells = [f"{c['params'] / 1e6:.2f} M" if "params" in c else "-",
                  *(f"{1e3 * c[k]:.0f}" if k in c else "-" for k in ("step_s", "chunk1_s")),
-                 f"{t_run:.1f}" if runs else "-"]
+                 str(plan.steps_for(spec.label)), f"{t_run:.1f}" if runs else "-"]
         info.append(f"| {spec.label} | " + " | ".join(cells) + " |")
     lines += ["Cost per policy on this machine (measured before training):", "", *info, ""]
     if plan.notes:
@@ -561,7 +611,7 @@ def compare(config: CompareConfig, train_fn: Callable | None = None, evaluate_fn
     if plan is None:
         left = None if config.budget_minutes is None else 60 * config.budget_minutes - (time.perf_counter() - t_start)
         plan, costs = _plan(config, data, left, out)
-    log.info("plan: %d steps per run, %d episodes per setting (%s)", plan.steps, plan.episodes, "; ".join(plan.notes))
+    log.info("plan: %s, %d episodes per setting (%s)", _steps_text(config, plan), plan.episodes, "; ".join(plan.notes))
     records = []
     for task in config.tasks:
         for spec in specs:
@@ -570,8 +620,9 @@ def compare(config: CompareConfig, train_fn: Callable | None = None, evaluate_fn
                 records += _train_and_evaluate(config, spec, task, seed, data[task], plan, run_dir, train_fn, evaluate_fn)
                 atomic_write_bytes(out / "results.json", json.dumps(records, indent=2).encode())
     seconds = time.perf_counter() - t_start
-    table = results_table(records, [s.label for s in specs], config.tasks, config.tilts)
-    title = f"{config.demos} demos at tilt <= {config.demo_tilt:g}, {plan.steps} steps, {plan.episodes} episodes per setting"
+    table = results_table(records, [s.label for s in specs], config.tasks, config.tilts, intervals=True)
+    title = (f"{config.demos} demos at tilt <= {config.demo_tilt:g}, {_steps_text(config, plan)}, {plan.episodes} episodes "
+             f"per setting")
     plot = plot_results(records, out / "results.png", title=title)
     md = out / "results.md"
     atomic_write_bytes(md, _report(config, records, plan, costs, seconds, table).encode())

@@ -31,6 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--budget-safety", type=float, default=1.5, metavar="X",
       help="multiply the measured costs by X when planning for --budget (default 1.5, room for a busy machine)")
     a("--steps", type=int, help="training steps of every run (default: from --budget, else 300)")
+    a("--train-minutes", type=float, metavar="MINUTES",
+      help="train every policy for about this long per run instead of the same steps (equal CPU budget)")
     a("--episodes", type=int, default=10, help="evaluation episodes per task and tilt level (at most; default 10)")
     a("--batch-size", type=int, default=8, help="training batch (default 8)")
     a("--lr", type=float, default=1e-3, help="learning rate (default 1e-3)")
@@ -59,7 +61,8 @@ def run(args) -> int:
     try:
         config = CompareConfig(
             policies=args.policies, tasks=args.tasks, tilts=args.tilts, demo_tilt=args.demo_tilt, demos=args.demos,
-            preset=None if args.preset.lower() == "none" else args.preset, steps=args.steps, episodes=args.episodes,
+            preset=None if args.preset.lower() == "none" else args.preset, steps=args.steps,
+            train_minutes=args.train_minutes, episodes=args.episodes,
             budget_minutes=args.budget, budget_safety=args.budget_safety, batch_size=args.batch_size, lr=args.lr,
             seeds=args.seeds, n_envs=args.n_envs,
             workers=args.workers, threads=args.threads, out=args.out, progress=not args.no_progress,
@@ -68,7 +71,8 @@ def run(args) -> int:
         raise SystemExit(f"sdp compare: {e}") from e
     result = compare(config)
     print(result.table)
-    print(f"{result.plan.steps} steps per run, {result.plan.episodes} episodes per setting; "
+    steps = result.plan.steps_per_policy or result.plan.steps
+    print(f"steps per run: {steps}, {result.plan.episodes} episodes per setting; "
           f"wall time {result.seconds / 60:.1f} min")
     print(f"report: {result.markdown}\nplot: {result.plot}\nrecords: {result.json}")
     return 0
