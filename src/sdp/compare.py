@@ -18,7 +18,6 @@ with an average over tasks; the best value of each column is bold.
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 import logging
 import math
@@ -29,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from sdp._atomic import atomic_write_bytes
+from sdp._plot import pyplot, save_figure
 
 __all__ = ["VARIANTS", "PolicySpec", "parse_policy_spec", "CompareConfig", "CompareResult", "Plan", "plan_budget",
            "compare", "results_table", "plot_results", "aggregate", "equal_time_steps"]
@@ -331,10 +331,7 @@ def results_table(records: Sequence[dict[str, Any]], labels: Sequence[str] | Non
 
 def plot_results(records: Sequence[dict[str, Any]], path: str | Path, title: str = "") -> Path:
     """PNG: success rate (%) against tilt level, one panel per task (and the average), one line per label."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     mean = aggregate(records)
     labels = _ordered([r["label"] for r in records])
@@ -360,11 +357,7 @@ def plot_results(records: Sequence[dict[str, Any]], path: str | Path, title: str
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    atomic_write_bytes(Path(path), buf.getvalue())  # temporary file + rename: a kill never leaves half a PNG
-    return Path(path)
+    return save_figure(fig, path)
 
 
 # ---- measuring, running, reporting ----------------------------------------------------------------------------------

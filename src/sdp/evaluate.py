@@ -15,7 +15,6 @@ demonstrations are collected with.
 
 from __future__ import annotations
 
-import io
 import json
 import logging
 import time
@@ -24,9 +23,11 @@ from pathlib import Path
 from typing import Any
 
 from sdp._atomic import atomic_write_bytes
+from sdp._plot import pyplot, save_figure
+from sdp.stats import format_rate, wilson_interval
 
 __all__ = ["EVAL_SEED", "run_benchmark", "records_from_result", "evaluate_run", "evaluate_runs", "plot_success_vs_tilt",
-           "format_table", "record_path", "inference_tag"]
+           "format_table", "record_path", "inference_tag", "chance_levels"]
 
 log = logging.getLogger(__name__)
 
@@ -188,16 +189,25 @@ def evaluate_run(run_dir: str | Path, task: str, tilts: Sequence[float] = (0.0, 
 
 
 def plot_success_vs_tilt(results: dict[str, list[dict[str, Any]]], path: str | Path, title: str = "") -> Path:
-    """PNG of success rate (%) against tilt level (degrees), one line per entry of ``results`` (label -> records)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
+    """PNG of success rate (%) against tilt level (degrees), one line per entry of ``results`` (label -> records),
+    with 95 % Wilson intervals where the records have counts, and the task's chance level (dashed) where known."""
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.6), dpi=120)
     for label, records in results.items():
-        pts = sorted((r["tilt_deg"], 100.0 * r["success_rate"]) for r in records)
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=label)
+        recs = sorted(records, key=lambda r: r["tilt_deg"])
+        x = [r["tilt_deg"] for r in recs]
+        y = [100.0 * r["success_rate"] for r in recs]
+        if all("successes" in r and r.get("episodes") for r in recs):  # 95 % Wilson intervals as error bars
+            ci = [wilson_interval(int(r["successes"]), int(r["episodes"])) for r in recs]
+            err = [[v - 100 * lo for v, (lo, _) in zip(y, ci)], [100 * hi - v for v, (_, hi) in zip(y, ci)]]
+            ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=label)
+        else:
+            ax.plot(x, y, marker="o", label=label)
+    for task in sorted({r["task"] for recs in results.values() for r in recs if "task" in r}):
+        known = chance_levels(task)
+        if known:
+            pts = sorted(known.items())
+            ax.plot([p[0] for p in pts], [100 * p[1] for p in pts], ls="--", color="gray", label=f"chance ({task})")
     ax.set_xlabel("table tilt level T (degrees)")
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(-2, 102)
@@ -205,11 +215,7 @@ def plot_success_vs_tilt(results: dict[str, list[dict[str, Any]]], path: str | P
     ax.set_title(title)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    atomic_write_bytes(Path(path), buf.getvalue())  # temporary file + rename: a kill never leaves half a PNG
-    return Path(path)
+    return save_figure(fig, path)
 
 
 def _labels(run_dirs: Sequence[Path], names: Sequence[str]) -> list[str]:
@@ -238,16 +244,39 @@ def evaluate_runs(run_dirs: Sequence[str | Path], task: str, tilts: Sequence[flo
     return results, [plot_success_vs_tilt(results, p, title=title) for p in targets]
 
 
-def format_table(results: dict[str, list[dict[str, Any]]]) -> str:
-    """Plain-text table: one row per label, one column per tilt level, success rates in percent."""
+def _cell(r: dict[str, Any]) -> str:
+    """``"77% [59-88]"``: the rate and its 95 % Wilson interval (the rate alone when the counts are unknown)."""
+    if "successes" in r and r.get("episodes"):
+        return format_rate(int(r["successes"]), int(r["episodes"]))
+    return f"{100 * r['success_rate']:.0f}%"
+
+
+def format_table(results: dict[str, list[dict[str, Any]]], chance: dict[str, dict[float, float]] | None = None) -> str:
+    """Plain-text table: one row per label and task, one column per tilt level: success rate and its 95 % Wilson
+    interval in percent; ``chance`` (``{task: {tilt: rate}}``, e.g. :func:`chance_levels`) adds a row per task with
+    the chance level where it is known."""
     tilts = sorted({r["tilt_deg"] for recs in results.values() for r in recs})
     tasks = sorted({r["task"] for recs in results.values() for r in recs})
-    width = max([len("policy (run)")] + [len(k) for k in results])
-    head = f"{'policy (run)':<{width}}  {'task':<10}" + "".join(f"  tilt {t:>4g}" for t in tilts)
+    width = max([len("policy (run)"), len("chance (scripted controls)")] + [len(k) for k in results])
+    head = f"{'policy (run)':<{width}}  {'task':<10}" + "".join(f"  {'tilt ' + format(t, 'g'):>13}" for t in tilts)
     lines = [head, "-" * len(head)]
     for label, recs in results.items():
         for task in tasks:
             by = {r["tilt_deg"]: r for r in recs if r["task"] == task}
-            cells = "".join(f"  {100 * by[t]['success_rate']:>8.0f}%" if t in by else f"  {'-':>9}" for t in tilts)
+            cells = "".join(f"  {_cell(by[t]) if t in by else '-':>13}" for t in tilts)
             lines.append(f"{label:<{width}}  {task:<10}{cells}")
+    for task in tasks:
+        known = (chance or {}).get(task, {})
+        if known:
+            cells = "".join(f"  {f'<= {100 * known[t]:.0f}%' if t in known else '-':>13}" for t in tilts)
+            lines.append(f"{'chance (scripted controls)':<{width}}  {task:<10}{cells}")
     return "\n".join(lines)
+
+
+def chance_levels(task: str) -> dict[float, float]:
+    """The task's measured chance level per tilt level (the best scripted control that never looks at the objects;
+    docs/benchmark.md), ``{}`` if it has none."""
+    from sdp.envs.tasks import TASK_CLASSES
+
+    cls = TASK_CLASSES.get(task)
+    return dict(getattr(cls, "chance_levels", {}) or {})

@@ -8,7 +8,9 @@
 
 Each stage reuses what an earlier (interrupted) quickstart in the same folder finished: a demo file with enough demos
 is kept, a run is resumed from its checkpoint. Evaluation episodes use seeds far from the collection seeds, so every
-evaluation scene is unseen. The defaults are sized to finish in about 20 minutes on 2 CPU cores (docs/training.md).
+evaluation scene is unseen. Training uses the preset's recipe (:meth:`sdp.train.TrainConfig.recipe`: batch, learning
+rate, threads), shortened to ``steps``; the defaults are sized to finish in under 20 minutes on 2 CPU cores, set-up
+included (docs/training.md).
 """
 
 from __future__ import annotations
@@ -30,25 +32,27 @@ class QuickstartConfig:
 
     Attributes:
         task: benchmark task (``sdp tasks``); demos: successful expert demos to collect; collect_tilt: their tilt level.
-        steps, batch_size, lr: training length, batch and learning rate; policy, preset, policy_overrides: the model.
+        steps, batch_size, lr: training length, batch and learning rate (``None``: the preset's recipe);
+            policy, preset, policy_overrides: the model.
         eval_tilts: tilt levels to evaluate at; eval_episodes: episodes per level; eval_envs: envs stepped in lockstep.
         out: output folder; seed: collection and training seed; workers: processes for collection and evaluation.
-        threads: torch CPU threads (``torch.set_num_threads``; ``None`` leaves torch's choice). One thread is the
-            default: on a 2-core machine shared with other work, 2 threads made SDP training steps 3 to 10 times slower.
+        threads: torch CPU threads (``torch.set_num_threads``; ``None``: the recipe's, else torch's choice). One
+            thread is the default: on a 2-core machine shared with other work, 2 threads made SDP training steps 3 to
+            10 times slower.
         progress: progress bars.
     """
 
-    task: str = "push"
+    task: str = "lift"
     demos: int = 40
     collect_tilt: float = 15.0
-    steps: int = 2000
-    batch_size: int = 8
-    lr: float = 1e-3
+    steps: int = 800
+    batch_size: int | None = None
+    lr: float | None = None
     policy: str = "sdp"
     preset: str | None = "cpu-small"
     policy_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
     eval_tilts: tuple[float, ...] = (0.0, 15.0, 30.0)
-    eval_episodes: int = 10
+    eval_episodes: int = 20
     eval_envs: int = 10
     out: str = "quickstart"
     seed: int = 0
@@ -67,13 +71,15 @@ class QuickstartConfig:
 
 @dataclasses.dataclass
 class QuickstartResult:
-    """Records per tilt level, the plot, the run folder and the wall time of each stage (seconds)."""
+    """Records per tilt level, the plot, the run folder, the wall time of each stage (seconds) and the training
+    settings used (batch, learning rate, threads)."""
 
     records: list[dict[str, Any]]
     plot: Path
     run_dir: Path
     data: Path
     seconds: dict[str, float]
+    train: dict[str, Any] = dataclasses.field(default_factory=dict)
 
 
 def _count_demos(path: Path) -> int:
@@ -107,10 +113,12 @@ def quickstart(config: QuickstartConfig) -> QuickstartResult:
     from sdp.policies import policy_class
     from sdp.train import TrainConfig, train
 
-    if config.threads is not None:
+    recipe = TrainConfig.recipe(config.policy, config.preset)
+    threads = config.threads if config.threads is not None else recipe.get("threads")
+    if threads is not None:
         import torch
 
-        torch.set_num_threads(config.threads)
+        torch.set_num_threads(threads)
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     cls = policy_class(config.policy)
@@ -126,9 +134,11 @@ def quickstart(config: QuickstartConfig) -> QuickstartResult:
 
     t0 = time.perf_counter()
     run_dir = out / "run"
-    tcfg = TrainConfig(data=[str(data)], out=str(run_dir), policy=config.policy, preset=config.preset,
-                       policy_overrides=dict(config.policy_overrides), steps=config.steps, batch_size=config.batch_size,
-                       lr=config.lr, seed=config.seed, checkpoint_every=max(1, config.steps // 4),
+    given = {k: v for k, v in (("batch_size", config.batch_size), ("lr", config.lr)) if v is not None}
+    settings = {**{k: v for k, v in recipe.items() if k != "steps"}, **given, "threads": threads}
+    tcfg = TrainConfig(**settings, data=[str(data)], out=str(run_dir),
+                       policy=config.policy, preset=config.preset, policy_overrides=dict(config.policy_overrides),
+                       steps=config.steps, seed=config.seed, checkpoint_every=max(1, config.steps // 4),
                        log_every=max(1, min(20, config.steps // 10)), progress=config.progress,
                        max_demos=config.demos, resume=(run_dir / "checkpoints" / "last.pt").is_file())
     train(tcfg)
@@ -140,7 +150,8 @@ def quickstart(config: QuickstartConfig) -> QuickstartResult:
                            progress=config.progress)
     label = f"{config.policy} ({config.preset or 'default'}), {config.demos} demos at tilt <= {config.collect_tilt:g}"
     plot = plot_success_vs_tilt({label: records}, run_dir / "eval" / f"{config.task}_success_vs_tilt.png",
-                                title=f"{config.task}: {config.eval_episodes} episodes per tilt level")
+                                title=f"{config.task}: {config.eval_episodes} episodes per tilt level, 95 % intervals")
     seconds["evaluate"] = time.perf_counter() - t0
     seconds["total"] = sum(seconds.values())
-    return QuickstartResult(records=records, plot=plot, run_dir=run_dir, data=data, seconds=seconds)
+    return QuickstartResult(records=records, plot=plot, run_dir=run_dir, data=data, seconds=seconds,
+                            train={"batch_size": tcfg.batch_size, "lr": tcfg.lr, "threads": tcfg.threads})

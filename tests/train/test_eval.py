@@ -60,7 +60,7 @@ def test_sdp_eval_writes_json_records_and_png(runs, monkeypatch, capsys):
                  "--seed", "7", "--video", "1"])
     assert code == 0
     printed = capsys.readouterr().out
-    assert "tilt   15" in printed and "tiny (tiny_seed0)" in printed and "tiny (tiny_seed1)" in printed
+    assert "tilt 15" in printed and "tiny (tiny_seed0)" in printed and "tiny (tiny_seed1)" in printed
     for run in runs:
         recs = [json.loads((run / "eval" / f"toy_tilt{t}.json").read_text()) for t in (0, 15, 30)]
         for r, t in zip(recs, (0.0, 15.0, 30.0)):
@@ -105,8 +105,14 @@ def test_format_table():
                        {"task": "lift", "tilt_deg": 30.0, "success_rate": 0.35}]}
     table = evaluate.format_table(res)
     lines = table.splitlines()
-    assert "tilt    0" in lines[0] and "tilt   30" in lines[0]
+    assert "tilt 0" in lines[0] and "tilt 30" in lines[0]
     assert "62%" in lines[2] and "35%" in lines[2] and lines[2].startswith("sdp (a)")
+    # with counts: the 95 % Wilson interval; with a chance level: its row
+    res = {"sdp (a)": [{"task": "lift", "tilt_deg": 0.0, "success_rate": 0.62, "successes": 31, "episodes": 50}]}
+    lines = evaluate.format_table(res, {"lift": {0.0: 0.06}}).splitlines()
+    assert "62% [48-74]" in lines[2]
+    assert lines[3].startswith("chance (scripted controls)") and "<= 6%" in lines[3]
+    assert evaluate.chance_levels("lift") == {0.0: 0.06, 30.0: 0.02} and evaluate.chance_levels("toy") == {}
 
 
 def test_sdp_eval_with_the_benchmark_runner(runs, capsys):

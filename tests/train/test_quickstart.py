@@ -14,7 +14,7 @@ def test_quickstart_collects_trains_evaluates_and_reuses_its_stages(tmp_path, ca
             "--preset", "test", "--episodes", "1", "--out", str(out), "--no-progress"]
     assert main(argv) == 0
     printed = capsys.readouterr().out
-    assert "tiny (test)" in printed and "tilt   30" in printed and "total" in printed
+    assert "tiny (test)" in printed and "tilt 30" in printed and "total" in printed and "chance" in printed
     data = out / "demos_lift_tilt15.hdf5"
     with h5py.File(data) as f:
         assert len([k for k in f["data"] if k.startswith("demo")]) == 2
@@ -33,6 +33,6 @@ def test_quickstart_collects_trains_evaluates_and_reuses_its_stages(tmp_path, ca
 
 def test_quickstart_arguments():
     args = build_parser().parse_args(["quickstart"])
-    assert args.task == "push" and args.tilts == [0.0, 15.0, 30.0] and args.policy == "sdp" and args.preset == "cpu-small"
+    assert args.task == "lift" and args.tilts == [0.0, 15.0, 30.0] and args.policy == "sdp" and args.preset == "cpu-small"
     with pytest.raises(SystemExit):
         build_parser().parse_args(["quickstart", "--set", "novalue"])

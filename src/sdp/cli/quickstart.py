@@ -1,4 +1,5 @@
-"""``sdp quickstart``: collect demos at tilt 0-15, train the cpu-small SDP, evaluate at tilt 0 / 15 / 30, print a table.
+"""``sdp quickstart``: collect demos at tilt 0-15, train the cpu-small SDP, evaluate at tilt 0 / 15 / 30, print a table
+of success rates with 95 % intervals and the task's chance level.
 
 Everything goes into ``--out`` (default ``quickstart/``); running it again reuses the finished stages.
 """
@@ -28,8 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--demos", type=int, default=d.demos, help=f"expert demos to collect (default {d.demos})")
     a("--collect-tilt", type=float, default=d.collect_tilt, help=f"tilt level of the demos (default {d.collect_tilt:g})")
     a("--steps", type=int, default=d.steps, help=f"training steps (default {d.steps})")
-    a("--batch-size", type=int, default=d.batch_size, help=f"training batch (default {d.batch_size})")
-    a("--lr", type=float, default=d.lr, help=f"learning rate (default {d.lr:g})")
+    a("--batch-size", type=int, default=d.batch_size, help="training batch (default: the preset's recipe)")
+    a("--lr", type=float, default=d.lr, help="learning rate (default: the preset's recipe)")
     a("--policy", default=d.policy, help=f"policy (default {d.policy})")
     a("--preset", default=d.preset, help=f"policy preset (default {d.preset})")
     a("--set", dest="policy_set", type=_key_value, action="append", metavar="KEY=VALUE",
@@ -39,14 +40,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--out", default=d.out, help=f"output folder (default {d.out}/)")
     a("--seed", type=int, default=d.seed, help="seed of collection and training (default 0)")
     a("--workers", type=int, default=d.workers, help="processes for collection and evaluation (default 1)")
-    a("--threads", type=int, default=d.threads, help=f"torch CPU threads (default {d.threads}; 0: torch's choice)")
+    a("--threads", type=int, default=d.threads, help=f"torch CPU threads (default {d.threads})")
     a("--no-progress", action="store_true", help="no progress bars")
 
 
 def run(args) -> int:
     import logging
 
-    from sdp.evaluate import format_table
+    from sdp.evaluate import chance_levels, format_table
     from sdp.quickstart import QuickstartConfig, quickstart
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
@@ -54,13 +55,15 @@ def run(args) -> int:
                               batch_size=args.batch_size, lr=args.lr, policy=args.policy, preset=args.preset,
                               policy_overrides=dict(args.policy_set or []), eval_tilts=tuple(args.tilts),
                               eval_episodes=args.episodes, out=args.out, seed=args.seed, workers=args.workers,
-                              threads=args.threads or None, progress=not args.no_progress)
+                              threads=args.threads, progress=not args.no_progress)
     res = quickstart(config)
     label = f"{config.policy} ({config.preset or 'default'})"
     print()
-    print(f"{config.task}: trained on {config.demos} demos at tilt <= {config.collect_tilt:g} deg, "
-          f"{config.steps} steps; {config.eval_episodes} evaluation episodes per tilt level")
-    print(format_table({label: res.records}))
+    t = res.train
+    print(f"{config.task}: trained on {config.demos} demos at tilt <= {config.collect_tilt:g} deg, {config.steps} steps "
+          f"of batch {t.get('batch_size')}, lr {t.get('lr')}; {config.eval_episodes} evaluation episodes per tilt level "
+          f"(unseen placements), success rate [95 % interval]")
+    print(format_table({label: res.records}, {config.task: chance_levels(config.task)}))
     s = res.seconds
     print(f"time: collect {s['collect']:.0f} s, train {s['train']:.0f} s, evaluate {s['evaluate']:.0f} s, "
           f"total {s['total'] / 60:.1f} min")

@@ -114,12 +114,21 @@ class SDPConfig(PolicyConfig):
 
     # end-to-end equivariance error (float64, DDIM, untrained / briefly trained): cpu-small 1e-7 / 5e-10 with the
     # (10, 20) grids; the exact "gate" activation gives 6e-16.
+    # "paper" keeps the published settings (epsilon prediction, the largest norm as position scale); "cpu-small" is
+    # the CPU recipe of docs/learning.md: the root-mean-square position scale and clean-sample prediction, which
+    # learned lift in a fraction of the steps there.
     PRESETS: ClassVar[dict] = {
         "paper": {"n_cloud_steps": 2},
         "cpu-small": dict(
             n_points=256, encoder_channels=(8, 16, 32, 64), encoder_out_channels=64, encoder_heads=4,
             unet_dims=(32, 64, 128), time_channels=32, encoder_s2_res=(10, 20), unet_s2_res=(10, 20),
+            position_scale="rms", prediction_type="sample",
         ),
+    }
+    # training settings of `sdp train --preset P` for what the command line does not give (TrainConfig.recipe);
+    # cpu-small: about 35 minutes on one core of the 2-core development machine (docs/learning.md)
+    TRAIN_RECIPES: ClassVar[dict] = {
+        "cpu-small": dict(steps=2400, batch_size=8, lr=1e-3, threads=1),
     }
 
     def __post_init__(self) -> None:

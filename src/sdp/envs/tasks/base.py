@@ -37,6 +37,9 @@ class Task:
         max_episode_steps: the step limit (control steps at 20 Hz).
         summary: one line, what the robot has to do.
         success_text: one line, the exact success check.
+        chance_levels: ``{tilt level: success rate}`` of the strongest scripted control that never looks at the
+            objects (:mod:`sdp.envs.controls`, 50 episodes per level, docs/benchmark.md): what a learned policy has to
+            beat clearly.
     """
 
     name: ClassVar[str] = ""
@@ -44,6 +47,7 @@ class Task:
     max_episode_steps: ClassVar[int] = 300
     summary: ClassVar[str] = ""
     success_text: ClassVar[str] = ""
+    chance_levels: ClassVar[dict[float, float]] = {}
 
     def homes(self) -> tuple[tuple[float, float, float], ...]:
         """Home TCP positions (world frame, metres), one per arm; grippers start there, upright."""

@@ -24,6 +24,7 @@ class LiftTask(Task):
     name = "lift"
     n_arms = 1
     max_episode_steps = 200
+    chance_levels = {0.0: 0.06, 30.0: 0.02}  # docs/benchmark.md, chance level
     summary = "pick the 5 cm block up and lift it 10 cm off the table"
     success_text = "block centre > 12.5 cm above the table plane (bottom face 10 cm off the surface)"
 
