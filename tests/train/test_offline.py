@@ -159,3 +159,12 @@ def test_sdp_train_takes_the_presets_recipe_for_settings_not_given(tmp_path):
                                   str(tmp_path / "r2"), "--no-progress"])))
     assert json.loads((tmp_path / "r2" / "train_summary.json").read_text())["threads"] == 1
     assert torch.get_num_threads() == before  # restored after the run
+
+
+def test_training_takes_the_arm_count_from_the_data(tmp_path):
+    from sdp.train import TrainConfig, train
+
+    data = write_demo_file(tmp_path / "two.hdf5", lengths=(9, 11), n_points=16, n_arms=2)
+    res = train(TrainConfig(data=[str(data)], out=str(tmp_path / "r"), policy="tiny", steps=2, batch_size=2,
+                            progress=False))
+    assert res.policy.config.n_arms == 2

@@ -23,7 +23,7 @@ import numpy as np
 
 from .rotations import axis_angle_to_matrix, quat_to_matrix
 
-__all__ = ["Episode", "load_episodes", "actions_to_layout", "gripper_opening", "demo_names"]
+__all__ = ["Episode", "load_episodes", "actions_to_layout", "gripper_opening", "demo_names", "file_arms"]
 
 
 @dataclasses.dataclass
@@ -95,6 +95,17 @@ def _file_arms(demo, where: str) -> int:
     if obs is None:
         raise KeyError(f"{where}: missing group 'obs'")
     return 2 if "robot1_eef_pos" in obs else 1
+
+
+def file_arms(path: str | Path) -> int:
+    """Arms ``A`` of the first demo of a robomimic-style file (``robot1_*`` keys present means two)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        if "data" not in f or not demo_names(f["data"]):
+            raise ValueError(f"{path}: no demonstrations under 'data/'")
+        name = demo_names(f["data"])[0]
+        return _file_arms(f["data"][name], f"{path}:data/{name}")
 
 
 def _load_demo(demo, where: str, n_arms: int, with_point_cloud: bool, resample) -> Episode:

@@ -151,7 +151,12 @@ def _build_policy(config: TrainConfig, state: dict[str, Any] | None, policy: Pol
     if policy is not None:
         return policy
     torch.manual_seed(config.seed)
-    return make_policy(config.policy, config.preset, **config.policy_overrides)
+    overrides = dict(config.policy_overrides)
+    if "n_arms" not in overrides:  # one or two arms, as the (first) data file has them
+        from sdp.data.episodes import file_arms
+
+        overrides["n_arms"] = file_arms(config.data[0])
+    return make_policy(config.policy, config.preset, **overrides)
 
 
 def _evaluate(model: Policy, config: TrainConfig, step: int, runner) -> list[dict[str, Any]]:
