@@ -115,14 +115,14 @@ class SDPConfig(PolicyConfig):
     # end-to-end equivariance error (float64, DDIM, untrained / briefly trained): cpu-small 1e-7 / 5e-10 with the
     # (10, 20) grids; the exact "gate" activation gives 6e-16.
     # "paper" keeps the published settings (epsilon prediction, the largest norm as position scale); "cpu-small" is
-    # the CPU recipe of docs/learning.md: the root-mean-square position scale and clean-sample prediction, which
-    # learned lift in a fraction of the steps there.
+    # the CPU recipe of docs/learning.md: the root-mean-square position scale and v-prediction, which learned lift in
+    # a fraction of the steps there.
     PRESETS: ClassVar[dict] = {
         "paper": {"n_cloud_steps": 2},
         "cpu-small": dict(
             n_points=256, encoder_channels=(8, 16, 32, 64), encoder_out_channels=64, encoder_heads=4,
             unet_dims=(32, 64, 128), time_channels=32, encoder_s2_res=(10, 20), unet_s2_res=(10, 20),
-            position_scale="rms", prediction_type="sample",
+            position_scale="rms", prediction_type="v_prediction",
         ),
     }
     # training settings of `sdp train --preset P` for what the command line does not give (TrainConfig.recipe);
