@@ -35,7 +35,8 @@ class QuickstartConfig:
         steps, batch_size, lr: training length, batch and learning rate (``None``: the preset's recipe);
             policy, preset, policy_overrides: the model.
         eval_tilts: tilt levels to evaluate at; eval_episodes: episodes per level; eval_envs: envs stepped in lockstep.
-        out: output folder; seed: collection and training seed; workers: processes for collection and evaluation.
+        out: output folder; seed: collection and training seed; workers: processes for collection and evaluation (the
+            results do not depend on it).
         threads: torch CPU threads (``torch.set_num_threads``; ``None``: the recipe's, else torch's choice). One
             thread is the default: on a 2-core machine shared with other work, 2 threads made SDP training steps 3 to
             10 times slower.
@@ -56,7 +57,7 @@ class QuickstartConfig:
     eval_envs: int = 10
     out: str = "quickstart"
     seed: int = 0
-    workers: int = 1
+    workers: int = 2
     threads: int | None = 1
     progress: bool = True
 

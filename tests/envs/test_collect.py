@@ -93,3 +93,17 @@ def test_killed_collection_keeps_finished_demos(tmp_path):
     assert res.demos == len(names) + 1
     seeds = [int(read_demo(out, k)["attrs"]["seed"]) for k in list_demos(out)]
     assert len(set(seeds)) == len(seeds)
+
+
+def test_parallel_collection_writes_the_serial_file(tmp_path):
+    """With workers, the same demos in the same order (training reads them in file order)."""
+    serial, parallel = tmp_path / "serial.hdf5", tmp_path / "parallel.hdf5"
+    collect_demos("lift", 3, 15.0, serial, seed=7, n_points=64, progress=False)
+    res = collect_demos("lift", 3, 15.0, parallel, seed=7, n_points=64, workers=2, progress=False)
+    assert res.demos == 3
+    assert list_demos(serial) == list_demos(parallel)
+    for name in list_demos(serial):
+        a, b = read_demo(serial, name), read_demo(parallel, name)
+        assert a["attrs"]["seed"] == b["attrs"]["seed"]
+        np.testing.assert_array_equal(a["actions"], b["actions"])
+        np.testing.assert_array_equal(a["obs"]["point_cloud"], b["obs"]["point_cloud"])

@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--episodes", type=int, default=d.eval_episodes, help=f"evaluation episodes per tilt level (default {d.eval_episodes})")
     a("--out", default=d.out, help=f"output folder (default {d.out}/)")
     a("--seed", type=int, default=d.seed, help="seed of collection and training (default 0)")
-    a("--workers", type=int, default=d.workers, help="processes for collection and evaluation (default 1)")
+    a("--workers", type=int, default=d.workers, help=f"processes for collection and evaluation (default {d.workers})")
     a("--threads", type=int, default=d.threads, help=f"torch CPU threads (default {d.threads})")
     a("--no-progress", action="store_true", help="no progress bars")
 

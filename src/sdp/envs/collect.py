@@ -4,7 +4,7 @@ Attempt ``j`` of a collection with seed ``S`` resets the environment with seed `
 demos, each written and flushed as soon as it completes (:class:`sdp.data.demos.DemoWriter`), so an interrupted
 collection keeps every finished demo in a readable file, and ``resume=True`` continues it from the next seed. With
 ``workers > 1`` the attempts run in worker processes (spawned; each holds its own environment) and the parent writes;
-the demos are the same episodes as with one worker, possibly stored in another order (each demo records its seed).
+the file holds the same demos in the same order as with one worker.
 
 Recorded per step ``t`` (before action ``t``): the observation, the expert's action, the finger joints, the simulator
 state. A demo ends at the first step where the task's success check holds.
@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 import multiprocessing as mp
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -106,6 +107,53 @@ def _worker(task: str, tilt_deg: float, n_points: int, env_kwargs: dict, seeds: 
         queue.put(None)
 
 
+def _results_serial(task: str, tilt_deg: float, n_points: int, env_kwargs: dict, seeds: list[int],
+                    workers: int) -> Iterator[tuple[int, bool, dict | None]]:
+    """``(seed, success, record)`` of expert attempts at ``seeds``, in order, in this process."""
+    from . import make_env
+
+    env = make_env(task, tilt_deg, n_points, **env_kwargs)
+    try:
+        for s in seeds:
+            ok, rec = rollout_expert(env, s)
+            yield s, ok, rec
+    finally:
+        env.close()
+
+
+def _results_parallel(task: str, tilt_deg: float, n_points: int, env_kwargs: dict, seeds: list[int],
+                      workers: int) -> Iterator[tuple[int, bool, dict | None]]:
+    """The same results as :func:`_results_serial`, in seed order, from ``workers`` spawned processes (worker ``w``
+    runs ``seeds[w::workers]``; results that arrive early wait until the ones before them are in)."""
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue(maxsize=4 * workers)
+    procs = [ctx.Process(target=_worker, args=(task, tilt_deg, n_points, env_kwargs, seeds[w::workers], queue),
+                         daemon=True) for w in range(workers)]
+    for p in procs:
+        p.start()
+    pending: dict[int, tuple[bool, dict | None]] = {}
+    alive, nxt = workers, 0
+    try:
+        while nxt < len(seeds):
+            if seeds[nxt] in pending:
+                ok, rec = pending.pop(seeds[nxt])
+                yield seeds[nxt], ok, rec
+                nxt += 1
+            elif alive:
+                item = queue.get()
+                if item is None:
+                    alive -= 1
+                else:
+                    pending[item[0]] = item[1:]
+            else:  # a worker ended without its results (it crashed)
+                break
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.join(timeout=5)
+
+
 def collect_demos(task: str, episodes: int, tilt_deg: float, out: str | Path, seed: int = 0, workers: int = 1,
                   n_points: int = 1024, overwrite: bool = False, resume: bool = False, max_attempts: int | None = None,
                   compression: str | None = None, progress: bool = True, env_kwargs: dict | None = None) -> CollectResult:
@@ -146,55 +194,22 @@ def collect_demos(task: str, episodes: int, tilt_deg: float, out: str | Path, se
     bar = tqdm(total=episodes, initial=writer.n_demos, desc=f"collect {task} tilt {tilt_deg:g}", unit="demo",
                disable=not progress)
     seeds = [seed + start + j for j in range(max_attempts)]
+    results = (_results_serial if workers <= 1 else _results_parallel)(task, tilt_deg, n_points, env_kwargs, seeds,
+                                                                       workers)
     try:
-        if need <= 0:
-            pass
-        elif workers <= 1:
-            env = make_env(task, tilt_deg, n_points, **env_kwargs)
-            try:
-                for s in seeds:
-                    ok, rec = rollout_expert(env, s)
-                    attempts += 1
-                    if ok:
-                        writer.add(rec["obs"], rec["actions"], rec["attrs"], rec["states"], rec["rewards"])
-                        bar.update(1)
-                        need -= 1
-                    else:
-                        failures += 1
-                    bar.set_postfix(failed=failures)
-                    if need <= 0:
-                        break
-            finally:
-                env.close()
-        else:
-            ctx = mp.get_context("spawn")
-            queue = ctx.Queue(maxsize=4 * workers)
-            procs = [ctx.Process(target=_worker, args=(task, tilt_deg, n_points, env_kwargs, seeds[w::workers], queue),
-                                 daemon=True) for w in range(workers)]
-            for p in procs:
-                p.start()
-            alive = workers
-            try:
-                while alive and need > 0:
-                    item = queue.get()
-                    if item is None:
-                        alive -= 1
-                        continue
-                    s, ok, rec = item
-                    attempts += 1
-                    if ok:
-                        writer.add(rec["obs"], rec["actions"], rec["attrs"], rec["states"], rec["rewards"])
-                        bar.update(1)
-                        need -= 1
-                    else:
-                        failures += 1
-                    bar.set_postfix(failed=failures)
-            finally:
-                for p in procs:
-                    p.terminate()
-                for p in procs:
-                    p.join(timeout=5)
+        for _s, ok, rec in results if need > 0 else ():
+            attempts += 1
+            if ok:
+                writer.add(rec["obs"], rec["actions"], rec["attrs"], rec["states"], rec["rewards"])
+                bar.update(1)
+                need -= 1
+            else:
+                failures += 1
+            bar.set_postfix(failed=failures)
+            if need <= 0:
+                break
     finally:
+        results.close()
         bar.close()
     if need > 0:
         log.warning("only %d of %d demos after %d attempts", writer.n_demos, episodes, attempts)
