@@ -114,13 +114,13 @@ def _task_and_tilt(data: str | Path) -> tuple[str, float]:
 
 
 def oracle_check(policy, data: str | Path, episodes: int | None = None, val_demos: int = 0,
-                 progress: bool = False) -> dict[str, Any]:
+                 progress: bool = False, max_demos: int | None = None) -> dict[str, Any]:
     """Success of :class:`DemoOracle` around ``policy`` on the demos of ``data`` (first ``episodes`` training demos),
     at the file's tilt level, through ``select_action``. Returns the runner's record plus ``task``, ``tilt_deg``."""
     from sdp.envs.runner import evaluate
 
     task, tilt = _task_and_tilt(data)
-    demos = training_demos(data, val_demos)[:episodes]
+    demos = training_demos(data, val_demos, max_demos)[:episodes]
     oracle = DemoOracle(policy, {s: e.action for s, e in demos})
     result = evaluate(oracle, task, tilts=[tilt], episodes=len(demos), seeds=[s for s, _ in demos], step_api=True,
                       progress=progress)
@@ -128,12 +128,13 @@ def oracle_check(policy, data: str | Path, episodes: int | None = None, val_demo
 
 
 def replay_check(policy, data: str | Path, tilts: Sequence[float] = (0.0, 30.0), episodes: int | None = None,
-                 val_demos: int = 0, progress: bool = False, **runner_kwargs: Any) -> list[dict[str, Any]]:
+                 val_demos: int = 0, progress: bool = False, max_demos: int | None = None,
+                 **runner_kwargs: Any) -> list[dict[str, Any]]:
     """Success of ``policy`` itself on the training demos' seeds (their placements) at each tilt level."""
     from sdp.evaluate import run_benchmark
 
     task, _ = _task_and_tilt(data)
-    seeds = [s for s, _ in training_demos(data, val_demos)[:episodes]]
+    seeds = [s for s, _ in training_demos(data, val_demos, max_demos)[:episodes]]
     records = run_benchmark(policy, task, tilts, len(seeds), seeds[0], seeds=seeds, progress=progress, **runner_kwargs)
     return [{"check": "replay", **r} for r in records]
 
@@ -150,7 +151,9 @@ def diagnose_run(run_dir: str | Path, data: str | Path | None = None, episodes: 
     run = Path(run_dir)
     cfg = json.loads((run / "train_config.json").read_text())
     data = Path(data or cfg["data"][0])
-    val_demos = int(cfg.get("val_demos", 0)) if str(data) == str(cfg["data"][0]) else 0
+    own = str(data) == str(cfg["data"][0])  # the run's own file: its split (--max-demos, then --val-demos held out)
+    val_demos = int(cfg.get("val_demos", 0)) if own else 0
+    max_demos = cfg.get("max_demos") if own else None
     policy = load_policy(run / policy_subdir)
     report: dict[str, Any] = {"run": str(run), "data": str(data), "time": time.strftime("%Y-%m-%dT%H:%M:%S")}
     offline, closed = load_curves(run)
@@ -159,9 +162,10 @@ def diagnose_run(run_dir: str | Path, data: str | Path | None = None, episodes: 
     if closed:
         report["during_training"] = closed[-len({r["tilt_deg"] for r in closed}):]
     if oracle:
-        report["oracle"] = oracle_check(policy, data, episodes, val_demos, progress=progress)
+        report["oracle"] = oracle_check(policy, data, episodes, val_demos, progress=progress, max_demos=max_demos)
     if replay:
-        report["replay"] = replay_check(policy, data, tilts, episodes, val_demos, progress=progress)
+        report["replay"] = replay_check(policy, data, tilts, episodes, val_demos, progress=progress,
+                                        max_demos=max_demos)
     atomic_write_bytes(run / "diagnose.json", json.dumps(report, indent=2).encode())
     return report
 

@@ -88,3 +88,6 @@ def test_replay_check_and_report_of_a_run(lift_demos, sdp_policy, tmp_path):
     assert json.loads((run / "diagnose.json").read_text())["oracle"]["successes"] == report["oracle"]["successes"]
     text = format_report(report)
     assert "1.50 cm" in text and "oracle" in text and "replay on the training seeds, tilt level 0" in text
+    (run / "train_config.json").write_text(json.dumps({"data": [str(lift_demos)], "max_demos": 2, "val_demos": 1}))
+    report = diagnose_run(run, tilts=[0.0], oracle=False, progress=False)  # trained on the first demo only
+    assert [e["seed"] for e in report["replay"][0]["per_episode"]] == [training_demos(lift_demos)[0][0]]
