@@ -221,7 +221,7 @@ class DiffusionPolicyC(Policy):
             noise = torch.randn_like(x0)
             t = self.scheduler.sample_timesteps(x0.shape[0], x0.device)
         pred = self.denoiser(self.scheduler.add_noise(x0, noise, t), t, self._condition(batch, origin, axes))
-        return F.mse_loss(pred.to(x0.dtype), self.scheduler.target(x0, noise))  # in x0's dtype, also under autocast
+        return F.mse_loss(pred.to(x0.dtype), self.scheduler.target(x0, noise, t))  # in x0's dtype, also under autocast
 
     @torch.no_grad()
     def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,

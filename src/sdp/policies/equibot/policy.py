@@ -218,7 +218,7 @@ class EquiBotPolicy(Policy):
             noise = torch.randn_like(x0)
             t = self.scheduler.sample_timesteps(x0.shape[0], x0.device)
             pred = self._denoise(self.scheduler.add_noise(x0, noise, t), t, self._condition(can))
-            return F.mse_loss(pred, self.scheduler.target(x0, noise))
+            return F.mse_loss(pred, self.scheduler.target(x0, noise, t))
 
     @torch.no_grad()
     def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,
