@@ -22,6 +22,17 @@ VARIANTS = {
 }
 
 
+@pytest.mark.parametrize("name", ["diffpo", "dp3", "equibot"])
+@pytest.mark.parametrize("prediction_type", ["epsilon", "sample", "v_prediction"])
+def test_every_prediction_type_trains(name, prediction_type):
+    torch.manual_seed(0)
+    policy = make_policy(name, **COMMON, **TINY[name], prediction_type=prediction_type).to(D64)
+    policy.fit_normalizer(make_batch(b=16, horizon=8))
+    loss = policy.train().compute_loss(make_batch(b=4, horizon=8))
+    assert torch.isfinite(loss) and loss > 0
+    loss.backward()
+
+
 def build(variant, arms=1, dtype=D64, **kw):
     name, extra = VARIANTS[variant]
     torch.manual_seed(0)
