@@ -95,20 +95,16 @@ def rollout_expert(env, seed: int) -> tuple[bool, dict]:
 
 def _worker(task: str, tilt_deg: float, n_points: int, env_kwargs: dict, seeds: list[int], queue) -> None:
     import sdp  # noqa: F401  - sets MUJOCO_GL before MuJoCo loads
-    from sdp.envs import make_env
 
-    env = make_env(task, tilt_deg, n_points, **env_kwargs)
     try:
-        for s in seeds:
-            ok, rec = rollout_expert(env, s)
+        for s, ok, rec in _results_serial(task, tilt_deg, n_points, env_kwargs, seeds):
             queue.put((s, ok, rec if ok else None))
     finally:
-        env.close()
         queue.put(None)
 
 
-def _results_serial(task: str, tilt_deg: float, n_points: int, env_kwargs: dict, seeds: list[int],
-                    workers: int) -> Iterator[tuple[int, bool, dict | None]]:
+def _results_serial(task: str, tilt_deg: float, n_points: int, env_kwargs: dict,
+                    seeds: list[int]) -> Iterator[tuple[int, bool, dict | None]]:
     """``(seed, success, record)`` of expert attempts at ``seeds``, in order, in this process."""
     from . import make_env
 
@@ -194,8 +190,8 @@ def collect_demos(task: str, episodes: int, tilt_deg: float, out: str | Path, se
     bar = tqdm(total=episodes, initial=writer.n_demos, desc=f"collect {task} tilt {tilt_deg:g}", unit="demo",
                disable=not progress)
     seeds = [seed + start + j for j in range(max_attempts)]
-    results = (_results_serial if workers <= 1 else _results_parallel)(task, tilt_deg, n_points, env_kwargs, seeds,
-                                                                       workers)
+    results = (_results_serial(task, tilt_deg, n_points, env_kwargs, seeds) if workers <= 1
+               else _results_parallel(task, tilt_deg, n_points, env_kwargs, seeds, workers))
     try:
         for _s, ok, rec in results if need > 0 else ():
             attempts += 1
