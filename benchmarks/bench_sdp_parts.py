@@ -47,9 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-reference", action="store_true", help="time the fast paths only (the paper preset's reference is slow)")
     a = p.parse_args(argv)
 
-    from sdp.bench import synthetic_batch, tune_malloc
     from sdp.policies import make_policy
     from sdp.policies.validation import validate_batch
+    from sdp.workflows.speed import synthetic_batch, tune_malloc
 
     torch.set_num_threads(a.threads)
     if a.malloc_tuning:

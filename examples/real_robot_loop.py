@@ -24,7 +24,7 @@ import time
 import numpy as np
 import torch
 
-from sdp.data.pointcloud import crop_box, depth_to_points, sample_points
+from sdp.geometry.pointcloud import crop_box, depth_to_points, sample_points
 
 
 class StubCamera:

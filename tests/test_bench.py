@@ -2,9 +2,9 @@ import json
 
 import torch
 
-from sdp.bench import benchmark_policy, format_results, interleaved_latency, peak_memory
 from sdp.cli import main
 from sdp.policies import make_policy
+from sdp.workflows.speed import benchmark_policy, format_results, interleaved_latency, peak_memory
 
 TINY = dict(n_points=32, horizon=8, n_action_steps=4, encoder_channels=(8, 16), encoder_out_channels=8, encoder_heads=2,
             encoder_k=8, unet_dims=(8, 16), time_channels=8)

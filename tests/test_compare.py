@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from sdp.compare import (
+from sdp.workflows.compare import (
     VARIANTS,
     CompareConfig,
     Plan,
@@ -128,7 +128,7 @@ def test_compare_trains_every_policy_on_the_same_data_and_seeds(tmp_path):
         return [{"task": task, "tilt_deg": float(t), "episodes": episodes, "successes": 1, "seed": seed,
                  "success_rate": max(0.0, base - t / 100)} for t in tilts]
 
-    from sdp.train import train
+    from sdp.training import train
 
     def train_fn(cfg):
         calls["train"].append(cfg)
@@ -181,7 +181,7 @@ def test_cli_redraws_from_results(tmp_path, capsys):
 
 
 def test_equal_time_steps_give_each_policy_the_same_minutes():
-    from sdp.compare import equal_time_steps
+    from sdp.workflows.compare import equal_time_steps
 
     steps = equal_time_steps(10.0, {"sdp": 0.9, "diffpo": 0.06}, safety=1.2, min_steps=20, max_steps=50000)
     assert steps == {"sdp": int(600 // (1.2 * 0.9)), "diffpo": int(600 // (1.2 * 0.06))}

@@ -1,4 +1,15 @@
-"""Imports flow one way: so3 -> encoders/denoisers -> policies -> train/evaluate -> cli; envs and data stand apart."""
+"""Imports flow one way, floor by floor; every module of ``src/sdp`` is on a floor; no import cycles.
+
+Floors, bottom to top (a package may import its own floor's packages only where ``ALLOWED`` says so)::
+
+    base        _atomic, _plot, stats, geometry            (no other sdp import)
+    layers      so3, data                                   (data: files and windows; no models)
+    parts       encoders, denoisers, envs                   (envs: the benchmark; no models)
+    policies    policies
+    training    training
+    workflows   workflows                                   (evaluation, compare, quickstart, diagnose, speed, selfcheck)
+    interface   cli, __main__
+"""
 
 import ast
 import pathlib
@@ -7,41 +18,119 @@ import pytest
 
 SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "sdp"
 
-# package -> packages of sdp it must never import
-FORBIDDEN = {
-    "so3": {"encoders", "denoisers", "policies", "train", "evaluate", "cli", "envs", "data", "bench"},
-    "encoders": {"denoisers", "policies", "train", "evaluate", "cli", "envs"},
-    "denoisers": {"encoders", "policies", "train", "evaluate", "cli", "envs"},
-    "policies": {"train", "evaluate", "cli", "envs"},
-    "envs": {"so3", "encoders", "denoisers", "policies", "train", "evaluate", "cli"},
-    "data": {"encoders", "denoisers", "policies", "train", "evaluate", "cli", "envs"},
+BASE = {"_atomic", "_plot", "stats", "geometry"}
+# top-level module or package of sdp -> the other top-level names of sdp it may import
+ALLOWED: dict[str, set[str]] = {
+    "_atomic": set(),
+    "_plot": {"_atomic"},
+    "stats": set(),
+    "geometry": set(),
+    "so3": BASE,
+    "data": BASE,
+    "encoders": BASE | {"so3"},
+    "denoisers": BASE | {"so3"},
+    "envs": BASE | {"data", "sdp"},  # "sdp": the package root (MUJOCO_GL before mujoco is imported)
+    "policies": BASE | {"so3", "data", "encoders", "denoisers"},
+    "training": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies"},
+    "workflows": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies", "training", "sdp"},
+    "cli": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies", "training", "workflows", "sdp"},
+    "__main__": {"cli"},
+    "__init__": {"sdp", "_moved", "policies"},  # the package root: lazy attributes and the old-path aliases only
+    "_moved": set(),
 }
 
 
-def _sdp_imports(path: pathlib.Path) -> set[str]:
+def _top(path: pathlib.Path) -> str:
+    return path.relative_to(SRC).parts[0].removesuffix(".py")
+
+
+def _imports(path: pathlib.Path, module_level_only: bool = False) -> set[str]:
+    """Full names of the sdp modules ``path`` imports (relative imports resolved)."""
     tree = ast.parse(path.read_text())
+    package = list(path.relative_to(SRC.parent).parts[:-1])  # the package a relative import starts from
+    nodes = tree.body if module_level_only else ast.walk(tree)
     found = set()
-    for node in ast.walk(tree):
+    for node in nodes:
         if isinstance(node, ast.Import):
-            for a in node.names:
-                if a.name.startswith("sdp."):
-                    found.add(a.name.split(".")[1])
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0 and node.module.startswith("sdp."):
-            found.add(node.module.split(".")[1])
+            found |= {a.name for a in node.names if a.name == "sdp" or a.name.startswith("sdp.")}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            if mod == "sdp" or mod.startswith("sdp."):
+                found.add(mod)
+                where = SRC.parent.joinpath(*mod.split("."))
+                found |= {f"{mod}.{a.name}" for a in node.names  # `from pkg import module`
+                          if (where / a.name).is_dir() or (where / f"{a.name}.py").is_file()}
     return found
 
 
-@pytest.mark.parametrize("package", sorted(FORBIDDEN))
+def _files() -> list[pathlib.Path]:
+    return sorted(SRC.rglob("*.py"))
+
+
+def test_every_module_is_on_a_floor():
+    tops = {_top(f) for f in _files()}
+    assert tops <= set(ALLOWED), f"not placed on a floor in tests/test_layering.py: {sorted(tops - set(ALLOWED))}"
+    assert set(ALLOWED) <= tops, f"floors name packages that do not exist: {sorted(set(ALLOWED) - tops)}"
+
+
+@pytest.mark.parametrize("package", sorted(ALLOWED))
 def test_imports_flow_one_way(package):
-    root = SRC / package
-    if not root.exists():
-        pytest.skip(f"sdp.{package} not written yet")
     bad = []
-    for f in root.rglob("*.py"):
-        wrong = _sdp_imports(f) & FORBIDDEN[package]
-        if wrong:
-            bad.append(f"{f.relative_to(SRC)} imports {sorted(wrong)}")
-    assert not bad, "\n".join(bad)
+    for f in _files():
+        if _top(f) != package:
+            continue
+        for name in _imports(f):
+            parts = name.split(".")
+            target = parts[1] if len(parts) > 1 else "sdp"
+            if target != package and target not in ALLOWED[package]:
+                bad.append(f"{f.relative_to(SRC)} imports {name}")
+    assert not bad, "\n".join(sorted(set(bad)))
+
+
+def _module_name(path: pathlib.Path) -> str:
+    parts = list(path.relative_to(SRC.parent).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def test_no_import_cycles_at_module_level():
+    """Module-level imports between sdp modules form no cycle (imports inside functions are lazy and may close one)."""
+    modules = {_module_name(f): f for f in _files()}
+    graph = {n: sorted(m for m in _imports(f, module_level_only=True) if m in modules and m != n)
+             for n, f in modules.items()}
+    done: set[str] = set()
+
+    def find_cycle(node: str, path: list[str]) -> list[str] | None:
+        if node in path:
+            return path[path.index(node):] + [node]
+        if node in done:
+            return None
+        for nxt in graph[node]:
+            if (cycle := find_cycle(nxt, path + [node])) is not None:
+                return cycle
+        done.add(node)
+        return None
+
+    for n in sorted(graph):
+        cycle = find_cycle(n, [])
+        assert cycle is None, "import cycle: " + " -> ".join(cycle)
+
+
+def test_old_module_paths_still_import():
+    import importlib
+    import warnings
+
+    from sdp._moved import MOVED
+
+    for old, new in MOVED.items():
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            mod = importlib.import_module(old)
+        assert mod is importlib.import_module(new), old
+        assert any(new in str(w.message) for w in caught), f"importing {old} gave no warning naming {new}"
 
 
 def test_package_imports_without_heavy_modules():

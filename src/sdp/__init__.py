@@ -1,8 +1,9 @@
 """Spherical Diffusion Policy: an SE(3)-equivariant diffusion policy on point clouds.
 
-Layers, bottom to top (imports flow one way): :mod:`sdp.so3` -> :mod:`sdp.encoders` / :mod:`sdp.denoisers` ->
-:mod:`sdp.policies` -> :mod:`sdp.train` / :mod:`sdp.evaluate` -> :mod:`sdp.cli`. :mod:`sdp.envs` and :mod:`sdp.data`
-stand apart from the models.
+Floors, bottom to top (imports flow one way; ``tests/test_layering.py`` checks them): :mod:`sdp.geometry` ->
+:mod:`sdp.so3` / :mod:`sdp.data` -> :mod:`sdp.encoders` / :mod:`sdp.denoisers` / :mod:`sdp.envs` -> :mod:`sdp.policies`
+-> :mod:`sdp.training` -> :mod:`sdp.workflows` -> :mod:`sdp.cli`. :mod:`sdp.envs` and :mod:`sdp.data` know nothing of
+the models. docs/design.md has the layout and the rules.
 """
 
 from __future__ import annotations
@@ -14,6 +15,10 @@ if not os.environ.get("MUJOCO_GL"):
     os.environ["MUJOCO_GL"] = "egl"
 
 __version__ = "0.1.0"
+
+from . import _moved  # noqa: E402  (old module paths keep importing, with a warning)
+
+_moved.install()
 
 _LAZY = {
     "SDPConfig": "sdp.policies.sdp",

@@ -11,9 +11,9 @@ import torch
 from sdp.data.dataset import DemoDataset
 from sdp.data.episodes import actions_to_layout
 from sdp.data.resample import resample_point_clouds
-from sdp.data.rotations import axis_angle_to_matrix, rot_z
 from sdp.data.sampler import BatchStream
 from sdp.data.sequence import window_starts
+from sdp.geometry.rotations import axis_angle_to_matrix, rot_z
 
 _spec = importlib.util.spec_from_file_location(
     "_demo_files", pathlib.Path(__file__).resolve().parents[1] / "train" / "_demo_files.py")

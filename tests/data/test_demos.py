@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sdp.data.demos import DemoWriter, actions_to_env, env_to_actions, list_demos, read_demo, read_env_args
-from sdp.data.rotations import matrix_to_quat, rot_x, rot_z
+from sdp.geometry.rotations import matrix_to_quat, rot_x, rot_z
 
 
 def fake_demo(rng, T=7, A=2, N=16):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sdp.data.pointcloud import (
+from sdp.geometry.pointcloud import (
     RayBackProjector,
     crop_box,
     depth_to_points,
@@ -15,7 +15,7 @@ from sdp.data.pointcloud import (
     remove_plane,
     sample_points,
 )
-from sdp.data.rotations import rot_x, rot_y, rot_z
+from sdp.geometry.rotations import rot_x, rot_y, rot_z
 
 
 def plane_depth(K, W, H, z0):

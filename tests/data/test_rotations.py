@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from sdp.data.rotations import (
+from sdp.geometry.rotations import (
     axis_angle_to_matrix,
     matrix_to_axis_angle,
     matrix_to_quat,

@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from sdp.data.rotations import rot_x, rot_z
 from sdp.envs import make_env
+from sdp.geometry.rotations import rot_x, rot_z
 
 
 def action(pos, R, g):
@@ -81,7 +81,7 @@ def test_physics_error_is_recovered(monkeypatch):
 
 def test_random_actions_stay_physical():
     """Arbitrary targets (as an untrained policy sends) never blow the simulation up: finite, bounded velocities."""
-    from sdp.data.rotations import axis_angle_to_matrix
+    from sdp.geometry.rotations import axis_angle_to_matrix
 
     rng = np.random.default_rng(0)
     for task in ("stack", "bi-lift"):

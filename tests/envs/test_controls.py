@@ -6,13 +6,13 @@ import torch
 
 from sdp.envs import make_env
 from sdp.envs.controls import CONTROLS, RandomSweepPolicy, chance_levels
-from sdp.envs.runner import evaluate
+from sdp.envs.runner import run_episodes
 
 
 def test_push_chance_level_is_low():
     """The sweep is the strongest control on push (measured 8 % / 6 % at tilt 0 / 30 over 50 episodes); the red-edge
     success check must keep random pushing far below a learned policy's rate."""
-    res = evaluate(RandomSweepPolicy(n_arms=1), "push", tilts=[0.0], episodes=20, n_envs=10, progress=False,
+    res = run_episodes(RandomSweepPolicy(n_arms=1), "push", tilts=[0.0], episodes=20, n_envs=10, progress=False,
                    env_kwargs={"point_cloud": False})
     assert res["results"][0]["success_rate"] <= 0.25, res["results"]
 

@@ -7,7 +7,7 @@ from sdp.envs import make_env
 from sdp.envs.controls import RandomSweepPolicy
 from sdp.envs.experts.base import down_rotation
 from sdp.envs.gripper import TIP_OFFSET
-from sdp.envs.runner import evaluate
+from sdp.envs.runner import run_episodes
 from sdp.envs.tasks.lever import AIM, HOLD, POST_H, SECTOR
 
 
@@ -47,7 +47,7 @@ def test_expert_turns_into_sector(env, tilt, seeds):
 
 
 def test_random_sweep_rarely_succeeds():
-    res = evaluate(RandomSweepPolicy(), "lever", tilts=(0.0,), episodes=20, seed=100_000, n_envs=10, progress=False,
+    res = run_episodes(RandomSweepPolicy(), "lever", tilts=(0.0,), episodes=20, seed=100_000, n_envs=10, progress=False,
                    env_kwargs={"point_cloud": False})
     assert res["results"][0]["success_rate"] <= 0.25
 

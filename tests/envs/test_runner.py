@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from sdp.envs.experts.policy import ExpertPolicy, HoldPolicy
-from sdp.envs.runner import evaluate
+from sdp.envs.runner import run_episodes
 
 
 class RecordingHold(HoldPolicy):
@@ -21,7 +21,7 @@ class RecordingHold(HoldPolicy):
 
 
 def test_expert_policy_succeeds_with_point_clouds(tmp_path):
-    res = evaluate(ExpertPolicy(n_arms=1, n_points=256), "lift", tilts=[0, 30], episodes=3, seed=7, n_envs=2,
+    res = run_episodes(ExpertPolicy(n_arms=1, n_points=256), "lift", tilts=[0, 30], episodes=3, seed=7, n_envs=2,
                    video=1, video_dir=tmp_path, progress=False)
     assert [r["tilt_deg"] for r in res["results"]] == [0.0, 30.0]
     assert all(r["success_rate"] == 1.0 and r["successes"] == 3 for r in res["results"])
@@ -35,7 +35,7 @@ def test_expert_policy_succeeds_with_point_clouds(tmp_path):
 
 def test_hold_policy_fails_and_sees_the_documented_batch():
     pol = RecordingHold(n_arms=2, n_points=64)
-    res = evaluate(pol, "bi-lift", tilts=[15], episodes=3, seed=0, n_envs=3, progress=False,
+    res = run_episodes(pol, "bi-lift", tilts=[15], episodes=3, seed=0, n_envs=3, progress=False,
                    env_kwargs={"point_cloud": False})
     assert res["results"][0]["success_rate"] == 0.0
     assert all(e["steps"] == 300 for e in res["episodes"])
@@ -47,15 +47,15 @@ def test_hold_policy_fails_and_sees_the_documented_batch():
 
 def test_worker_processes_give_the_same_episodes():
     kw = {"tilts": [30], "episodes": 2, "seed": 3, "n_envs": 2, "progress": False, "env_kwargs": {"point_cloud": False}}
-    local = evaluate(HoldPolicy(n_arms=1), "push", workers=0, **kw)
-    remote = evaluate(HoldPolicy(n_arms=1), "push", workers=2, **kw)
+    local = run_episodes(HoldPolicy(n_arms=1), "push", workers=0, **kw)
+    remote = run_episodes(HoldPolicy(n_arms=1), "push", workers=2, **kw)
     assert local["episodes"] == remote["episodes"]
 
 
 def test_runner_checks_the_policy():
     with pytest.raises(ValueError, match="arm"):
-        evaluate(HoldPolicy(n_arms=2), "lift", tilts=[0], episodes=1, progress=False)
+        run_episodes(HoldPolicy(n_arms=2), "lift", tilts=[0], episodes=1, progress=False)
     with pytest.raises(ValueError, match="horizon"):
-        evaluate(HoldPolicy(n_arms=1, horizon=4, n_action_steps=8), "lift", tilts=[0], episodes=1, progress=False)
+        run_episodes(HoldPolicy(n_arms=1, horizon=4, n_action_steps=8), "lift", tilts=[0], episodes=1, progress=False)
     with pytest.raises(ValueError, match="workers"):
-        evaluate(ExpertPolicy(), "lift", tilts=[0], episodes=1, workers=2, progress=False)
+        run_episodes(ExpertPolicy(), "lift", tilts=[0], episodes=1, workers=2, progress=False)

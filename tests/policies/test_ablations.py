@@ -7,9 +7,9 @@ import pytest
 import torch
 from policy_fixtures import TINY_BASELINES, make_batch, make_obs
 
-from sdp.compare import VARIANTS
 from sdp.policies import make_policy, policy_class
 from sdp.policies.equivariance import assert_policy_equivariant, policy_equivariance_error
+from sdp.workflows.compare import VARIANTS
 
 D64 = torch.float64
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "baselines.md"

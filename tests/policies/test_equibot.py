@@ -4,13 +4,13 @@ import pytest
 import torch
 from policy_fixtures import make_batch, make_obs
 
-from sdp.encoders.vector_neurons import VNInvariant, VNLayerNorm, VNLeakyReLU, VNLinear, VNMaxPool
 from sdp.encoders.vn_pointnet import VNPointNetEncoder
 from sdp.policies import make_policy
 from sdp.policies.equibot import VNUnet1D
 from sdp.policies.equibot.policy import clip_by_norm
 from sdp.policies.equivariance import assert_policy_equivariant, noise_type, policy_equivariance_error
 from sdp.so3.testing import assert_equivariant
+from sdp.so3.vector_neurons import VNInvariant, VNLayerNorm, VNLeakyReLU, VNLinear, VNMaxPool
 
 D64 = torch.float64
 TINY = dict(n_points=64, horizon=8, n_action_steps=4, encoder_channels=(8, 16), encoder_out_channels=8, encoder_k=8,

@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 
 from sdp.cli import main
 from sdp.data.dataset import DemoDataset
-from sdp.data.rotations import matrix_to_axis_angle, matrix_to_quat, quat_to_matrix
 from sdp.data.validate import quaternion_convention, validate_file
+from sdp.geometry.rotations import matrix_to_axis_angle, matrix_to_quat, quat_to_matrix
 
 
 def _load(path, **kw):

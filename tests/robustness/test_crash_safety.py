@@ -13,7 +13,7 @@ from _demo_files import write_demo_file
 from _subprocess import once_then_after, run_until_then_kill
 from _tiny_policy import TinyConfig, TinyPolicy
 
-from sdp.train import TrainConfig, train
+from sdp.training import TrainConfig, train
 from sdp.training.checkpoint import load_checkpoint
 
 HERE = pathlib.Path(__file__).resolve().parent
@@ -166,8 +166,8 @@ def test_nan_gradient_keeps_the_last_good_checkpoint(demos, tmp_path):
 
 def test_result_files_are_replaced_whole_or_not_at_all(tmp_path, monkeypatch):
     """A write that dies before its rename leaves the previous eval record and plots intact, and no temporary file."""
-    import sdp.compare as compare
-    import sdp.evaluate as evaluate
+    import sdp.workflows.compare as compare
+    import sdp.workflows.evaluation as evaluate
     from sdp._atomic import atomic_write_bytes
 
     records = {"sdp (run)": [{"task": "lift", "tilt_deg": t, "success_rate": r} for t, r in ((0.0, 0.5), (30.0, 0.2))]}

@@ -16,9 +16,9 @@ from test_kill_collection import _assert_same_demos
 
 from sdp.data.demos import list_demos, read_demo
 from sdp.envs.collect import collect_demos
-from sdp.evaluate import run_benchmark
+from sdp.envs.records import evaluate_policy
 from sdp.policies import make_policy
-from sdp.train import TrainConfig, train
+from sdp.training import TrainConfig, train
 
 TRAIN_TESTS = pathlib.Path(__file__).resolve().parent.parent / "train"
 SDP_TINY = dict(n_points=32, horizon=8, n_action_steps=4, encoder_channels=(8, 16), encoder_out_channels=8,
@@ -114,18 +114,18 @@ def test_same_seed_same_evaluation_whatever_ran_before(sdp_policy):
         torch.manual_seed(prior)  # another state of the global generator before the evaluation
         torch.randn(7)
         rec = _Recorder(sdp_policy)
-        records = run_benchmark(rec, **EVAL)
+        records = evaluate_policy(rec, **EVAL)
         after = torch.randn(1)
         runs.append(([{k: v for k, v in r.items() if k != "wall_s"} for r in records], rec.chunks, after))
     (r1, c1, after1), (r2, c2, after2) = runs
     assert r1 == r2 and len(r1[0]["per_episode"]) == 1  # identical per-episode records
     assert len(c1) == len(c2) > 1 and all(torch.equal(x, y) for x, y in zip(c1, c2))  # ... and identical actions
     assert not torch.equal(after1, after2)  # the caller's generator state is restored, not reset
-    # the limit behind that seeding: the bare runner (sdp.envs.runner.evaluate) draws the policy's noise from torch's
-    # global generator as it finds it, so it repeats run_benchmark only from the same generator state
-    from sdp.envs.runner import evaluate
+    # the limit behind that seeding: the bare runner (sdp.envs.runner.run_episodes) draws the policy's noise from torch's
+    # global generator as it finds it, so it repeats evaluate_policy only from the same generator state
+    from sdp.envs.runner import run_episodes
 
     torch.manual_seed(1)
     bare = _Recorder(sdp_policy)
-    evaluate(bare, **EVAL)
+    run_episodes(bare, **EVAL)
     assert not torch.equal(bare.chunks[0], c1[0])

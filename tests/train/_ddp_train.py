@@ -18,7 +18,7 @@ torch.set_num_threads(1)
 if __name__ == "__main__":
     from accelerate import PartialState
 
-    from sdp.train import TrainConfig, train
+    from sdp.training import TrainConfig, train
 
     config = TrainConfig.from_dict(json.loads(Path(sys.argv[1]).read_text()))
     result = train(config)

@@ -6,10 +6,10 @@ import json
 import pytest
 import torch
 
-from sdp.diagnose import DemoOracle, diagnose_run, format_report, oracle_check, replay_check, training_demos
 from sdp.envs.collect import collect_demos
-from sdp.envs.runner import evaluate
+from sdp.envs.runner import run_episodes
 from sdp.policies import make_policy
+from sdp.workflows.diagnose import DemoOracle, diagnose_run, format_report, oracle_check, replay_check, training_demos
 
 SMALL = dict(n_points=64, horizon=8, n_action_steps=4, encoder_channels=(8, 16), encoder_out_channels=8,
              encoder_heads=2, encoder_k=8, unet_dims=(8, 16), time_channels=8, num_inference_steps=2)
@@ -58,7 +58,7 @@ def test_oracle_catches_a_wrong_execution_path(lift_demos, sdp_policy):
     seeds = [s for s, _ in demos]
     for cls in (OffsetOracle, InvertedGripperOracle):
         oracle = cls(sdp_policy, {s: e.action for s, e in demos})
-        res = evaluate(oracle, "lift", tilts=[15.0], episodes=3, seeds=seeds, step_api=True, progress=False)
+        res = run_episodes(oracle, "lift", tilts=[15.0], episodes=3, seeds=seeds, step_api=True, progress=False)
         assert res["results"][0]["successes"] < 3, cls.__name__
 
 
@@ -66,12 +66,12 @@ def test_step_api_and_chunk_loop_give_the_same_episodes(lift_demos, sdp_policy):
     demos = training_demos(lift_demos)
     seeds = [s for s, _ in demos]
     oracle = DemoOracle(sdp_policy, {s: e.action for s, e in demos})
-    a = evaluate(oracle, "lift", tilts=[15.0], episodes=3, seeds=seeds, step_api=True, progress=False)
-    b = evaluate(oracle, "lift", tilts=[15.0], episodes=3, seeds=seeds, step_api=False, progress=False)
+    a = run_episodes(oracle, "lift", tilts=[15.0], episodes=3, seeds=seeds, step_api=True, progress=False)
+    b = run_episodes(oracle, "lift", tilts=[15.0], episodes=3, seeds=seeds, step_api=False, progress=False)
     assert [e["steps"] for e in a["episodes"]] == [e["steps"] for e in b["episodes"]]
     assert [e["seed"] for e in a["episodes"]] == seeds
     with pytest.raises(ValueError, match="seeds"):
-        evaluate(oracle, "lift", tilts=[15.0], episodes=2, seeds=seeds, progress=False)
+        run_episodes(oracle, "lift", tilts=[15.0], episodes=2, seeds=seeds, progress=False)
 
 
 def test_replay_check_and_report_of_a_run(lift_demos, sdp_policy, tmp_path):

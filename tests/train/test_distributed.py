@@ -12,7 +12,7 @@ import torch
 from _demo_files import write_demo_file
 from safetensors.torch import load_file
 
-from sdp.train import TrainConfig, train
+from sdp.training import TrainConfig, train
 
 HERE = pathlib.Path(__file__).resolve().parent
 

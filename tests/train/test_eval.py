@@ -7,9 +7,10 @@ import pytest
 import torch
 from _demo_files import write_demo_file
 
-import sdp.evaluate as evaluate
+import sdp.workflows.evaluation as evaluate
 from sdp.cli import main
-from sdp.train import TrainConfig, train
+from sdp.envs.records import records_from_result
+from sdp.training import TrainConfig, train
 
 
 def scripted_runner(policy, task, tilts, episodes, seed, video=0, video_dir=None, steps=5, **runner_options):
@@ -91,13 +92,13 @@ def test_records_from_the_accepted_runner_results():
         {0.0: {"success_rate": 0.5, "successes": 2, "episodes": 4}, 15.0: {"successes": [0, 1, 0, 0]}},
     ]
     for result in forms:
-        recs = evaluate.records_from_result(result, "lift", tilts, episodes=4, seed=3)
+        recs = records_from_result(result, "lift", tilts, episodes=4, seed=3)
         assert [(r["tilt_deg"], r["success_rate"], r["successes"], r["episodes"]) for r in recs] == [
             (0.0, 0.5, 2, 4), (15.0, 0.25, 1, 4)], result
     with pytest.raises(ValueError, match="no entry for tilt 30"):
-        evaluate.records_from_result({0: 1.0}, "lift", [30.0], 4, 0)
+        records_from_result({0: 1.0}, "lift", [30.0], 4, 0)
     with pytest.raises(TypeError, match="unexpected runner result"):
-        evaluate.records_from_result(0.5, "lift", [0.0], 4, 0)
+        records_from_result(0.5, "lift", [0.0], 4, 0)
 
 
 def test_format_table():

@@ -117,7 +117,7 @@ def test_validation_split_holds_out_the_last_demos_without_overlap(dataset):
 
 
 def test_training_loop_writes_offline_metrics_and_curves(tmp_path):
-    from sdp.train import TrainConfig, train
+    from sdp.training import TrainConfig, train
 
     data = write_demo_file(tmp_path / "d.hdf5", lengths=(9, 11, 10, 8), n_points=16)
     cfg = TrainConfig(data=[str(data)], out=str(tmp_path / "run"), policy="tiny", steps=4, batch_size=2, val_demos=1,
@@ -153,7 +153,7 @@ def test_sdp_train_takes_the_presets_recipe_for_settings_not_given(tmp_path):
     cfg = config_from_args(parse(["train", "--data", str(data), "--policy", "tiny", "--out", str(tmp_path / "r")]))
     assert cfg.steps == 20000 and cfg.threads is None  # no preset: the defaults
     before = torch.get_num_threads()
-    from sdp.train import train
+    from sdp.training import train
 
     train(config_from_args(parse(["train", "--data", str(data), "--policy", "tiny", "--preset", "test", "--out",
                                   str(tmp_path / "r2"), "--no-progress"])))
@@ -162,7 +162,7 @@ def test_sdp_train_takes_the_presets_recipe_for_settings_not_given(tmp_path):
 
 
 def test_training_takes_the_arm_count_from_the_data(tmp_path):
-    from sdp.train import TrainConfig, train
+    from sdp.training import TrainConfig, train
 
     data = write_demo_file(tmp_path / "two.hdf5", lengths=(9, 11), n_points=16, n_arms=2)
     res = train(TrainConfig(data=[str(data)], out=str(tmp_path / "r"), policy="tiny", steps=2, batch_size=2,

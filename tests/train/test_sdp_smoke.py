@@ -9,7 +9,7 @@ from _demo_files import write_demo_file
 from sdp.data.dataset import DemoDataset
 from sdp.policies import load_policy, make_policy
 from sdp.policies.sdp import SphericalDiffusionPolicy
-from sdp.train import TrainConfig, train
+from sdp.training import TrainConfig, train
 from sdp.training.augment import random_rotations, rotate_batch
 
 

@@ -17,7 +17,7 @@ from safetensors.torch import load_file
 
 from sdp.data.dataset import DemoDataset
 from sdp.policies import load_policy
-from sdp.train import TrainConfig, train
+from sdp.training import TrainConfig, train
 
 HERE = pathlib.Path(__file__).resolve().parent
 

@@ -48,7 +48,8 @@ def run(args) -> int:
     import torch
 
     from sdp._atomic import atomic_write_bytes
-    from sdp.bench import (
+    from sdp.policies import make_policy
+    from sdp.workflows.speed import (
         benchmark_policy,
         count_parameters,
         format_results,
@@ -57,7 +58,6 @@ def run(args) -> int:
         match_parameters,
         tune_malloc,
     )
-    from sdp.policies import make_policy
 
     if args.threads:
         torch.set_num_threads(args.threads)

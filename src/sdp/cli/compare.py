@@ -1,4 +1,4 @@
-"""``sdp compare``: train and evaluate several policies on the same demos and seeds (a thin layer over :mod:`sdp.compare`).
+"""``sdp compare``: train and evaluate several policies on the same demos and seeds (a thin layer over :mod:`sdp.workflows.compare`).
 
 Writes ``OUT/results.md`` (a success-rate table per task and tilt level, like the paper's), ``OUT/results.png`` and
 ``OUT/results.json``. Policies are variant names (``sdp``, ``sdp-abs``, ``sdp-l1``, ``sdp-l3``, ``diffpo``, ``dp3``,
@@ -50,7 +50,7 @@ def run(args) -> int:
     import logging
     from pathlib import Path
 
-    from sdp.compare import CompareConfig, compare, plot_results, results_table
+    from sdp.workflows.compare import CompareConfig, compare, plot_results, results_table
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
     if args.from_results:

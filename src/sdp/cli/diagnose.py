@@ -1,4 +1,4 @@
-"""``sdp diagnose``: tell an under-trained policy from a wrong pipeline (a thin layer over :mod:`sdp.diagnose`).
+"""``sdp diagnose``: tell an under-trained policy from a wrong pipeline (a thin layer over :mod:`sdp.workflows.diagnose`).
 
 For a finished run: the offline action metrics of its validation split (``--val-demos`` at training), the oracle
 check (the demonstrations' own chunks through the policy's action path must succeed like the expert) and the replay
@@ -33,7 +33,7 @@ def run(args) -> int:
 
     import torch
 
-    from sdp.diagnose import diagnose_run, format_report
+    from sdp.workflows.diagnose import diagnose_run, format_report
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
     torch.set_num_threads(args.threads)

@@ -1,4 +1,4 @@
-"""``sdp eval``: success rate of trained runs per tilt level in the benchmark (a thin layer over :mod:`sdp.evaluate`).
+"""``sdp eval``: success rate of trained runs per tilt level in the benchmark (a thin layer over :mod:`sdp.workflows.evaluation`).
 
 Writes ``RUN_DIR/eval/{task}_tilt{deg}.json`` for every run and tilt level and ``RUN_DIR/eval/{task}_success_vs_tilt.png``
 (one line per run), and prints a table. Every run meets the same episode seeds.
@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     import logging
 
-    from sdp.evaluate import evaluate_runs, format_table
+    from sdp.workflows.evaluation import evaluate_runs, format_table
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
     if args.threads:

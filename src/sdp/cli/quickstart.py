@@ -21,7 +21,7 @@ def _key_value(text: str) -> tuple[str, str]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from sdp.quickstart import QuickstartConfig
+    from sdp.workflows.quickstart import QuickstartConfig
 
     d = QuickstartConfig()
     a = parser.add_argument
@@ -47,8 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     import logging
 
-    from sdp.evaluate import chance_levels, format_table
-    from sdp.quickstart import QuickstartConfig, quickstart
+    from sdp.workflows.evaluation import chance_levels, format_table
+    from sdp.workflows.quickstart import QuickstartConfig, quickstart
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
     config = QuickstartConfig(task=args.task, demos=args.demos, collect_tilt=args.collect_tilt, steps=args.steps,

@@ -11,7 +11,7 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
-    from sdp.selfcheck import format_table, so3_layer_checks
+    from sdp.workflows.selfcheck import format_table, so3_layer_checks
 
     rows = so3_layer_checks(lmax=args.lmax, channels=args.channels, seed=args.seed)
     print(format_table(rows))

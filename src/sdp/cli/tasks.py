@@ -34,11 +34,11 @@ def run(args) -> int:
     selected = args.task or list(TASKS)
     if args.check_experts:
         from sdp.envs.experts.policy import ExpertPolicy
-        from sdp.envs.runner import evaluate
+        from sdp.envs.runner import run_episodes
 
         rows = []
         for t in selected:
-            res = evaluate(ExpertPolicy(task_info(t)["n_arms"]), t, tilts=(0.0, 15.0, 30.0), episodes=args.check_experts,
+            res = run_episodes(ExpertPolicy(task_info(t)["n_arms"]), t, tilts=(0.0, 15.0, 30.0), episodes=args.check_experts,
                            seed=0, env_kwargs={"point_cloud": False}, progress=False)
             rates = [r["success_rate"] for r in res["results"]]
             steps = [r["mean_steps"] for r in res["results"]]

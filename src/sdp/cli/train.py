@@ -1,4 +1,4 @@
-"""``sdp train``: train a policy on hdf5 demonstrations (a thin layer over :func:`sdp.train.train`).
+"""``sdp train``: train a policy on hdf5 demonstrations (a thin layer over :func:`sdp.training.train`).
 
 Data-parallel on several GPUs or machines: ``accelerate launch [--num_processes N] -m sdp train ...`` or
 ``torchrun --nproc_per_node N -m sdp train ...`` (``--batch-size`` is per process).
@@ -78,7 +78,7 @@ def config_from_args(args):
     else from the preset's recipe (:meth:`TrainConfig.recipe`), else from the defaults."""
     from pathlib import Path
 
-    from sdp.train import TrainConfig
+    from sdp.training import TrainConfig
 
     given = {k: getattr(args, k) for k in _FIELDS if getattr(args, k, None) is not None}
     if args.policy_set:
@@ -103,7 +103,7 @@ def config_from_args(args):
 def run(args) -> int:
     import logging
 
-    from sdp.train import train
+    from sdp.training import train
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
     config = config_from_args(args)

@@ -57,7 +57,7 @@ def _open(path: Path, mode: str, timeout: float = 30.0):
 
 def env_to_actions(env_actions: np.ndarray) -> np.ndarray:
     """Env actions ``(T, A, 13)`` ``[p, R cols, g]`` -> file actions ``(T, 7 A)`` (position, axis-angle, gripper per arm)."""
-    from .rotations import matrix_to_axis_angle, project_to_rotation
+    from sdp.geometry.rotations import matrix_to_axis_angle, project_to_rotation
 
     a = np.asarray(env_actions, dtype=np.float64)
     if a.ndim != 3 or a.shape[-1] != 13:
@@ -69,7 +69,7 @@ def env_to_actions(env_actions: np.ndarray) -> np.ndarray:
 
 def actions_to_env(file_actions: np.ndarray, n_arms: int) -> np.ndarray:
     """File actions ``(T, 7 A)`` -> env actions ``(T, A, 13)`` (inverse of :func:`env_to_actions`)."""
-    from .rotations import axis_angle_to_matrix
+    from sdp.geometry.rotations import axis_angle_to_matrix
 
     a = np.asarray(file_actions, dtype=np.float64)
     if a.ndim != 2 or a.shape[1] != 7 * n_arms:

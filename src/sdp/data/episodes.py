@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .rotations import axis_angle_to_matrix, quat_to_matrix
+from sdp.geometry.rotations import axis_angle_to_matrix, quat_to_matrix
 
 __all__ = ["Episode", "load_episodes", "actions_to_layout", "gripper_opening", "demo_names", "file_arms"]
 

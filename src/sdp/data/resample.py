@@ -3,7 +3,7 @@
 Two methods:
 
 - ``"fps"`` (default): deterministic farthest point sampling on xyz with the rotation-invariant start of
-  :func:`sdp.data.pointcloud.sample_points`, the same operation the benchmark applies to its observations, so training
+  :func:`sdp.geometry.pointcloud.sample_points`, the same operation the benchmark applies to its observations, so training
   clouds and evaluation clouds are sampled alike. Fewer points than asked are repeated cyclically.
 - ``"random"``: a seeded uniform choice per frame (without replacement when possible); cheaper, and the same seed
   gives the same subset.
@@ -40,7 +40,7 @@ def resample_point_clouds(points: np.ndarray, n: int, method: str = "fps", seed:
         raise ValueError(f"point clouds have no points (shape {points.shape}); cannot resample to {n}")
     out = np.empty((T, n, points.shape[2]), dtype=points.dtype)
     if method == "fps":
-        from .pointcloud import sample_points
+        from sdp.geometry.pointcloud import sample_points
 
         for t in range(T):
             out[t] = sample_points(points[t], n)

@@ -48,8 +48,9 @@ from typing import Any
 
 import numpy as np
 
+from sdp.geometry.rotations import axis_angle_to_matrix, quat_to_matrix
+
 from .episodes import demo_names
-from .rotations import axis_angle_to_matrix, quat_to_matrix
 
 __all__ = ["FileReport", "QuaternionCheck", "validate_file", "open_demo_file", "describe_open_error",
            "quaternion_convention", "episode_quaternion_problems", "MIN_POINTS", "ABSOLUTE_ACTION_M", "AGREE_DEG",
@@ -430,7 +431,7 @@ def episode_quaternion_problems(episodes) -> tuple[list[str], list[str]]:
 
     The stored quaternion is recovered from ``ee_rot`` up to its sign, which changes neither reading.
     """
-    from .rotations import matrix_to_quat
+    from sdp.geometry.rotations import matrix_to_quat
 
     checks = []
     for e in episodes:

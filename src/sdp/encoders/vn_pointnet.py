@@ -19,8 +19,9 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from sdp.so3.vector_neurons import VNLayerNorm, VNLeakyReLU, VNLinear, VNMaxPool, vn_mean_pool
+
 from . import gather_points, knn  # the package's public kNN (sdp.encoders._sampling)
-from .vector_neurons import VNLayerNorm, VNLeakyReLU, VNLinear, VNMaxPool, vn_mean_pool
 
 __all__ = ["VNPointNetEncoder", "POOLS"]
 

@@ -13,7 +13,7 @@ import os
 import mujoco
 import numpy as np
 
-from sdp.data.pointcloud import intrinsics_from_fovy
+from sdp.geometry.pointcloud import intrinsics_from_fovy
 
 __all__ = ["CameraRenderer", "camera_intrinsics", "camera_to_world"]
 

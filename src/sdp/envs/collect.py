@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdp.data.rotations import matrix_to_quat
+from sdp.geometry.rotations import matrix_to_quat
 
 __all__ = ["rollout_expert", "collect_demos", "CollectResult", "env_args_for"]
 

@@ -21,7 +21,7 @@ which makes them stronger than a blind policy: the chance level they measure is 
 Their random streams depend only on ``seed`` and the episode seed, so a rate repeats exactly. They run with the
 environments in the runner's process (``workers=0``).
 
-:func:`chance_levels` runs every control on a task through :func:`sdp.envs.runner.evaluate`.
+:func:`chance_levels` runs every control on a task through :func:`sdp.envs.runner.run_episodes`.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sdp.data.rotations import rot_z
+from sdp.geometry.rotations import rot_z
 
 from .experts.base import pack_action
 from .experts.policy import HoldPolicy, ScriptedConfig
@@ -243,18 +243,18 @@ CONTROLS: dict[str, type] = {"hold": HoldPolicy, "sweep": RandomSweepPolicy, "wa
 
 def chance_levels(task: str, tilts: Sequence[float] = (0.0, 30.0), episodes: int = 50, seed: int = 100_000,
                   controls: Sequence[str] = tuple(CONTROLS), n_envs: int = 10, progress: bool = False) -> dict:
-    """Success rates of the controls on ``task``: ``{control: evaluate(...)["results"]}`` (one entry per tilt level).
+    """Success rates of the controls on ``task``: ``{control: run_episodes(...)["results"]}`` (one entry per tilt level).
 
-    Runs each control for ``episodes`` episodes per tilt level (degrees) through :func:`sdp.envs.runner.evaluate`
+    Runs each control for ``episodes`` episodes per tilt level (degrees) through :func:`sdp.envs.runner.run_episodes`
     from the evaluation seeds (``seed + e``), without point clouds (the controls do not look).
     """
     from . import task_info
-    from .runner import evaluate
+    from .runner import run_episodes
 
     A = task_info(task)["n_arms"]
     out = {}
     for name in controls:
-        res = evaluate(CONTROLS[name](n_arms=A), task, tilts=tilts, episodes=episodes, seed=seed, n_envs=n_envs,
+        res = run_episodes(CONTROLS[name](n_arms=A), task, tilts=tilts, episodes=episodes, seed=seed, n_envs=n_envs,
                        progress=progress, env_kwargs={"point_cloud": False})
         out[name] = res["results"]
     return out

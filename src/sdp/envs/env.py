@@ -20,7 +20,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from sdp.data.rotations import project_to_rotation
+from sdp.geometry.rotations import project_to_rotation
 
 from .gripper import MAX_OPENING, UPRIGHT
 from .observation import PointCloudObserver, robot_state

@@ -3,12 +3,12 @@
 Per control step (all in the world frame, metres):
 
 1. render colour + depth of every observation camera (:class:`~sdp.envs.cameras.CameraRenderer`);
-2. back-project the valid depth pixels with the camera intrinsics and pose (:class:`sdp.data.pointcloud.RayBackProjector`,
-   the cached fast path of :func:`sdp.data.pointcloud.depth_to_points`);
-3. keep the points inside the workspace box ``WORKSPACE_LO``/``WORKSPACE_HI`` (world axes; :func:`~sdp.data.pointcloud.crop_box`);
+2. back-project the valid depth pixels with the camera intrinsics and pose (:class:`sdp.geometry.pointcloud.RayBackProjector`,
+   the cached fast path of :func:`sdp.geometry.pointcloud.depth_to_points`);
+3. keep the points inside the workspace box ``WORKSPACE_LO``/``WORKSPACE_HI`` (world axes; :func:`~sdp.geometry.pointcloud.crop_box`);
 4. drop the table: points less than ``plane_threshold`` above the table-top plane, and everything below it
-   (:func:`~sdp.data.pointcloud.remove_plane`);
-5. farthest point sampling to ``n_points`` with a deterministic start (:func:`sdp.data.pointcloud.sample_points`), after
+   (:func:`~sdp.geometry.pointcloud.remove_plane`);
+5. farthest point sampling to ``n_points`` with a deterministic start (:func:`sdp.geometry.pointcloud.sample_points`), after
    an even thinning of the raw points to at most ``fps_candidates`` (default 1536) that bounds the FPS cost.
 
 The result is ``point_cloud (N, 6)`` float32: xyz, then rgb in [0, 1]. :attr:`PointCloudObserver.timings` keeps the
@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from sdp.data.pointcloud import RayBackProjector, sample_points
+from sdp.geometry.pointcloud import RayBackProjector, sample_points
 
 from .cameras import CameraRenderer, camera_to_world
 from .scene import DEFAULT_CAMERAS

@@ -1,6 +1,6 @@
 """The evaluation runner: success rates of a policy per tilt level, from fixed seeds, envs stepped in lockstep.
 
-:func:`evaluate` drives anything with ``config`` (``n_obs_steps`` To, ``horizon`` H, ``n_action_steps``, ``n_arms``,
+:func:`run_episodes` drives anything with ``config`` (``n_obs_steps`` To, ``horizon`` H, ``n_action_steps``, ``n_arms``,
 optionally ``n_points``), ``reset()`` and ``predict_action(obs) -> {"action": (B, H, A, 13)}`` (docs/interfaces.md)::
 
     every tilt level T:  episodes e = 0 .. E-1 start from env.reset(seed = seed + e), in waves of B = n_envs envs
@@ -32,12 +32,12 @@ from .recording import save_gif, save_strip
 from .scene import OVERVIEW_CAMERA
 from .tasks import TASK_CLASSES
 
-__all__ = ["evaluate", "OBS_KEYS", "DEFAULT_EVAL_SEED"]
+__all__ = ["run_episodes", "OBS_KEYS", "EVAL_SEED"]
 
 log = logging.getLogger(__name__)
 
 OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")
-DEFAULT_EVAL_SEED = 100_000  # far from the collection seeds (0, 1, 2, ...) so that evaluation scenes are unseen
+EVAL_SEED = 100_000  # far from the collection seeds (0, 1, 2, ...) so that evaluation scenes are unseen
 
 
 def _policy_device(policy):
@@ -47,11 +47,11 @@ def _policy_device(policy):
         return "cpu"
 
 
-def evaluate(policy, task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), episodes: int = 50,
-             seed: int = DEFAULT_EVAL_SEED, n_envs: int | None = None, workers: int = 0, video: int = 0,
-             video_dir: str | Path | None = None, n_points: int | None = None, device=None, dtype=None,
-             progress: bool = True, env_kwargs: dict | None = None, seeds: Sequence[int] | None = None,
-             step_api: bool = False) -> dict:
+def run_episodes(policy, task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), episodes: int = 50,
+                 seed: int = EVAL_SEED, n_envs: int | None = None, workers: int = 0, video: int = 0,
+                 video_dir: str | Path | None = None, n_points: int | None = None, device=None, dtype=None,
+                 progress: bool = True, env_kwargs: dict | None = None, seeds: Sequence[int] | None = None,
+                 step_api: bool = False) -> dict:
     """Run ``episodes`` episodes of ``task`` per tilt level in ``tilts`` (degrees) and return the success rates.
 
     Args:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from sdp.data.rotations import matrix_to_quat, quat_to_matrix
+from sdp.geometry.rotations import matrix_to_quat, quat_to_matrix
 
 from .gripper import MAX_OPENING, command_to_opening
 from .scene import CONTROL_HZ, PHYSICS_DT

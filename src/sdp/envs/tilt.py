@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sdp.data.rotations import rot_x, rot_z
+from sdp.geometry.rotations import rot_x, rot_z
 
 __all__ = ["TableTilt", "sample_tilt", "tilt_matrix"]
 

@@ -61,7 +61,7 @@ class Policy(nn.Module):
         """World-frame actions ``(B, H, A, 13)`` turned into the network's layout for observations ``obs`` (frames,
         normaliser, layout) and back by the steps that turn a sampled chunk into actions (un-normalisation, rotation
         projection, gripper execution). A correct pipeline returns ``action`` up to those projections; the oracle of
-        :mod:`sdp.diagnose` runs demonstrations through it."""  # pragma: no cover - abstract
+        :mod:`sdp.workflows.diagnose` runs demonstrations through it."""  # pragma: no cover - abstract
         raise NotImplementedError(f"{type(self).__name__} does not implement roundtrip_actions")
 
     def executed_gripper(self, g: torch.Tensor) -> torch.Tensor:

@@ -28,6 +28,7 @@ import torch.nn.functional as F
 
 from sdp.denoisers.unet1d import ConditionalUnet1D
 from sdp.encoders.pointnet import PointNetEncoder, StateMLP
+from sdp.geometry.poses import gram_schmidt, pose13_join, pose13_split, project_to_so3
 from sdp.so3 import full_precision
 
 from ._traced import TraceCache
@@ -35,7 +36,6 @@ from .base import Policy
 from .config import PolicyConfig
 from .diffusion import PREDICTION_TYPES, SAMPLERS, NoiseScheduler
 from .normalizer import Normalizer
-from .rotation import gram_schmidt, pose13_join, pose13_split, project_to_so3
 from .validation import validate_batch
 
 __all__ = ["DiffPoConfig", "DiffusionPolicyC", "INTERNAL_PER_ARM", "PREDICTION_TYPES", "clip_prediction"]

@@ -24,6 +24,7 @@ from typing import ClassVar
 import torch
 
 from sdp.denoisers import SDTU
+from sdp.geometry.poses import pose13_join, pose13_split, project_to_so3
 from sdp.so3 import full_precision
 
 from ._traced import TraceCache
@@ -32,7 +33,6 @@ from .canonical import actions_to_relative, actions_to_world, canonicalize_obs
 from .config import PolicyConfig
 from .diffusion import LOSS_WEIGHTINGS, PREDICTION_TYPES, SAMPLERS, NoiseScheduler, clip_pose13
 from .normalizer import STATISTICS, Normalizer
-from .rotation import pose13_join, pose13_split, project_to_so3
 from .spherical_io import CHANNELS_PER_ARM, features_to_pose, pose_to_features
 from .validation import validate_batch
 

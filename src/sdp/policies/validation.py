@@ -15,8 +15,9 @@ import warnings
 
 import torch
 
+from sdp.geometry.poses import project_to_so3
+
 from .config import PolicyConfig
-from .rotation import project_to_so3
 
 __all__ = ["validate_batch", "expected_shapes", "MIN_POINTS", "ROT_REPAIR", "ROT_REFUSE"]
 

@@ -5,6 +5,7 @@ Layers: :class:`SO3Linear`, :class:`SO3RMSNorm`, :class:`S2Activation`, :class:`
 :class:`TimestepEmbedding`. Geometry: :func:`wigner_D`, :func:`rand_rotation`, :func:`edge_rotation`. Checks:
 :func:`sdp.so3.testing.assert_equivariant`. Fast paths: ``forward_cm`` methods on the coefficient-major layout
 ``(K, ..., C)`` (:func:`to_coeff_major`, :func:`from_coeff_major`), each equal to the layer's ``forward``.
+Degree-1 only: the vector-neuron layers of :mod:`sdp.so3.vector_neurons` on ``(..., C, 3)`` (not re-exported here).
 """
 
 from ._activation import ACTIVATIONS, GatedActivation, S2Activation, SeparableS2Activation, make_activation

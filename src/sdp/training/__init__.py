@@ -1,6 +1,6 @@
 """Training: one loop for every policy (:func:`train`), its config, EMA, schedule, augmentation and checkpoints.
 
-The public entry point is :mod:`sdp.train` (``from sdp.train import TrainConfig, train``).
+The public entry point is :mod:`sdp.training` (``from sdp.training import TrainConfig, train``).
 """
 
 from .config import TrainConfig

@@ -51,7 +51,7 @@ SUMMARY_FILE = "train_summary.json"
 """Written at the end of a run: steps, wall and CPU seconds of training (this process, all calls of a resumed run),
 threads, processes, final loss, windows and demos trained on."""
 
-log = logging.getLogger("sdp.train")
+log = logging.getLogger("sdp.training")
 
 
 @dataclasses.dataclass
@@ -159,10 +159,10 @@ def _build_policy(config: TrainConfig, state: dict[str, Any] | None, policy: Pol
     return make_policy(config.policy, config.preset, **overrides)
 
 
-def _evaluate(model: Policy, config: TrainConfig, step: int, runner) -> list[dict[str, Any]]:
-    from sdp.evaluate import run_benchmark
+def _eval_records(model: Policy, config: TrainConfig, step: int, runner) -> list[dict[str, Any]]:
+    from sdp.envs.records import evaluate_policy
 
-    records = run_benchmark(model, config.eval_task, config.eval_tilts, config.eval_episodes, config.eval_seed,
+    records = evaluate_policy(model, config.eval_task, config.eval_tilts, config.eval_episodes, config.eval_seed,
                             runner=runner)
     for r in records:
         r["train_step"] = step
@@ -178,7 +178,7 @@ def train(config: TrainConfig, policy: Policy | None = None, dataset: DemoDatase
         policy: an already built policy to train instead of ``make_policy(config.policy, config.preset, ...)``
             (its class must be registered in ``sdp.policies.POLICIES`` for ``load_policy`` to find it later).
         dataset: an already loaded dataset instead of ``DemoDataset.for_policy(config.data, ...)``.
-        runner: the evaluation runner (default: the benchmark's :func:`sdp.envs.runner.evaluate`).
+        runner: the evaluation runner (default: the benchmark's :func:`sdp.envs.runner.run_episodes`).
     """
     threads = torch.get_num_threads()
     if config.threads is not None:
@@ -264,10 +264,10 @@ def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | No
             })
         accelerator.wait_for_everyone()
 
-    def evaluate(step: int) -> None:
+    def evaluate_and_log(step: int) -> None:
         if main:
             model = ema.model if ema is not None else policy
-            records = _evaluate(model, config, step, runner)
+            records = _eval_records(model, config, step, runner)
             evaluations.extend(records)
             atomic_write_bytes(out / "eval" / "during_training.json", json.dumps(evaluations, indent=2).encode())
             score = sum(r["success_rate"] for r in records) / len(records)
@@ -355,7 +355,7 @@ def _train(config: TrainConfig, policy: Policy | None, dataset: DemoDataset | No
         if val_set is not None and (done % config.val_every == 0 or done == config.steps):
             validate(done, mean_loss)
         if config.eval_task and ((config.eval_every and done % config.eval_every == 0) or done == config.steps):
-            evaluate(done)  # before the checkpoint, so that it holds this evaluation and the best score
+            evaluate_and_log(done)  # before the checkpoint, so that it holds this evaluation and the best score
         if done % config.checkpoint_every == 0 or done == config.steps:
             checkpoint(done)
     bar.close()

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sdp.data.rotations import axis_angle_to_matrix, matrix_to_axis_angle, rot_z
+from sdp.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle, rot_z
 
 from ..gripper import UPRIGHT
 

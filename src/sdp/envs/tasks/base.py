@@ -11,7 +11,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from sdp.data.rotations import rot_z
+from sdp.geometry.rotations import rot_z
 
 __all__ = ["Task", "TaskXML", "sample_in_rect", "SINGLE_ARM_HOME", "TWO_ARM_HOMES"]
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sdp.data.rotations import rot_z
+from sdp.geometry.rotations import rot_z
 
 from ..experts.base import Phase, PhaseExpert, pick_yaw, speed_steps
 from ..experts.primitives import hold_phase, in_hand_offset, lift_phase, pick_phases, tcp_for_object, with_arm

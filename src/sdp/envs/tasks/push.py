@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sdp.data.rotations import rot_z
+from sdp.geometry.rotations import rot_z
 
 from ..experts.base import Phase, PhaseExpert, down_rotation, speed_steps
 from ..gripper import PAD_HALF_WIDTH, TIP_OFFSET

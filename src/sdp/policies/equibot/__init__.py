@@ -1,9 +1,10 @@
 """EquiBot-style baseline: vector-neuron (degree 1) encoder and temporal U-net, SO(3) equivariant.
 
-:class:`EquiBotPolicy` and :class:`EquiBotConfig` (``policy.py``); the denoiser :class:`VNUnet1D` (``vn_unet.py``).
+:class:`EquiBotPolicy` and :class:`EquiBotConfig` (``policy.py``); its denoiser :class:`~sdp.denoisers.vn_unet.VNUnet1D`.
 """
 
+from sdp.denoisers.vn_unet import VNUnet1D
+
 from .policy import EquiBotConfig, EquiBotPolicy
-from .vn_unet import VNUnet1D
 
 __all__ = ["EquiBotConfig", "EquiBotPolicy", "VNUnet1D"]

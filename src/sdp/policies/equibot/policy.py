@@ -26,7 +26,9 @@ from typing import ClassVar
 import torch
 import torch.nn.functional as F
 
+from sdp.denoisers.vn_unet import VNUnet1D
 from sdp.encoders.vn_pointnet import POOLS, VNPointNetEncoder
+from sdp.geometry.poses import pose13_join, pose13_split, project_to_so3
 from sdp.so3 import full_precision
 
 from ..base import Policy
@@ -35,9 +37,7 @@ from ..config import PolicyConfig
 from ..diffpo import clip_prediction
 from ..diffusion import PREDICTION_TYPES, SAMPLERS, NoiseScheduler, clip_pose13
 from ..normalizer import STATISTICS, Normalizer
-from ..rotation import pose13_join, pose13_split, project_to_so3
 from ..validation import validate_batch
-from .vn_unet import VNUnet1D
 
 __all__ = ["EquiBotConfig", "EquiBotPolicy", "clip_by_norm"]
 

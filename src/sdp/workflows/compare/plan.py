@@ -1,19 +1,6 @@
-"""``sdp compare``: train and evaluate several policies on the same demos and seeds; a Markdown table and a plot.
-
-``compare(CompareConfig(...))`` runs, in ``out/``::
-
-    1. collect  out/demos/{task}_tilt{T}.hdf5          one demo file per task, shared by every policy
-    2. plan     out/plan.json                          training steps and episodes that fit --budget (see plan_budget)
-    3. train    out/runs/{task}/{label}/seed{s}/        sdp.train.train, the same loop, data, seed and steps for all
-    4. eval     out/runs/.../eval/                     sdp.evaluate.evaluate_run: the same episode seeds for all
-    5. report   out/results.json, out/results.md, out/results.png
-
-Policies are named by a variant (:data:`VARIANTS`: the baselines and the paper's ablations) or written
-``LABEL=NAME[,key=value...]``. Finished stages are reused when a comparison is re-run in the same folder (a run with a
-saved policy and its ``train_config.json`` of the planned steps; evaluation records of the same episodes and seed).
-The Markdown table follows the paper's tables: success rate (%) per task and tilt level, averaged over training seeds,
-with an average over tasks; the best value of each column is bold.
-"""
+"""Planning a comparison: the compared policies (variants and specs), its settings, and a plan of training steps
+and evaluation episodes that fits a time budget, from the measured cost of a training step, an action chunk and
+an environment step."""
 
 from __future__ import annotations
 
@@ -23,15 +10,15 @@ import logging
 import math
 import re
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from sdp._atomic import atomic_write_bytes
-from sdp._plot import pyplot, save_figure
+from sdp.envs.runner import EVAL_SEED
 
-__all__ = ["VARIANTS", "PolicySpec", "parse_policy_spec", "CompareConfig", "CompareResult", "Plan", "plan_budget",
-           "compare", "results_table", "plot_results", "aggregate", "equal_time_steps"]
+__all__ = ["VARIANTS", "PolicySpec", "parse_policy_spec", "CompareConfig", "Plan", "equal_time_steps", "plan_budget",
+           "measure_policy", "measure_env_step", "plan_comparison"]
 
 log = logging.getLogger(__name__)
 
@@ -47,7 +34,7 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "equibot": ("equibot", {}),
     "equibot-abs": ("equibot", {"relative_actions": False}),
 }
-EVAL_SEED = 100_000  # the benchmark runner's default: far from the collection seeds
+
 
 
 @dataclasses.dataclass(frozen=True)
@@ -246,143 +233,6 @@ def plan_budget(budget_s: float | None, step_s: dict[str, float], episode_s: dic
     return Plan(chosen_steps, chosen_episodes, train_s, eval_s, notes)
 
 
-@dataclasses.dataclass
-class CompareResult:
-    """Records (one per label, task, tilt, seed), the report files, the plan and the wall time (seconds)."""
-
-    records: list[dict[str, Any]]
-    table: str
-    markdown: Path
-    plot: Path
-    json: Path
-    plan: Plan
-    seconds: float
-
-
-def aggregate(records: Sequence[dict[str, Any]]) -> dict[tuple[str, str, float], float]:
-    """Mean success rate over seeds per ``(label, task, tilt_deg)``."""
-    acc: dict[tuple[str, str, float], list[float]] = {}
-    for r in records:
-        acc.setdefault((r["label"], r["task"], float(r["tilt_deg"])), []).append(float(r["success_rate"]))
-    return {k: sum(v) / len(v) for k, v in acc.items()}
-
-
-def _ordered(values: Sequence[Any]) -> list[Any]:
-    return list(dict.fromkeys(values))
-
-
-def results_table(records: Sequence[dict[str, Any]], labels: Sequence[str] | None = None,
-                  tasks: Sequence[str] | None = None, tilts: Sequence[float] | None = None,
-                  intervals: bool = False) -> str:
-    """Markdown table like the paper's: one row per label, success rate (%) per task and tilt, then the task average.
-
-    Cells without a record read ``-``; the best value of each column is bold (ties: all of them; none where every
-    value is the same). ``intervals``: each task cell also gives the 95 % Wilson interval of the successes over all
-    episodes of its records (``"63 [49-75]"``).
-    """
-    from sdp.stats import wilson_interval
-
-    mean = aggregate(records)
-    counts: dict[tuple[str, str, float], list[int]] = {}
-    for r in records:
-        if "successes" in r and "episodes" in r:
-            c = counts.setdefault((r["label"], r["task"], float(r["tilt_deg"])), [0, 0])
-            c[0] += int(r["successes"])
-            c[1] += int(r["episodes"])
-    labels = list(labels or _ordered([r["label"] for r in records]))
-    tasks = list(tasks or _ordered([r["task"] for r in records]))
-    tilts = [float(t) for t in (tilts or sorted({float(r["tilt_deg"]) for r in records}))]
-    groups = [(task, [mean.get((lab, task, t)) for lab in labels for t in tilts]) for task in tasks]
-    if len(tasks) > 1:
-        avg = []
-        for lab in labels:
-            for t in tilts:
-                vals = [mean.get((lab, task, t)) for task in tasks]
-                avg.append(None if any(v is None for v in vals) else sum(vals) / len(vals))
-        groups.append(("average", avg))
-    n = len(tilts)
-    columns: list[list[float | None]] = []  # per (group, tilt): the labels' values
-    keys: list[tuple[str, float]] = []
-    for g, flat in groups:
-        for j in range(n):
-            columns.append([flat[i * n + j] for i in range(len(labels))])
-            keys.append((g, tilts[j]))
-    head = "| policy | " + " | ".join(f"{g} {t:g}°" for g, _ in groups for t in tilts) + " |"
-    rule = "|---|" + "---:|" * len(columns)
-    rows = [head, rule]
-    for i, lab in enumerate(labels):
-        cells = []
-        for col, (g, t) in zip(columns, keys):
-            v = col[i]
-            if v is None:
-                cells.append("-")
-                continue
-            shown = [round(100 * x) for x in col if x is not None]
-            text = f"{100 * v:.0f}"
-            k, m = counts.get((lab, g, t), (0, 0))
-            if intervals and m:
-                lo, hi = wilson_interval(k, m)
-                text += f" [{100 * lo:.0f}-{100 * hi:.0f}]"
-            bold = len(set(shown)) > 1 and round(100 * v) == max(shown)  # no bold where every value ties
-            cells.append(f"**{text}**" if bold else text)
-        rows.append(f"| {lab} | " + " | ".join(cells) + " |")
-    return "\n".join(rows)
-
-
-def plot_results(records: Sequence[dict[str, Any]], path: str | Path, title: str = "") -> Path:
-    """PNG: success rate (%) against tilt level, one panel per task (and the average), one line per label."""
-    plt = pyplot()
-
-    mean = aggregate(records)
-    labels = _ordered([r["label"] for r in records])
-    tasks = _ordered([r["task"] for r in records])
-    tilts = sorted({float(r["tilt_deg"]) for r in records})
-    panels = tasks + (["average"] if len(tasks) > 1 else [])
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.4), dpi=120, squeeze=False)
-    for ax, panel in zip(axes[0], panels):
-        for lab in labels:
-            pts = []
-            for t in tilts:
-                vals = [mean.get((lab, task, t)) for task in (tasks if panel == "average" else [panel])]
-                if all(v is not None for v in vals):
-                    pts.append((t, 100 * sum(vals) / len(vals)))
-            ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=lab)
-        ax.set_title(panel)
-        ax.set_xlabel("tilt level (degrees)")
-        ax.set_xticks(tilts)
-        ax.set_ylim(-3, 103)
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("success rate (%)")
-    axes[0][-1].legend(fontsize=7)
-    if title:
-        fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    return save_figure(fig, path)
-
-
-# ---- measuring, running, reporting ----------------------------------------------------------------------------------
-def _collect(config: CompareConfig, task: str, n_points: int, path: Path) -> None:
-    """Collect ``config.demos`` expert demos of ``task`` at ``config.demo_tilt`` into ``path`` unless already there."""
-    import h5py
-
-    from sdp.envs.collect import collect_demos
-
-    have = 0
-    if path.exists():
-        try:
-            with h5py.File(path, "r") as f:
-                have = sum(1 for k in f["data"] if k.startswith("demo_"))
-        except (OSError, KeyError):
-            have = 0
-    if have >= config.demos:
-        log.info("reusing %d demos in %s", have, path)
-        return
-    res = collect_demos(task, config.demos, config.demo_tilt, path, seed=0, workers=config.workers, n_points=n_points,
-                        resume=have > 0, overwrite=path.exists() and have == 0, progress=config.progress)
-    if res.demos < config.demos:
-        raise RuntimeError(f"the expert produced only {res.demos} of {config.demos} demos of {task} ({res.attempts} attempts)")
-
-
 def _time(fn: Callable[[], Any], repeats: int) -> float:
     """Mean of ``repeats`` timed calls after one warm-up call, in seconds (a mean, not the best: the plan needs what
     the calls will cost on a machine shared with other jobs)."""
@@ -456,7 +306,7 @@ def _fingerprint(config: CompareConfig) -> dict[str, Any]:
     return {k: (list(v) if isinstance(v := getattr(config, k), tuple) else v) for k in keep}
 
 
-def _plan(config: CompareConfig, data: dict[str, Path], budget_left_s: float | None,
+def plan_comparison(config: CompareConfig, data: dict[str, Path], budget_left_s: float | None,
           out: Path) -> tuple[Plan, dict[str, dict[str, float]]]:
     """Measure the costs and plan, or reuse ``out/plan.json`` written for the same settings."""
     from sdp.envs import task_info
@@ -497,126 +347,3 @@ def _plan(config: CompareConfig, data: dict[str, Path], budget_left_s: float | N
     return plan, costs
 
 
-def _train_and_evaluate(config: CompareConfig, spec: PolicySpec, task: str, seed: int, data: Path, plan: Plan,
-                        run_dir: Path, train_fn: Callable, evaluate_fn: Callable) -> list[dict[str, Any]]:
-    """One run: train (unless its saved policy already has its planned steps), evaluate (unless recorded), return
-    records."""
-    from sdp.train import TrainConfig
-
-    steps = plan.steps_for(spec.label)
-    saved = run_dir / "train_config.json"
-    done = (run_dir / "policy" / "config.json").is_file() and saved.is_file() and \
-        json.loads(saved.read_text()).get("steps") == steps and (run_dir / "train_seconds.json").is_file()
-    if done:
-        train_s = json.loads((run_dir / "train_seconds.json").read_text())["seconds"]
-    else:
-        tcfg = TrainConfig(data=[str(data)], out=str(run_dir), policy=spec.policy, preset=config.preset,
-                           policy_overrides=dict(spec.overrides), steps=steps, batch_size=config.batch_size,
-                           lr=config.lr, seed=seed, max_demos=config.demos, checkpoint_every=max(1, steps // 4),
-                           log_every=max(1, min(20, steps // 10)), progress=config.progress,
-                           resume=(run_dir / "checkpoints" / "last.pt").is_file())
-        t0 = time.perf_counter()
-        train_fn(tcfg)
-        train_s = time.perf_counter() - t0
-        atomic_write_bytes(run_dir / "train_seconds.json", json.dumps({"seconds": train_s}).encode())
-    cache = run_dir / "eval" / f"compare_{task}.json"  # what this comparison asked for and got
-    want = {"episodes": plan.episodes, "seed": config.eval_seed, "tilts": list(config.tilts)}
-    saved_eval = json.loads(cache.read_text()) if cache.is_file() else {}
-    if done and {k: saved_eval.get(k) for k in want} == want:
-        records = saved_eval["records"]
-    else:
-        records = evaluate_fn(run_dir, task, config.tilts, plan.episodes, seed=config.eval_seed,
-                              n_envs=min(config.n_envs, plan.episodes), workers=config.workers, progress=config.progress)
-        atomic_write_bytes(cache, json.dumps({**want, "records": records}, indent=2).encode())
-    return [{**r, "label": spec.label, "policy": spec.policy, "train_seed": seed, "train_steps": steps,
-             "train_s": round(train_s, 1)} for r in records]
-
-
-def _steps_text(config: CompareConfig, plan: Plan) -> str:
-    if not plan.steps_per_policy:
-        return f"{plan.steps} steps"
-    each = ", ".join(f"{s.label} {plan.steps_for(s.label)}" for s in config.specs)
-    return f"about {config.train_minutes:g} min per run (steps: {each})"
-
-
-def _report(config: CompareConfig, records: list[dict[str, Any]], plan: Plan, costs: dict[str, dict[str, float]],
-            seconds: float, table: str) -> str:
-    lines = ["# Policy comparison", ""]
-    if config.command:
-        lines += ["Command:", "", "```", config.command, "```", ""]
-    lines += [f"Wall time: {seconds / 60:.1f} min (collection, measuring, training and evaluation). "
-              f"Demos: {config.demos} per task at tilt level {config.demo_tilt:g} (tables tilted within "
-              f"±{config.demo_tilt:g}°), the same files for every policy. Training: {_steps_text(config, plan)}, batch "
-              f"{config.batch_size}, lr {config.lr:g}, seeds {list(config.seeds)}, preset {config.preset or 'defaults'}. "
-              f"Evaluation: {plan.episodes} episodes per task and tilt level from seed {config.eval_seed} "
-              f"(the same scenes for every policy). Torch threads: {config.threads or 'default'}.", "",
-              "Success rate (%), mean over training seeds; best of each column in bold:", "", table, ""]
-    info = ["| policy | parameters | train step (ms) | chunk, batch 1 (ms) | steps | train time per run (min) |",
-            "|---|---:|---:|---:|---:|---:|"]
-    for spec in config.specs:
-        c = costs.get(spec.label, {})
-        runs = [r["train_s"] for r in records if r["label"] == spec.label and r["tilt_deg"] == config.tilts[0]]
-        t_run = sum(runs) / len(runs) / 60 if runs else 0.0
-        cells = [f"{c['params'] / 1e6:.2f} M" if "params" in c else "-",
-                 *(f"{1e3 * c[k]:.0f}" if k in c else "-" for k in ("step_s", "chunk1_s")),
-                 str(plan.steps_for(spec.label)), f"{t_run:.1f}" if runs else "-"]
-        info.append(f"| {spec.label} | " + " | ".join(cells) + " |")
-    lines += ["Cost per policy on this machine (measured before training):", "", *info, ""]
-    if plan.notes:
-        lines += ["Plan notes: " + "; ".join(plan.notes), ""]
-    return "\n".join(lines)
-
-
-def compare(config: CompareConfig, train_fn: Callable | None = None, evaluate_fn: Callable | None = None,
-            collect_fn: Callable | None = None, plan: Plan | None = None) -> CompareResult:
-    """Collect, plan, train, evaluate and report (see the module docstring).
-
-    ``train_fn(TrainConfig)``, ``evaluate_fn(run_dir, task, tilts, episodes, seed=..., **kw) -> records`` and
-    ``collect_fn(config, task, n_points, path)`` default to :func:`sdp.train.train`, :func:`sdp.evaluate.evaluate_run`
-    and the benchmark's expert collection; ``plan`` skips the measuring (tests and fixed-size runs).
-    """
-    t_start = time.perf_counter()
-    if config.threads is not None:
-        import torch
-
-        torch.set_num_threads(config.threads)
-    if train_fn is None:
-        from sdp.train import train as train_fn
-    if evaluate_fn is None:
-        from sdp.evaluate import evaluate_run as evaluate_fn
-    collect_fn = collect_fn or _collect
-    from sdp.policies import policy_class
-
-    out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
-    specs = config.specs
-    n_points = 0
-    for s in specs:  # validates every spec's overrides before anything long starts
-        cls = policy_class(s.policy)
-        cfg = cls.config_class.preset(config.preset) if config.preset else cls.config_class()
-        n_points = max(n_points, cfg.with_overrides(s.overrides).n_points)
-    data = {}
-    for task in config.tasks:
-        data[task] = out / "demos" / f"{task}_tilt{config.demo_tilt:g}.hdf5"
-        data[task].parent.mkdir(parents=True, exist_ok=True)
-        collect_fn(config, task, n_points, data[task])
-    costs: dict[str, dict[str, float]] = {}
-    if plan is None:
-        left = None if config.budget_minutes is None else 60 * config.budget_minutes - (time.perf_counter() - t_start)
-        plan, costs = _plan(config, data, left, out)
-    log.info("plan: %s, %d episodes per setting (%s)", _steps_text(config, plan), plan.episodes, "; ".join(plan.notes))
-    records = []
-    for task in config.tasks:
-        for spec in specs:
-            for seed in config.seeds:
-                run_dir = out / "runs" / task / spec.label / f"seed{seed}"
-                records += _train_and_evaluate(config, spec, task, seed, data[task], plan, run_dir, train_fn, evaluate_fn)
-                atomic_write_bytes(out / "results.json", json.dumps(records, indent=2).encode())
-    seconds = time.perf_counter() - t_start
-    table = results_table(records, [s.label for s in specs], config.tasks, config.tilts, intervals=True)
-    title = (f"{config.demos} demos at tilt <= {config.demo_tilt:g}, {_steps_text(config, plan)}, {plan.episodes} episodes "
-             f"per setting")
-    plot = plot_results(records, out / "results.png", title=title)
-    md = out / "results.md"
-    atomic_write_bytes(md, _report(config, records, plan, costs, seconds, table).encode())
-    return CompareResult(records, table, md, plot, out / "results.json", plan, seconds)

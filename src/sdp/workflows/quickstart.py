@@ -8,7 +8,7 @@
 
 Each stage reuses what an earlier (interrupted) quickstart in the same folder finished: a demo file with enough demos
 is kept, a run is resumed from its checkpoint. Evaluation episodes use seeds far from the collection seeds, so every
-evaluation scene is unseen. Training uses the preset's recipe (:meth:`sdp.train.TrainConfig.recipe`: batch, learning
+evaluation scene is unseen. Training uses the preset's recipe (:meth:`sdp.training.TrainConfig.recipe`: batch, learning
 rate, threads), shortened to ``steps``; the defaults are sized to finish in under 20 minutes on 2 CPU cores, set-up
 included (docs/training.md).
 """
@@ -110,9 +110,10 @@ def _collect(config: QuickstartConfig, n_points: int, path: Path) -> None:
 
 def quickstart(config: QuickstartConfig) -> QuickstartResult:
     """Collect, train, evaluate (see the module docstring); returns the records and where everything is."""
-    from sdp.evaluate import EVAL_SEED, evaluate_run, plot_success_vs_tilt
+    from sdp.envs.runner import EVAL_SEED
     from sdp.policies import policy_class
-    from sdp.train import TrainConfig, train
+    from sdp.training import TrainConfig, train
+    from sdp.workflows.evaluation import evaluate_run, plot_success_vs_tilt
 
     recipe = TrainConfig.recipe(config.policy, config.preset)
     threads = config.threads if config.threads is not None else recipe.get("threads")

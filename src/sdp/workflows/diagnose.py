@@ -117,12 +117,12 @@ def oracle_check(policy, data: str | Path, episodes: int | None = None, val_demo
                  progress: bool = False, max_demos: int | None = None) -> dict[str, Any]:
     """Success of :class:`DemoOracle` around ``policy`` on the demos of ``data`` (first ``episodes`` training demos),
     at the file's tilt level, through ``select_action``. Returns the runner's record plus ``task``, ``tilt_deg``."""
-    from sdp.envs.runner import evaluate
+    from sdp.envs.runner import run_episodes
 
     task, tilt = _task_and_tilt(data)
     demos = training_demos(data, val_demos, max_demos)[:episodes]
     oracle = DemoOracle(policy, {s: e.action for s, e in demos})
-    result = evaluate(oracle, task, tilts=[tilt], episodes=len(demos), seeds=[s for s, _ in demos], step_api=True,
+    result = run_episodes(oracle, task, tilts=[tilt], episodes=len(demos), seeds=[s for s, _ in demos], step_api=True,
                       progress=progress)
     return {"check": "oracle", "task": task, **result["results"][0]}
 
@@ -131,11 +131,11 @@ def replay_check(policy, data: str | Path, tilts: Sequence[float] = (0.0, 30.0),
                  val_demos: int = 0, progress: bool = False, max_demos: int | None = None,
                  **runner_kwargs: Any) -> list[dict[str, Any]]:
     """Success of ``policy`` itself on the training demos' seeds (their placements) at each tilt level."""
-    from sdp.evaluate import run_benchmark
+    from sdp.envs.records import evaluate_policy
 
     task, _ = _task_and_tilt(data)
     seeds = [s for s, _ in training_demos(data, val_demos, max_demos)[:episodes]]
-    records = run_benchmark(policy, task, tilts, len(seeds), seeds[0], seeds=seeds, progress=progress, **runner_kwargs)
+    records = evaluate_policy(policy, task, tilts, len(seeds), seeds[0], seeds=seeds, progress=progress, **runner_kwargs)
     return [{"check": "replay", **r} for r in records]
 
 

@@ -1,6 +1,6 @@
 """A vector-neuron temporal U-net: the SO(3)-equivariant denoiser of the EquiBot-style baseline (degree 1 only).
 
-Features are pairs ``(v, s)``: ``v (B, T, C, 3)`` vectors (rotating, :mod:`sdp.encoders.vector_neurons`) and
+Features are pairs ``(v, s)``: ``v (B, T, C, 3)`` vectors (rotating, :mod:`sdp.so3.vector_neurons`) and
 ``s (B, T, C)`` invariant scalars, at every level of Diffusion Policy's U-net shape (:mod:`sdp.denoisers.unet1d`):
 
 - temporal convs mix channels over a kernel of steps with the same weights on x, y, z and no vector bias;
@@ -9,9 +9,6 @@ Features are pairs ``(v, s)``: ``v (B, T, C, 3)`` vectors (rotating, :mod:`sdp.e
 - FiLM kept equivariant: vectors are scaled by invariant per-channel factors and shifted by a learned linear map of the
   condition vectors, ``v <- gamma(c_s) v + W c_v``; scalars get a plain FiLM ``gamma(c_s) s + beta(c_s)``;
 - the invariant condition ``c_s`` = [diffusion-step embedding, invariants of the condition vectors, condition scalars].
-
-Lives beside its policy because it is built from the encoder package's vector-neuron layers, which
-:mod:`sdp.denoisers` may not import (layering).
 """
 
 from __future__ import annotations
@@ -19,8 +16,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from sdp.encoders.vector_neurons import VNInvariant, VNLayerNorm, VNLeakyReLU, VNLinear, check_vectors
 from sdp.so3 import sinusoidal_embedding
+from sdp.so3.vector_neurons import VNInvariant, VNLayerNorm, VNLeakyReLU, VNLinear, check_vectors
 
 __all__ = ["VNTemporalConv", "VNConvBlock", "VNResBlock", "VNUnet1D"]
 
