@@ -1,8 +1,8 @@
 """Training dataset: windows of ``To`` observations and ``H`` actions over one or more robomimic-style hdf5 files.
 
-Everything is read into memory once (a 100-demo file with 1024-point clouds is a few hundred MB), converted to the
-training layout of docs/interfaces.md, and batches are gathered with one fancy-index per key, so building a batch costs
-well under a millisecond per sample on a CPU.
+Everything is read into memory once, converted to the training layout of docs/interfaces.md, and batches are
+gathered with one fancy-index per key, so building a batch is a negligible part of a training step (memory and
+timings of a typical file: docs/training.md).
 
 A sample (one window, no batch axis; float32, world frame, metres)::
 

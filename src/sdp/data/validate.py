@@ -15,28 +15,16 @@
 Every message says where (``data/demo_K/obs/KEY``), what was expected and what was found. The same conventions as
 :mod:`sdp.data.episodes` (world frame, metres, radians, quaternions ``(x, y, z, w)``).
 
-Quaternion convention (:func:`quaternion_convention`). A quaternion file written scalar-first, ``(w, x, y, z)``, is
-still four unit numbers per row, so it cannot be recognised from one row; two properties of demonstrations tell:
+Scalar-first quaternions (:func:`quaternion_convention`, per demo and arm), which one row cannot reveal:
 
-1. **Actions.** Absolute actions (position, axis-angle) command a pose next to the current one, so the orientation
-   read from ``eef_quat`` agrees with the action's orientation within a few degrees (median over a demo; our expert's:
-   under 0.01 degree). When the action positions lie within :data:`ABSOLUTE_ACTION_M` of the gripper (absolute
-   actions), the reading ``(x, y, z, w)`` should agree (median angle under :data:`AGREE_DEG`); if it is off by more
-   than :data:`DISAGREE_DEG` while the reading ``(w, x, y, z)`` agrees, the demo is stored scalar-first. Delta actions
-   (robomimic's default) carry no such information and are not used: a small rotation is near the identity, and an
-   upright gripper's quaternion ``(1, 0, 0, 0)`` read scalar-first is the identity too.
-2. **Upright start.** Grippers start upright (fingers down, gripper ``z`` axis along world ``-z``) in our benchmark
-   and in most tabletop datasets. When the first frame read ``(x, y, z, w)`` is far from upright (over
-   :data:`DISAGREE_DEG`) but read ``(w, x, y, z)`` is upright within :data:`UPRIGHT_DEG` (a random orientation is
-   that close to upright with probability 0.2 %), that demo votes for scalar-first. An upright start with yaw 0 is
-   upright under both readings (the quaternion ``(1, 0, 0, 0)`` and its reordering ``(0, 1, 0, 0)`` are both
-   half-turns about a horizontal axis) and gives no vote, so this vote is the weaker one.
+- *actions* (strong vote): with absolute actions (positions within :data:`ABSOLUTE_ACTION_M` of the gripper) the
+  stored orientation must agree with the action's within :data:`AGREE_DEG`; off by more than :data:`DISAGREE_DEG`
+  while the ``(w, x, y, z)`` reading agrees, the demo is scalar-first (a problem);
+- *upright start* (weak vote): the first frame over :data:`DISAGREE_DEG` from upright as ``(x, y, z, w)`` but within
+  :data:`UPRIGHT_DEG` of upright as ``(w, x, y, z)``; without strong votes the file is flagged when no demo votes
+  ``(x, y, z, w)`` and at least half vote scalar-first (the dataset loader only warns on it).
 
-A demo with a strong (action) vote for scalar-first is a problem. Without strong votes, a file is flagged when no
-demo votes ``(x, y, z, w)`` and at least half of its demos vote scalar-first by their start; as this rests on the
-assumption of an upright start, the dataset loader only warns about it, while it refuses files with strong votes. The sign of a component
-is no evidence: our own files hold ``x = -1`` or ``+1`` at the upright start (``w = 0`` there, either sign is the same
-rotation), so a constant-sign rule would misfire exactly at the most common pose.
+Why these two, and their limits (delta actions, an upright start at yaw 0, component signs): docs/robustness.md.
 """
 
 from __future__ import annotations
@@ -161,7 +149,8 @@ def _vote(x: float, w: float, agree: float = AGREE_DEG) -> str | None:
 
 def quaternion_convention(quat: np.ndarray, ee_pos: np.ndarray | None = None, action_pos: np.ndarray | None = None,
                           action_rot: np.ndarray | None = None) -> QuaternionCheck:
-    """Which order ``quat (T, 4)`` is stored in, judged from the actions and the start pose (module docstring).
+    """Which order ``quat (T, 4)`` is stored in, judged from the actions and the start pose (module docstring;
+    docs/robustness.md).
 
     Args:
         quat: one arm's ``eef_quat`` rows as stored (non-zero).

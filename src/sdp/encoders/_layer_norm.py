@@ -1,10 +1,10 @@
 """Layer normalisation over a few features per row (the per-edge radial MLPs and attention logits), for training.
 
-PyTorch's fused layer-norm backward is slow on rows of 4 or 8 features (hundreds of thousands of edges times heads)
-and slower still with two threads: about 26 ms on one thread and 44 ms on two for 262 k rows of 4 on the development
-CPU. :func:`layer_norm` runs such small rows through :class:`_SmallRowsLayerNorm`, whose backward is the closed form in
-a handful of whole-tensor operations (11.6 ms on two threads for the same rows); wider rows, and calls without a graph,
-use :func:`torch.nn.functional.layer_norm`. Same function either way (checked with ``gradcheck`` in the tests).
+PyTorch's fused layer-norm backward is slow on rows of 4 or 8 features (hundreds of thousands of edges times heads),
+and slower still with two threads than with one. :func:`layer_norm` runs such small rows through
+:class:`_SmallRowsLayerNorm`, whose backward is the closed form in a handful of whole-tensor operations; wider rows
+(where PyTorch's kernel is the faster one), and calls without a graph, use :func:`torch.nn.functional.layer_norm`.
+Same function either way (checked with ``gradcheck`` in the tests). Timings: docs/performance.md.
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ ENCODER_PRESETS: dict[str, dict[str, Any]] = {
     # the published network: 1024 -> 512 -> 256 -> 128 -> 64 -> query, widths 16..256, 128 out, lmax = mmax = 2
     "paper": dict(lmax=2, channels=(16, 32, 64, 128, 256), out_channels=128, k=16, n_heads=8, activation="s2",
                   s2_res=(10, 20), n_rbf=32),
-    # lean: 256 -> 128 -> 64 -> 32 -> query, widths 8..64, 64 out (about 6x cheaper than 'paper' per point cloud)
+    # lean: 256 -> 128 -> 64 -> 32 -> query, widths 8..64, 64 out (the cost of both: docs/encoder.md)
     "cpu-small": dict(lmax=2, channels=(8, 16, 32, 64), out_channels=64, k=16, n_heads=4, activation="s2",
                       s2_res=(10, 20), n_rbf=32),
 }

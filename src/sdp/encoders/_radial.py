@@ -41,7 +41,7 @@ class GaussianRBF(nn.Module):
     def forward(self, d: torch.Tensor) -> torch.Tensor:
         z = torch.log(d)[..., None] / self.sigma - self.offsets.to(d.dtype)  # (..., n)
         # the exponent is floored at -60 (values below 1e-26 are noise): an unbounded one makes subnormal floats,
-        # which are about ten times slower to produce and to multiply on CPUs
+        # which are far slower to produce and to multiply on CPUs
         if d.requires_grad:
             return torch.exp((-0.5 * z.square()).clamp_min(-60.0))
         return z.square_().mul_(-0.5).clamp_min_(-60.0).exp_()  # same, in place (no graph to keep)

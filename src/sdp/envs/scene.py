@@ -6,8 +6,8 @@ its top surface and its ``z`` axis along the surface normal (the *table frame*);
 :mod:`sdp.envs.tilt`), and everything a task attaches to it (mats, hinges) moves with it. Free objects are placed on it.
 
 Physics: 2 ms time step, ``implicitfast`` integrator, elliptic friction cones with ``impratio = 10`` (stable grasps).
-Rendering: shadows, reflections and multi-sampling off, so that a depth + colour render of one camera costs about a
-millisecond on the CPU (MUJOCO_GL=egl).
+Rendering: shadows, reflections and multi-sampling off, so that a depth + colour render stays cheap on the CPU
+(MUJOCO_GL=egl; timings: docs/benchmark.md).
 """
 
 from __future__ import annotations

@@ -1,17 +1,17 @@
 """Frozen TorchScript traces of a policy's per-step inference function, cached by input signature and weights.
 
 At batch 1 a denoising step is hundreds of small operations, and the interpreter's cost per operation is a large share
-of the step: the SDTU step of ``cpu-small`` takes about 11 ms in eager mode and 6 ms traced and frozen (same numbers:
-the trace runs the same operations; freezing folds the weights and the derived weights of the fast paths into the
-graph as constants). ``torch.compile`` would fuse more, but compiles for minutes on a CPU.
+of the step; a frozen trace runs the same operations (same numbers) without that cost, and freezing folds the weights
+and the derived weights of the fast paths into the graph as constants. ``torch.compile`` would fuse more, but its
+compilation on a CPU costs far more than it saves at inference. Timings: docs/performance.md.
 
 A trace is only valid for the weights, shapes, dtypes and devices it was recorded with, so :class:`TraceCache` keys
 every trace by the inputs' signature and stamps it with every parameter's and buffer's version counter and storage: an
-optimizer step, ``load_state_dict`` or ``.to()`` makes the next call trace again (about a second for ``cpu-small``).
+optimizer step, ``load_state_dict`` or ``.to()`` makes the next call trace again.
 The traced function must be a pure function of its tensor inputs and of the module's state, with no branch on tensor
 values (shape checks are fine: they ran once, while tracing, for the same shapes). The eager function stays the
-reference: ``tests/policies/test_traced.py`` checks that both give the same actions. Memory: the traces of the
-``paper`` SDP (128 M parameters, 512 MB of weights) add about 260 MB to the process at batch 1.
+reference: ``tests/policies/test_traced.py`` checks that both give the same actions. The traces add to the process'
+memory (measured for the ``paper`` SDP in docs/performance.md).
 """
 
 from __future__ import annotations
@@ -103,8 +103,8 @@ class TraceCache:
         call = _Call(owner, fn)
         try:
             with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
-                # PyTorch 2.13 marks torch.jit.trace deprecated (in favour of torch.compile, which compiles for minutes
-                # on a CPU, and torch.export); it still works, and where it stops working the eager path runs instead
+                # PyTorch 2.13 marks torch.jit.trace deprecated (in favour of torch.compile, slow to compile on a CPU,
+                # and torch.export); it still works, and where it stops working the eager path runs instead
                 warnings.simplefilter("ignore", DeprecationWarning)
                 warnings.simplefilter("ignore", torch.jit.TracerWarning)
                 inputs = tuple(t.clone() for t in example)  # ordinary tensors even when the caller is in inference mode

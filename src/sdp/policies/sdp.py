@@ -82,8 +82,8 @@ class SDPConfig(PolicyConfig):
 
         jit_inference: run each denoising step of :meth:`~SphericalDiffusionPolicy.predict_action` through a frozen
             TorchScript trace (:mod:`sdp.policies._traced`; same operations, less interpreter time per operation,
-            a denoising step about 1.9x and a chunk about 1.5x faster at batch 1 on a CPU; traced again after any weight
-            change). ``False``: plain eager steps.
+            which matters most at batch 1 on a CPU, docs/performance.md; traced again after any weight change).
+            ``False``: plain eager steps.
     """
 
     lmax: int = 2
@@ -126,7 +126,7 @@ class SDPConfig(PolicyConfig):
         ),
     }
     # training settings of `sdp train --preset P` for what the command line does not give (TrainConfig.recipe);
-    # cpu-small: about 35 minutes on one core of the 2-core development machine (docs/learning.md)
+    # cpu-small: the CPU recipe of docs/learning.md (its training time: docs/training.md)
     TRAIN_RECIPES: ClassVar[dict] = {
         "cpu-small": dict(steps=2400, batch_size=8, lr=1e-3, threads=1),
     }

@@ -148,7 +148,7 @@ class S2Activation(nn.Module):
             :func:`~sdp.so3.s2_grid_matrices`.
         chunk_values: grid values per chunk and CPU thread of the fast path (times the torch thread count, up to 8;
             64 times more on an accelerator). 2^16 values (256 KB) per thread stay in a core's L2 cache: at the SDTU's
-            size that is 20 % faster than 2^18 on one thread and as fast as it on two (development CPU).
+            size faster than 2^18 on one thread and no slower on two (docs/performance.md).
 
     Shapes: ``x (..., C, K) -> (..., C, K)``. Every output degree, degree 0 included, depends on every input degree.
     :meth:`forward` is chunked with recomputation (see :class:`_ChunkedGrid`); :meth:`forward_cm` does the same on the

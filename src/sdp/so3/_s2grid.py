@@ -1,7 +1,8 @@
 """Precomputed matrices between spherical coefficients and values on an S2 grid.
 
-Calling e3nn's ``ToS2Grid`` / ``FromS2Grid`` per forward pass is about 10x slower than two matrix products, and an odd
-``res_alpha`` sends e3nn down an FFT path; so the matrices are built once (float64) and cached by ``(lmax, res)``.
+Calling e3nn's ``ToS2Grid`` / ``FromS2Grid`` per forward pass is much slower than two matrix products
+(docs/performance.md), and an odd ``res_alpha`` sends e3nn down an FFT path; so the matrices are built once (float64)
+and cached by ``(lmax, res)``.
 Two quadratures: e3nn's equispaced grid (``"soft"``) and Gauss-Legendre polar nodes (``"gauss"``, the default).
 """
 

@@ -6,7 +6,8 @@
 Fast path (:meth:`~SphericalConv1d.forward_cm`, the SDTU's): on the coefficient-major layout ``(K, B, T, C)``
 (:mod:`sdp.so3._coeff_major`) the time windows are unfolded once and each degree is one matrix product with its kernel
 (no copy of the weights per order; a transposed convolution is a zero insertion followed by the same product with the
-flipped kernel); on the CPU this beats a grouped convolution over the ``K`` coefficients by 2-30x at batch 1.
+flipped kernel); on the CPU this beats a grouped convolution over the ``K`` coefficients at batch 1
+(docs/performance.md).
 :meth:`~SphericalConv1d.forward` (public layout): one native ``conv1d`` / ``conv_transpose1d`` per degree with the
 orders folded into the batch. Reference path: the definition, one kernel tap at a time.
 """
@@ -79,7 +80,8 @@ class SphericalConv1d(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(B, T, C_in, K) -> (B, T', C_out, K)``: one native (transposed) convolution per degree with the orders
         folded into the batch. In this layout that is the fastest path on the CPU at the SDTU's sizes (``bench_so3.py``;
-        an unfold + GEMM version was 1.7x slower in backward); the SDTU itself runs :meth:`forward_cm`."""
+        an unfold + GEMM version was slower in backward, docs/performance.md); the SDTU itself runs
+        :meth:`forward_cm`."""
         self._check(x)
         b, t, c, _ = x.shape
         blocks, sizes = [], [2 * l + 1 for l in range(self.lmax + 1)]

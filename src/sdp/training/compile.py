@@ -7,11 +7,10 @@ traced inside the encoder's loop over levels would break the graph there and sen
 :func:`compile_loss` therefore runs the loss once eagerly first. Only the input checks at the start of a loss break the
 graph (they read tensor values).
 
-Measured on the 2-core development CPU (SDP ``cpu-small``, B = 32): inductor compiles for about 5 minutes and the step
-is slower than the eager fast paths (1088 vs 909 ms); the option is meant for GPUs. Worse, with PyTorch 2.13 inductor's
-generated CPU code for the small test SDP's origin block (32 points onto one query, after the block's RMS norms)
-corrupted memory (``free(): invalid next size``; each part alone, and ``aot_eager``, ran correctly), so inductor on a CPU
-device gets a warning.
+The option is meant for GPUs. On a CPU, inductor compiled for long and the step was no faster than the eager fast
+paths; worse, with PyTorch 2.13 its generated CPU code for the small test SDP's origin block (32 points onto one
+query, after the block's RMS norms) corrupted memory (``free(): invalid next size``; each part alone, and
+``aot_eager``, ran correctly), so inductor on a CPU device gets a warning. Measurements: docs/performance.md.
 """
 
 from __future__ import annotations

@@ -58,14 +58,14 @@ class TrainConfig:
         cpu: train on the CPU even when a GPU is present; mixed_precision: ``"no"``, ``"fp16"`` or ``"bf16"``
             (autocast; what stays in float32 is listed in ``sdp.so3._autocast``).
         compile: ``torch.compile`` backend for the loss (forward and backward), ``"no"`` to run eagerly; ``"inductor"``
-            fuses kernels on GPUs (on a CPU it compiles for minutes and was not faster for SDP, docs/performance.md).
+            fuses kernels on GPUs (on a CPU its long compilation was not repaid for SDP, docs/performance.md).
         tf32: TF32 matrix products and convolutions on NVIDIA GPUs (Ampere and later) for this run; no effect elsewhere.
         ddp_find_unused_parameters: pass to DDP when a policy has parameters its loss does not use.
         wandb: also log to Weights & Biases (needs ``pip install wandb``); wandb_project: its project name.
         progress: show a progress bar (main process only).
         threads: torch CPU threads of this process during the run (``torch.set_num_threads``, restored afterwards);
             ``None`` leaves torch's choice. On a CPU shared with other work one thread per process avoids the
-            collapse of multi-threaded steps (docs/learning.md).
+            collapse of multi-threaded steps (docs/training.md).
 
     :meth:`recipe` gives the training settings recommended for a policy preset (its ``TRAIN_RECIPES``), which
     ``sdp train`` uses for every setting not given on the command line.

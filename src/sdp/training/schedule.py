@@ -33,8 +33,8 @@ def lr_factor(step: int, total_steps: int, warmup_steps: int, kind: str = "cosin
 
 def make_optimizer(params, lr: float, betas: tuple[float, float], weight_decay: float, eps: float = 1e-8):
     """AdamW over ``params``: the fused implementation where every parameter is a floating-point CPU or CUDA tensor
-    (one kernel over all tensors: 4.5 ms instead of 23 ms per step for SDP ``cpu-small``'s 277 tensors on the 2-core
-    development CPU; same update), the default one otherwise."""
+    (one kernel over all tensors instead of a loop over them, the same update; timing in docs/performance.md), the
+    default one otherwise."""
     params = list(params)
     tensors = [q for g in params for q in (g["params"] if isinstance(g, dict) else [g])]
     fused = bool(tensors) and all(q.device.type in ("cpu", "cuda") and q.is_floating_point() for q in tensors)

@@ -9,8 +9,8 @@
 Each stage reuses what an earlier (interrupted) quickstart in the same folder finished: a demo file with enough demos
 is kept, a run is resumed from its checkpoint. Evaluation episodes use seeds far from the collection seeds, so every
 evaluation scene is unseen. Training uses the preset's recipe (:meth:`sdp.training.TrainConfig.recipe`: batch, learning
-rate, threads), shortened to ``steps``; the defaults are sized to finish in under 20 minutes on 2 CPU cores, set-up
-included (docs/training.md).
+rate, threads), shortened to ``steps``; the defaults are sized for a short run on a small CPU (a timed run:
+docs/training.md).
 """
 
 from __future__ import annotations
@@ -38,8 +38,8 @@ class QuickstartConfig:
         out: output folder; seed: collection and training seed; workers: processes for collection and evaluation (the
             results do not depend on it).
         threads: torch CPU threads (``torch.set_num_threads``; ``None``: the recipe's, else torch's choice). One
-            thread is the default: on a 2-core machine shared with other work, 2 threads made SDP training steps 3 to
-            10 times slower.
+            thread is the default: on a CPU shared with other work, more threads made SDP training steps several times
+            slower (docs/training.md).
         progress: progress bars.
     """
 

@@ -218,7 +218,8 @@ def interleaved_latency(runs: list[tuple[Any, int]], repeats: int = 5, latency_b
                         device: str | torch.device = "cpu") -> list[tuple[float, float]]:
     """Median chunk latency ``(wall s, CPU s)`` of every ``(policy, ddim_steps)`` in ``runs``, measured round-robin: each
     round times one chunk of every run in turn, so a slow phase of a shared machine slows all runs alike and the ratios
-    between them stay fair (measured one after the other, the same chunk drifted by up to 1.8x on the development CPU).
+    between them stay fair (timed one after the other, the same chunk drifted with the machine's load within
+    minutes; docs/performance.md).
     The policies must have fitted normalisers (as :func:`benchmark_policy` leaves them)."""
     device = torch.device(device)
     calls = []

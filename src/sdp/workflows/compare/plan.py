@@ -93,13 +93,13 @@ class CompareConfig:
         budget_minutes: wall-clock budget of the whole comparison, collection included (``None``: no budget).
         eval_fraction: at most this share of the budget goes to evaluation.
         min_steps, max_steps, min_episodes: bounds of what the budget may choose.
-        budget_safety: the measured costs are multiplied by this when planning (1.5: a 2-core machine shared with
-            other jobs ran the SDP training steps about 1.4-1.8x slower than measured a minute before).
+        budget_safety: the measured costs are multiplied by this when planning (1.5: room for a shared machine
+            whose speed drifts between the measurement and the runs; docs/baselines.md).
         batch_size, lr: training batch and learning rate (the same for every policy).
         seeds: training seeds (the table averages over them); eval_seed: seed of evaluation episode 0.
         n_envs: environments stepped in lockstep during evaluation; workers: processes for collection and evaluation.
         threads: torch CPU threads for the whole comparison (process-wide ``torch.set_num_threads``; ``None`` leaves
-            it). On a shared 2-core machine 1 thread trained the cpu-small DiffPo-C 10-20x faster than 2.
+            it). On a CPU shared with other work one thread trains far faster than two (docs/baselines.md).
         out: output folder; command: the command line, recorded in the report; progress: progress bars.
     """
 
