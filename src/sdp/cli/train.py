@@ -1,7 +1,8 @@
 """``sdp train``: train a policy on hdf5 demonstrations (a thin layer over :func:`sdp.training.train`).
 
 Data-parallel on several GPUs or machines: ``accelerate launch [--num_processes N] -m sdp train ...`` or
-``torchrun --nproc_per_node N -m sdp train ...`` (``--batch-size`` is per process).
+``torchrun --nproc_per_node N -m sdp train ...`` (``--batch-size`` is per process). Settings not given come from
+the saved run (``--resume``), else from the preset's recipe, else from the defaults below.
 """
 
 from __future__ import annotations
@@ -21,49 +22,38 @@ def _key_value(text: str) -> tuple[str, str]:
     return k.strip(), v.strip()
 
 
+# TrainConfig fields without an option of their own (``--train-set FIELD=VALUE`` sets them, and any other field).
+EXCLUDED = ("betas", "weight_decay", "adam_eps", "lr_schedule", "grad_clip_norm", "ema_power", "ema_max_decay",
+            "ema_min_decay", "ema_inv_gamma", "ema_update_after_step", "resample", "val_windows", "eval_seed",
+            "ddp_find_unused_parameters")
+# Options whose name is not the field's (``--field-name``, ``--no-field-name`` for a flag that defaults to True).
+RENAMED = {"augment_rotation_deg": "--augment-deg", "policy_overrides": "--set"}
+# More argparse settings of some options.
+_ARGPARSE = {"data": {"metavar": "FILE"}, "out": {"metavar": "RUN_DIR", "required": True},
+             "policy_overrides": {"metavar": "KEY=VALUE"}, "compile": {"metavar": "BACKEND"}}
+
+
+def add_config_arguments(parser: argparse.ArgumentParser) -> list:
+    """Add the options of :class:`TrainConfig`'s fields (and ``--train-set``) to ``parser``; returns the
+    :class:`~sdp.cli._config_args.ConfigOption` of each field."""
+    from sdp.training import TrainConfig
+
+    from ._config_args import add_config_options
+
+    options = add_config_options(parser, TrainConfig, exclude=EXCLUDED, flags=RENAMED, extra=_ARGPARSE,
+                                 key_value=_key_value)
+    parser.add_argument("--train-set", dest="train_set", type=_key_value, action="append", metavar="KEY=VALUE",
+                        help="set any TrainConfig field (value parsed as JSON, else taken as a string), "
+                        "e.g. ema_power=0.5")
+    parser.set_defaults(_config_options=options)
+    return options
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    a = parser.add_argument
-    a("--data", nargs="+", metavar="FILE", help="robomimic-style hdf5 demonstration files (used together)")
-    a("--out", required=True, metavar="RUN_DIR", help="run folder: checkpoints/, policy/, tb/, eval/")
-    a("--policy", help="registered policy name (default sdp)")
-    a("--preset", help="policy config preset, e.g. cpu-small or paper")
-    a("--set", dest="policy_set", type=_key_value, action="append", metavar="KEY=VALUE",
-      help="override a policy config field (repeatable)")
-    a("--steps", type=int, help="optimiser steps in total (default 20000)")
-    a("--batch-size", type=int, help="samples per process per step (default 32)")
-    a("--lr", type=float, help="AdamW learning rate (default 1e-4)")
-    a("--warmup-steps", type=int, help="learning-rate warm-up (default 500, at most steps/10)")
-    a("--seed", type=int, help="seed of initialisation, batch order and per-step randomness (default 0)")
-    a("--augment-deg", type=float, dest="augment_rotation_deg",
-      help="maximum angle of random SO(3) augmentation of whole samples (default 0: off)")
-    a("--max-demos", type=int, help="use only the first N demos of each file")
-    a("--val-demos", type=int, help="hold out the last N demos as a validation split with offline action metrics "
-      "(default 0)")
-    a("--val-every", type=int, help="steps between offline metrics on the validation split (default 500)")
-    a("--checkpoint-every", type=int, help="steps between checkpoints (default 1000)")
-    a("--log-every", type=int, help="steps between log entries (default 20)")
-    a("--eval-task", help="benchmark task to evaluate on during training")
-    a("--eval-every", type=int, help="steps between evaluations (default: only at the end)")
-    a("--eval-episodes", type=int, help="episodes per tilt level in those evaluations (default 10)")
-    a("--eval-tilts", type=float, nargs="+", help="tilt levels of those evaluations in degrees (default 0)")
-    a("--resume", action="store_const", const=True, help="continue the run in --out from its last checkpoint")
-    a("--cpu", action="store_const", const=True, help="train on the CPU even if a GPU is present")
-    a("--mixed-precision", choices=("no", "fp16", "bf16"), help="autocast precision on GPUs (default no)")
-    a("--compile", metavar="BACKEND", help="torch.compile backend of the loss: inductor (GPUs), aot_eager, eager, "
-      "cudagraphs, or no (default)")
-    a("--tf32", action="store_const", const=True, help="TF32 products and convolutions on NVIDIA GPUs")
-    a("--no-ema", dest="ema", action="store_const", const=False, help="save the raw weights instead of their EMA")
-    a("--wandb", action="store_const", const=True, help="also log to Weights & Biases (pip install wandb)")
-    a("--wandb-project", help="wandb project (default sdp)")
-    a("--no-progress", dest="progress", action="store_const", const=False, help="no progress bar")
-    a("--threads", type=int, help="torch CPU threads per process (default: the preset's recipe, else torch's choice)")
-    a("--train-set", dest="train_set", type=_key_value, action="append", metavar="KEY=VALUE",
-      help="set any TrainConfig field (value parsed as JSON, else taken as a string), e.g. ema_power=0.5")
+    # the options come from TrainConfig, whose package imports torch: only when `sdp train` parses or shows help
+    from ._config_args import defer_arguments
 
-
-_FIELDS = ("data", "policy", "preset", "steps", "batch_size", "lr", "warmup_steps", "seed", "augment_rotation_deg",
-           "max_demos", "val_demos", "val_every", "checkpoint_every", "log_every", "eval_task", "eval_every", "eval_episodes", "eval_tilts",
-           "resume", "cpu", "mixed_precision", "compile", "tf32", "ema", "wandb", "wandb_project", "progress", "threads")
+    defer_arguments(parser, add_config_arguments)
 
 
 def _json_or_str(text: str):
@@ -80,9 +70,9 @@ def config_from_args(args):
 
     from sdp.training import TrainConfig
 
-    given = {k: getattr(args, k) for k in _FIELDS if getattr(args, k, None) is not None}
-    if args.policy_set:
-        given["policy_overrides"] = dict(args.policy_set)
+    from ._config_args import field_default, given_values
+
+    given = given_values(args, args._config_options)
     for k, v in args.train_set or []:
         given[k] = _json_or_str(v)
     saved = Path(args.out) / "train_config.json"
@@ -92,7 +82,8 @@ def config_from_args(args):
     elif "data" not in given:
         raise SystemExit("sdp train: --data is required (unless --resume continues a run that has a train_config.json)")
     else:
-        base = TrainConfig.recipe(given.get("policy", "sdp"), given.get("preset"))
+        fields = TrainConfig.__dataclass_fields__
+        base = TrainConfig.recipe(given.get("policy", field_default(fields["policy"])), given.get("preset"))
     merged = {**base, **given, "out": args.out}
     unknown = sorted(set(merged) - set(TrainConfig.__dataclass_fields__))
     if unknown:

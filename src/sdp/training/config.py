@@ -23,6 +23,15 @@ RESUME_MUST_MATCH = (
 )
 
 
+def _field(default: Any = dataclasses.MISSING, help: str = "", *, factory: Any = dataclasses.MISSING, **metadata: Any
+           ) -> Any:
+    """A dataclass field with ``default`` (or ``default_factory=factory``) and, in its metadata, the help of its
+    ``sdp train`` option: ``help`` without the default (the command line adds it, or puts it at ``{default}``); for a
+    flag, what giving it does (``--no-NAME`` where the field defaults to ``True``). ``none=`` says what ``None``
+    means, ``choices=`` lists the allowed values."""
+    return dataclasses.field(default=default, default_factory=factory, metadata={"help": help, **metadata})
+
+
 @dataclasses.dataclass
 class TrainConfig:
     """Everything a training run needs. Defaults follow Diffusion Policy / SDP (docs/design.md section 5).
@@ -68,53 +77,56 @@ class TrainConfig:
             collapse of multi-threaded steps (docs/learning.md).
 
     :meth:`recipe` gives the training settings recommended for a policy preset (its ``TRAIN_RECIPES``), which
-    ``sdp train`` uses for every setting not given on the command line.
+    ``sdp train`` uses for every setting not given on the command line. ``sdp train`` has an option for each field
+    but a few (``sdp.cli.train``), named, typed and documented by the field (``metadata["help"]``, see ``_field``).
     """
 
-    data: tuple[str, ...]
-    out: str
-    policy: str = "sdp"
-    preset: str | None = None
-    policy_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
-    steps: int = 20000
-    batch_size: int = 32
-    lr: float = 1e-4
+    data: tuple[str, ...] = _field(help="robomimic-style hdf5 demonstration files (used together)")
+    out: str = _field(help="run folder: checkpoints/, policy/, tb/, eval/")
+    policy: str = _field("sdp", "registered policy name")
+    preset: str | None = _field(None, "policy config preset, e.g. cpu-small or paper")
+    policy_overrides: dict[str, Any] = _field(factory=dict, help="override a policy config field")
+    steps: int = _field(20000, "optimiser steps in total")
+    batch_size: int = _field(32, "samples per process per step")
+    lr: float = _field(1e-4, "AdamW learning rate")
     betas: tuple[float, float] = (0.95, 0.999)
     weight_decay: float = 1e-6
     adam_eps: float = 1e-8
     lr_schedule: str = "cosine"
-    warmup_steps: int = 500
+    warmup_steps: int = _field(500, "learning-rate warm-up (default {default}, at most steps/10)")
     grad_clip_norm: float = 10.0
-    ema: bool = True
+    ema: bool = _field(True, "save the raw weights instead of their EMA")
     ema_power: float = 0.75
     ema_max_decay: float = 0.9999
     ema_min_decay: float = 0.0
     ema_inv_gamma: float = 1.0
     ema_update_after_step: int = 0
-    augment_rotation_deg: float = 0.0
-    seed: int = 0
-    max_demos: int | None = None
+    augment_rotation_deg: float = _field(
+        0.0, "maximum angle of random SO(3) augmentation of whole samples (default {default}: off)")
+    seed: int = _field(0, "seed of initialisation, batch order and per-step randomness")
+    max_demos: int | None = _field(None, "use only the first N demos of each file")
     resample: str = "fps"
-    val_demos: int = 0
-    val_every: int = 500
+    val_demos: int = _field(0, "hold out the last N demos as a validation split with offline action metrics")
+    val_every: int = _field(500, "steps between offline metrics on the validation split")
     val_windows: int = 64
-    checkpoint_every: int = 1000
-    log_every: int = 20
-    eval_task: str | None = None
-    eval_every: int = 0
-    eval_episodes: int = 10
-    eval_tilts: tuple[float, ...] = (0.0,)
+    checkpoint_every: int = _field(1000, "steps between checkpoints")
+    log_every: int = _field(20, "steps between log entries")
+    eval_task: str | None = _field(None, "benchmark task to evaluate on during training")
+    eval_every: int = _field(0, "steps between evaluations (default {default}: only at the end)")
+    eval_episodes: int = _field(10, "episodes per tilt level in those evaluations")
+    eval_tilts: tuple[float, ...] = _field((0.0,), "tilt levels of those evaluations in degrees")
     eval_seed: int = 100_000
-    resume: bool = False
-    cpu: bool = False
-    mixed_precision: str = "no"
-    compile: str = "no"
-    tf32: bool = False
+    resume: bool = _field(False, "continue the run in --out from its last checkpoint")
+    cpu: bool = _field(False, "train on the CPU even if a GPU is present")
+    mixed_precision: str = _field("no", "autocast precision on GPUs", choices=_PRECISIONS)
+    compile: str = _field(
+        "no", "torch.compile backend of the loss: inductor (GPUs), aot_eager, eager, cudagraphs or no")
+    tf32: bool = _field(False, "TF32 products and convolutions on NVIDIA GPUs")
     ddp_find_unused_parameters: bool = False
-    wandb: bool = False
-    wandb_project: str = "sdp"
-    progress: bool = True
-    threads: int | None = None
+    wandb: bool = _field(False, "also log to Weights & Biases (pip install wandb)")
+    wandb_project: str = _field("sdp", "wandb project")
+    progress: bool = _field(True, "no progress bar")
+    threads: int | None = _field(None, "torch CPU threads per process", none="torch's choice")
 
     @staticmethod
     def recipe(policy: str, preset: str | None) -> dict[str, Any]:
