@@ -198,6 +198,18 @@ def test_add_config_options_refuses_what_it_cannot_map():
         add_config_options(argparse.ArgumentParser(), _Example, exclude=("skipped", "nope"), key_value=_key_value)
 
 
+def test_defaults_are_shown_as_the_same_numbers():
+    @dataclasses.dataclass
+    class Numbers:
+        big: float = 1234567.0
+        small: float = 1e-8
+        half: float = 0.5
+        ints: tuple[int, ...] = (1, 2)
+
+    options = add_config_options(argparse.ArgumentParser(), Numbers)
+    assert [o.shown_default for o in options] == ["1234567.0", "1e-08", "0.5", "1 2"]
+
+
 def test_defer_arguments_adds_them_on_first_use():
     parser, calls = argparse.ArgumentParser(), []
 

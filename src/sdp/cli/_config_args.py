@@ -48,8 +48,8 @@ def field_default(f: dataclasses.Field) -> Any:
 def _format_value(value: Any) -> str:
     if isinstance(value, bool):
         return str(value)
-    if isinstance(value, float):
-        return f"{value:g}"
+    if isinstance(value, float):  # short (1, 0.5, 1e-08) where that is the same number
+        return f"{value:g}" if float(f"{value:g}") == value else repr(value)
     if isinstance(value, (tuple, list)):
         return " ".join(_format_value(v) for v in value)
     return str(value)
@@ -68,8 +68,8 @@ def _shown_default(f: dataclasses.Field, kind: str) -> str | None:
 
 def _help(f: dataclasses.Field, kind: str, shown: str | None) -> str | None:
     text = f.metadata.get("help", "")
-    if shown is not None and "{default}" in text:
-        text = text.replace("{default}", shown)
+    if "{default}" in text:
+        text = text.replace("{default}", "none" if shown is None else shown)
     elif shown is not None:
         text = f"{text} (default{':' if field_default(f) is None else ''} {shown})"
     if kind == "dict":
