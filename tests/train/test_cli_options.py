@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 
 from sdp.cli import build_parser
-from sdp.cli._config_args import add_config_options, defer_arguments, field_default, given_values
+from sdp.cli._config_args import add_config_options, field_default, given_values
 from sdp.cli.train import EXCLUDED, RENAMED, add_config_arguments, config_from_args
 from sdp.training import TrainConfig
 
@@ -210,14 +210,8 @@ def test_defaults_are_shown_as_the_same_numbers():
     assert [o.shown_default for o in options] == ["1234567.0", "1e-08", "0.5", "1 2"]
 
 
-def test_defer_arguments_adds_them_on_first_use():
-    parser, calls = argparse.ArgumentParser(), []
+def test_choice_names_agree_with_what_they_name():
+    from sdp.training.config import _PRECISIONS
+    from sdp.training.precision import AUTOCAST_DTYPES
 
-    def add(p):
-        calls.append(p)
-        p.add_argument("--x", type=int)
-
-    defer_arguments(parser, add)
-    assert calls == []
-    assert parser.parse_args(["--x", "2"]).x == 2 and "--x" in parser.format_help()
-    assert calls == [parser]
+    assert set(_PRECISIONS) == set(AUTOCAST_DTYPES)

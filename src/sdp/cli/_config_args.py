@@ -19,7 +19,7 @@ import typing
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
-__all__ = ["ConfigOption", "add_config_options", "given_values", "field_default", "defer_arguments"]
+__all__ = ["ConfigOption", "add_config_options", "given_values", "field_default"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,24 +152,3 @@ def given_values(args: argparse.Namespace, options: Iterable[ConfigOption]) -> d
         if value is not None:
             given[option.dest] = dict(value) if option.kind == "dict" else value
     return given
-
-
-def defer_arguments(parser: argparse.ArgumentParser, add: Callable[[argparse.ArgumentParser], Any]) -> None:
-    """Call ``add(parser)`` only when ``parser`` first parses or formats its help or usage, not now.
-
-    For a subcommand whose options come from a module that is slow to import: building the whole command line
-    (``sdp --help``, another subcommand) then does not import it.
-    """
-    done = []
-
-    def wrap(method):
-        def deferred(*args, **kwargs):
-            if not done:
-                done.append(True)
-                add(parser)
-            return method(*args, **kwargs)
-
-        return deferred
-
-    for name in ("parse_known_args", "format_help", "format_usage"):
-        setattr(parser, name, wrap(getattr(parser, name)))

@@ -36,7 +36,7 @@ _ARGPARSE = {"data": {"metavar": "FILE"}, "out": {"metavar": "RUN_DIR", "require
 def add_config_arguments(parser: argparse.ArgumentParser) -> list:
     """Add the options of :class:`TrainConfig`'s fields (and ``--train-set``) to ``parser``; returns the
     :class:`~sdp.cli._config_args.ConfigOption` of each field."""
-    from sdp.training import TrainConfig
+    from sdp.training.config import TrainConfig
 
     from ._config_args import add_config_options
 
@@ -50,10 +50,7 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> list:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    # the options come from TrainConfig, whose package imports torch: only when `sdp train` parses or shows help
-    from ._config_args import defer_arguments
-
-    defer_arguments(parser, add_config_arguments)
+    add_config_arguments(parser)
 
 
 def _json_or_str(text: str):

@@ -1,9 +1,19 @@
 """Training: one loop for every policy (:func:`train`), its config, EMA, schedule, augmentation and checkpoints.
 
-The public entry point is :mod:`sdp.training` (``from sdp.training import TrainConfig, train``).
+``from sdp.training import TrainConfig, train``. The names load on first use, so that reading the config
+(``sdp train --help``) does not import torch.
 """
 
-from .config import TrainConfig
-from .loop import TrainResult, train
+from __future__ import annotations
 
-__all__ = ["TrainConfig", "TrainResult", "train"]
+import importlib
+
+_LAZY = {"TrainConfig": "sdp.training.config", "TrainResult": "sdp.training.loop", "train": "sdp.training.loop"}
+
+__all__ = list(_LAZY)
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'sdp.training' has no attribute {name!r}")

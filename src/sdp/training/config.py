@@ -5,12 +5,12 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from .precision import AUTOCAST_DTYPES
-from .schedule import SCHEDULES
-
 __all__ = ["TrainConfig", "RESUME_MUST_MATCH", "COMPILE_BACKENDS"]
 
-_PRECISIONS = tuple(AUTOCAST_DTYPES)
+# The names of the choices live here, without torch, so that `sdp train --help` builds from this file alone
+# (precision.AUTOCAST_DTYPES maps the same names to dtypes: tests/train/test_cli_options.py checks they agree).
+_PRECISIONS = ("no", "bf16", "fp16")
+SCHEDULES = ("cosine", "constant")  # learning-rate schedules (schedule.lr_factor)
 COMPILE_BACKENDS = ("no", "inductor", "aot_eager", "eager", "cudagraphs")
 _RESAMPLE = ("fps", "random")
 

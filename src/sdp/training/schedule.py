@@ -14,9 +14,9 @@ import math
 
 import torch
 
-__all__ = ["SCHEDULES", "lr_factor", "make_optimizer", "make_scheduler"]
+from .config import SCHEDULES
 
-SCHEDULES = ("cosine", "constant")
+__all__ = ["SCHEDULES", "lr_factor", "make_optimizer", "make_scheduler"]
 
 
 def lr_factor(step: int, total_steps: int, warmup_steps: int, kind: str = "cosine") -> float:
