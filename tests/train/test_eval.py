@@ -7,6 +7,7 @@ import pytest
 import torch
 from _demo_files import write_demo_file
 
+import sdp.envs.records as records
 import sdp.workflows.evaluation as evaluate
 from sdp.cli import main
 from sdp.envs.records import records_from_result
@@ -56,7 +57,7 @@ def runs(tmp_path_factory):
 
 
 def test_sdp_eval_writes_json_records_and_png(runs, monkeypatch, capsys):
-    monkeypatch.setattr(evaluate, "_runner", lambda: scripted_runner)
+    monkeypatch.setattr(records, "run_episodes", scripted_runner)
     code = main(["eval", "--run", *map(str, runs), "--task", "toy", "--tilt", "0", "15", "30", "--episodes", "6",
                  "--seed", "7", "--video", "1"])
     assert code == 0
@@ -78,7 +79,7 @@ def test_sdp_eval_writes_json_records_and_png(runs, monkeypatch, capsys):
 
 
 def test_eval_of_a_run_without_policy_says_so(tmp_path, monkeypatch):
-    monkeypatch.setattr(evaluate, "_runner", lambda: scripted_runner)
+    monkeypatch.setattr(records, "run_episodes", scripted_runner)
     with pytest.raises(FileNotFoundError, match="holds no saved policy"):
         evaluate.evaluate_run(tmp_path, "toy", [0], 2, 0)
 
@@ -133,7 +134,7 @@ def test_sdp_eval_with_the_benchmark_runner(runs, capsys):
 
 
 def test_sdp_eval_with_changed_inference_settings_keeps_the_default_records(runs, monkeypatch, capsys):
-    monkeypatch.setattr(evaluate, "_runner", lambda: scripted_runner)
+    monkeypatch.setattr(records, "run_episodes", scripted_runner)
     run = runs[0]
     assert main(["eval", "--run", str(run), "--task", "toy2", "--tilt", "0", "--episodes", "3"]) == 0
     default = (run / "eval" / "toy2_tilt0.json").read_text()
@@ -146,7 +147,7 @@ def test_sdp_eval_with_changed_inference_settings_keeps_the_default_records(runs
 
 
 def test_sdp_eval_refuses_settings_that_need_retraining(runs, monkeypatch):
-    monkeypatch.setattr(evaluate, "_runner", lambda: scripted_runner)
+    monkeypatch.setattr(records, "run_episodes", scripted_runner)
     with pytest.raises(ValueError, match=r"cannot change \['horizon'\] after training"):
         main(["eval", "--run", str(runs[0]), "--task", "toy", "--tilt", "0", "--episodes", "2", "--set", "horizon=8"])
     with pytest.raises(SystemExit, match="KEY=VALUE"):
