@@ -92,3 +92,27 @@ def test_interleaved_latency_times_every_run_round_robin(monkeypatch, tmp_path):
                  "--interleave", "--json", str(path), "--set", *sets]) == 0
     rows = json.loads(path.read_text())["results"]
     assert [r["ddim_steps"] for r in rows] == [2, 3] and all(r["interleaved"] for r in rows)
+
+
+def test_bench_changes_settings_through_set_inference_and_never_writes_the_config(monkeypatch):
+    """DDIM steps and the eager FLOP count are set, and restored, by ``Policy.set_inference``."""
+    policy = make_policy("sdp", **TINY)
+    original = policy.config
+    snapshot = original.to_dict()
+    calls = []
+    set_inference = policy.set_inference
+
+    def recording(overrides):
+        calls.append(dict(overrides))
+        set_inference(overrides)
+
+    monkeypatch.setattr(policy, "set_inference", recording)
+    r = benchmark_policy(policy, "tiny", ddim_steps=2, train_batch=0, repeats=1, warmup=0)
+    assert original.to_dict() == snapshot  # the config object was never written
+    assert policy.config == original and r.jit_inference is True  # every setting restored
+    assert calls == [{"num_inference_steps": 2, "sampler": "ddim"}, {"jit_inference": False}, {"jit_inference": True},
+                     {"num_inference_steps": 8, "sampler": "ddim"}]
+    calls.clear()
+    interleaved_latency([(policy, 3)], repeats=1, warmup=0)
+    assert calls == [{"num_inference_steps": 3, "sampler": "ddim"}, {"num_inference_steps": 8, "sampler": "ddim"}]
+    assert policy.config == original

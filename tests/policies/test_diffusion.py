@@ -105,3 +105,38 @@ def test_min_snr_weighting_counts_each_sample_by_its_capped_snr_of_the_clean_err
     assert torch.allclose(e.loss(eps_pred, x0, eps, t, "min_snr"), s.loss(pred, x0, eps, t, "min_snr"))
     with pytest.raises(ValueError, match="weighting"):
         s.loss(pred, x0, eps, t, "bogus")
+
+
+@pytest.mark.parametrize("sampler, steps", [("ddim", n) for n in (1, 3, 8, 10, 100)] +
+                         [("ddpm", n) for n in (1, 4, 7, 10, 100)])
+def test_timesteps_are_the_steps_the_sampler_visits(sampler, steps):
+    s = NoiseScheduler()
+    expected = s.timesteps(steps, sampler)
+    seen = []
+
+    def den(x, t):
+        assert bool((t == t[0]).all())  # one timestep for the whole batch
+        seen.append(int(t[0]))
+        return 0.1 * x
+
+    s.sample(den, torch.randn(2, 4, 1, 13, dtype=D64), steps, sampler, generator=torch.Generator().manual_seed(0))
+    assert tuple(seen) == expected and len(expected) == steps
+    assert list(expected) == sorted(set(expected), reverse=True)  # distinct, noisiest first
+    assert all(0 <= t < s.num_train_timesteps for t in expected)
+    assert s.timesteps(steps, sampler) == expected  # again after sampling
+
+
+def test_timesteps_leave_the_sampling_state_alone():
+    s = NoiseScheduler()
+    s.ddim.set_timesteps(4)
+    s.ddpm.set_timesteps(5)
+
+    def state():
+        return (s.ddim.timesteps.tolist(), s.ddim.num_inference_steps, s.ddpm.timesteps.tolist(),
+                s.ddpm.num_inference_steps)
+
+    before = state()
+    assert s.timesteps(8, "ddim") != tuple(before[0]) and s.timesteps(100, "ddpm") != tuple(before[2])
+    assert state() == before
+    with pytest.raises(ValueError, match="unknown sampler"):
+        s.timesteps(8, "euler")

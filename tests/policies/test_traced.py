@@ -24,7 +24,7 @@ def sdp(arms: int = 1, dtype=torch.float64, **kw) -> SphericalDiffusionPolicy:
 
 
 def actions(p, obs, noise, jit: bool) -> torch.Tensor:
-    p.config.jit_inference = jit
+    p.set_inference({"jit_inference": jit})
     return p.predict_action(obs, initial_noise=noise)["action"]
 
 

@@ -33,8 +33,8 @@ from sdp.so3 import full_precision
 
 from ._traced import TraceCache
 from .base import Policy
-from .config import PolicyConfig
-from .diffusion import PREDICTION_TYPES, SAMPLERS, NoiseScheduler
+from .diffusion import PREDICTION_TYPES, NoiseScheduler
+from .diffusion_config import CPU_SMALL_SAMPLING, CPU_SMALL_SHARED, DiffusionConfig
 from .normalizer import Normalizer
 from .validation import validate_batch
 
@@ -50,8 +50,12 @@ def clip_prediction(scheduler: NoiseScheduler, pred: torch.Tensor, x: torch.Tens
 
 
 @dataclasses.dataclass
-class DiffPoConfig(PolicyConfig):
-    """Configuration of :class:`DiffusionPolicyC` (plus the shared fields of :class:`PolicyConfig`).
+class DiffPoConfig(DiffusionConfig):
+    """Configuration of :class:`DiffusionPolicyC` (plus the shared fields of
+    :class:`~sdp.policies.diffusion_config.DiffusionConfig`, whose defaults are Diffusion Policy's published sampling:
+    DDPM over 100 steps, ``epsilon`` prediction). ``unet_dims``: the U-net widths per level (Diffusion Policy: 256,
+    512, 1024; its image configs and DP3: 512, 1024, 2048). ``clip_sample`` clips the clean-sample estimate to
+    ``[-1, 1]`` per coordinate (published; see :func:`clip_prediction`).
 
     Attributes:
         use_rgb: feed colour to the PointNet (xyz + rgb, 6 inputs per point) or xyz only.
@@ -60,15 +64,9 @@ class DiffPoConfig(PolicyConfig):
         encoder_layer_norm: LayerNorm in the PointNet (per point and after the projection).
         state_mlp: widths of an MLP on the normalised robot state of all steps; ``()`` concatenates it unchanged
             (Diffusion Policy), ``(64, 64)`` is DP3's.
-        unet_dims: U-net widths per level (Diffusion Policy: 256, 512, 1024; its image configs and DP3: 512, 1024, 2048).
         kernel_size, n_groups: temporal kernel and GroupNorm groups of the U-net.
         time_channels: diffusion-step embedding size.
         film_scale: FiLM with scale and bias (else bias only).
-        num_train_timesteps, beta_schedule: DDPM training schedule.
-        prediction_type: ``epsilon`` (Diffusion Policy) or ``sample`` (DP3).
-        num_inference_steps: denoising steps at inference; sampler: ``ddpm`` (published) or ``ddim`` (eta 0).
-        clip_sample: clip the clean-sample estimate of every denoising step to ``[-1, 1]`` per coordinate (published;
-            see :func:`clip_prediction`).
         jit_inference: run each denoising step of ``predict_action`` through a frozen TorchScript trace
             (:mod:`sdp.policies._traced`), as SDP does; ``False``: plain eager steps.
     """
@@ -78,23 +76,16 @@ class DiffPoConfig(PolicyConfig):
     encoder_out_channels: int = 128
     encoder_layer_norm: bool = False
     state_mlp: tuple[int, ...] = ()
-    unet_dims: tuple[int, ...] = (256, 512, 1024)
     kernel_size: int = 5
     n_groups: int = 8
     time_channels: int = 128
     film_scale: bool = True
-    num_train_timesteps: int = 100
-    beta_schedule: str = "squaredcos_cap_v2"
-    prediction_type: str = "epsilon"
-    num_inference_steps: int = 100
-    sampler: str = "ddpm"
-    clip_sample: bool = True
     jit_inference: bool = True
 
     PRESETS: ClassVar[dict] = {
         "paper": {},
-        "cpu-small": dict(n_points=256, encoder_channels=(32, 64, 128), encoder_out_channels=64, unet_dims=(32, 64, 128),
-                          time_channels=32, sampler="ddim", num_inference_steps=8),
+        "cpu-small": {**CPU_SMALL_SHARED, **CPU_SMALL_SAMPLING, "encoder_channels": (32, 64, 128),
+                      "encoder_out_channels": 64},
     }
 
     def __post_init__(self) -> None:
@@ -105,16 +96,8 @@ class DiffPoConfig(PolicyConfig):
             raise ValueError(f"state_mlp widths must be >= 1, got {self.state_mlp}")
         if not self.unet_dims or any(d % self.n_groups for d in self.unet_dims):
             raise ValueError(f"unet_dims {self.unet_dims} must be non-empty and divisible by n_groups={self.n_groups}")
-        if self.horizon % 2 ** (len(self.unet_dims) - 1):
-            raise ValueError(f"horizon={self.horizon} must be divisible by 2**(len(unet_dims)-1)")
         if self.time_channels < 2 or self.time_channels % 2:
             raise ValueError(f"time_channels must be even and >= 2, got {self.time_channels}")
-        if self.prediction_type not in PREDICTION_TYPES:
-            raise ValueError(f"prediction_type must be one of {PREDICTION_TYPES}, got {self.prediction_type!r}")
-        if self.sampler not in SAMPLERS:
-            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
-        if not 1 <= self.num_inference_steps <= self.num_train_timesteps:
-            raise ValueError(f"num_inference_steps must be in [1, {self.num_train_timesteps}], got {self.num_inference_steps}")
 
 
 class DiffusionPolicyC(Policy):

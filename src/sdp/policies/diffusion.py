@@ -13,6 +13,7 @@ trained policy's first DDIM step lands metres away.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 
 import torch
@@ -58,6 +59,22 @@ class NoiseScheduler:
         self.ddpm = DDPMScheduler(**common, variance_type="fixed_small", thresholding=False)
         self.ddim = DDIMScheduler(**common, set_alpha_to_one=True, steps_offset=0, thresholding=False,
                                   timestep_spacing="trailing")  # first step at the noisiest t
+        self._timesteps: dict[tuple[int, str], tuple[int, ...]] = {}
+
+    def timesteps(self, num_inference_steps: int, sampler: str = "ddim") -> tuple[int, ...]:
+        """The timesteps, noisiest first, that :meth:`sample` with ``sampler`` and ``num_inference_steps`` steps visits
+        (one per step: the ``t`` its ``denoise`` calls receive).
+
+        Pure: the spacing is computed by a copy of the sampler's ``diffusers`` scheduler (and remembered per argument
+        pair), so the sampling state of this one is left as it is."""
+        if sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {sampler!r}; choose one of {SAMPLERS}")
+        key = (int(num_inference_steps), sampler)
+        if key not in self._timesteps:
+            sched = copy.deepcopy(self.ddim if sampler == "ddim" else self.ddpm)
+            sched.set_timesteps(key[0])
+            self._timesteps[key] = tuple(int(t) for t in sched.timesteps)
+        return self._timesteps[key]
 
     def sample_timesteps(self, batch: int, device: torch.device, generator: torch.Generator | None = None) -> torch.Tensor:
         """Uniform training timesteps ``(B,)`` in ``[0, num_train_timesteps)``."""

@@ -20,6 +20,7 @@ from typing import ClassVar
 import torch
 
 from .diffpo import DiffPoConfig, DiffusionPolicyC
+from .diffusion_config import CPU_SMALL_SHARED
 
 __all__ = ["DP3Config", "DP3Policy"]
 
@@ -45,8 +46,7 @@ class DP3Config(DiffPoConfig):
 
     PRESETS: ClassVar[dict] = {
         "paper": {},
-        "cpu-small": dict(n_points=256, encoder_channels=(32, 64, 128), state_mlp=(32, 32), unet_dims=(32, 64, 128),
-                          time_channels=32),
+        "cpu-small": {**CPU_SMALL_SHARED, "encoder_channels": (32, 64, 128), "state_mlp": (32, 32)},
     }
 
 

@@ -19,19 +19,20 @@ function, which the fast path equals to float precision (``tests/test_performanc
 from __future__ import annotations
 
 import dataclasses
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import torch
 
 from sdp.denoisers import SDTU
+from sdp.encoders import PRESET_N_POINTS, SphericalEncoder, encoder_preset
 from sdp.geometry.poses import pose13_join, pose13_split, project_to_so3
 from sdp.so3 import full_precision
 
 from ._traced import TraceCache
 from .base import Policy
 from .canonical import actions_to_relative, actions_to_world, canonicalize_obs
-from .config import PolicyConfig
-from .diffusion import LOSS_WEIGHTINGS, PREDICTION_TYPES, SAMPLERS, NoiseScheduler, clip_pose13
+from .diffusion import LOSS_WEIGHTINGS, NoiseScheduler, clip_pose13
+from .diffusion_config import CPU_SMALL_SHARED, DiffusionConfig
 from .normalizer import STATISTICS, Normalizer
 from .spherical_io import CHANNELS_PER_ARM, features_to_pose, pose_to_features
 from .validation import validate_batch
@@ -42,9 +43,31 @@ _SCENE_KEYS = ("xyz", "rgb", "query", "ee_pos_rel", "ee_rot", "gripper")
 """Entries of the canonical observation that :meth:`SphericalDiffusionPolicy._scene_condition` reads."""
 
 
+_ENCODER_FIELDS = {"lmax": "lmax", "channels": "encoder_channels", "out_channels": "encoder_out_channels",
+                   "k": "encoder_k", "n_heads": "encoder_heads", "activation": "encoder_activation",
+                   "s2_res": "encoder_s2_res"}
+""":class:`~sdp.encoders.SphericalEncoder` argument -> :class:`SDPConfig` field (``lmax`` is the whole network's)."""
+
+
+def _encoder_fields(name: str) -> dict[str, Any]:
+    """The :class:`SDPConfig` fields of encoder preset ``name`` (:data:`sdp.encoders.ENCODER_PRESETS`, the one source
+    of the encoder's numbers; its other arguments, such as ``n_rbf``, are no config fields: the encoder's defaults)."""
+    preset = encoder_preset(name)
+    return {field: preset[arg] for arg, field in _ENCODER_FIELDS.items()}
+
+
+_PAPER_ENCODER = _encoder_fields("paper")
+
+
 @dataclasses.dataclass
-class SDPConfig(PolicyConfig):
-    """Configuration of :class:`SphericalDiffusionPolicy` (plus the shared fields of :class:`PolicyConfig`).
+class SDPConfig(DiffusionConfig):
+    """Configuration of :class:`SphericalDiffusionPolicy` (plus the shared fields of
+    :class:`~sdp.policies.diffusion_config.DiffusionConfig`). The encoder's defaults are the encoder preset ``paper``
+    (:data:`sdp.encoders.ENCODER_PRESETS`); sampling defaults to DDIM in 8 steps, ``unet_dims`` (the SDTU's widths
+    per level) to the published 200, 400, 800. ``prediction_type``: ``epsilon`` as the paper; ``clip_sample`` clips by
+    vector norm (positions to the unit ball of the normalised data, rotation columns to norm 1, gripper to [-1, 1]),
+    which is equivariant, and needed: without it the first step (``abar`` about 2.4e-7) amplifies the
+    noise-prediction error about 2000-fold.
 
     Attributes:
         lmax: maximum degree of every spherical feature.
@@ -55,17 +78,11 @@ class SDPConfig(PolicyConfig):
         encoder_activation: ``s2`` / ``separable`` / ``gate`` inside the encoder.
         encoder_s2_res: S2 grid of the encoder activations.
         n_cloud_steps: how many of the latest observation steps' point clouds are encoded (1 .. n_obs_steps).
-        unet_dims: SDTU widths per level (published: 200, 400, 800).
         kernel_size: temporal kernel of the SDTU.
         time_channels: diffusion-step embedding size.
         unet_activation: ``s2`` (full grid activation, geometry reaches the gripper output) / ``gate`` (exact) /
             ``separable``.
         unet_s2_res: S2 grid of the SDTU activations.
-        num_train_timesteps, beta_schedule: DDPM training schedule.
-        num_inference_steps: denoising steps at inference; sampler: ``ddim`` (eta 0, deterministic) or ``ddpm``.
-        clip_sample: clip the clean-sample estimate of every denoising step by vector norm (positions to the unit ball
-            of the normalised data, rotation columns to norm 1, gripper to [-1, 1]); equivariant, and needed: without
-            it the first step (``abar`` about 2.4e-7) amplifies the noise-prediction error about 2000-fold.
         relative_actions: gripper-relative (translation-invariant) positions; ``False`` is the paper's absolute ablation.
         position_scale: the isotropic position scale (one number, so equivariant): ``max`` (the largest relative
             position norm of the training data: normalised positions in the unit ball) or ``rms`` (the root mean
@@ -76,37 +93,30 @@ class SDPConfig(PolicyConfig):
         noise_samples: noise draws (and diffusion steps) per training window in :meth:`compute_loss`: the scene is
             encoded once per window and the SDTU denoises ``noise_samples`` noisy copies of its chunk, which averages
             the diffusion loss's noise at a fraction of the encoder's cost.
-        prediction_type: what the SDTU regresses: ``epsilon`` (the noise, as the paper), ``sample`` (the clean
-            action chunk, as DP3) or ``v_prediction``.
         loss_weighting: ``none`` (plain mean squared error) or ``min_snr`` (:meth:`NoiseScheduler.loss`).
-
         jit_inference: run each denoising step of :meth:`~SphericalDiffusionPolicy.predict_action` through a frozen
-            TorchScript trace (:mod:`sdp.policies._traced`; same operations, less interpreter time per operation,
-            a denoising step about 1.9x and a chunk about 1.5x faster at batch 1 on a CPU; traced again after any weight
-            change). ``False``: plain eager steps.
+            TorchScript trace (:mod:`sdp.policies._traced`; the same operations with less interpreter time per
+            operation; traced again after any weight change), the encoder and the scene projections through another.
+            ``False``: plain eager steps.
     """
 
-    lmax: int = 2
-    encoder_channels: tuple[int, ...] = (16, 32, 64, 128, 256)
-    encoder_out_channels: int = 128
-    encoder_k: int = 16
-    encoder_heads: int = 8
-    encoder_activation: str = "s2"
-    encoder_s2_res: tuple[int, int] = (10, 20)
-    n_cloud_steps: int = 1
+    num_inference_steps: int = 8
+    sampler: str = "ddim"
     unet_dims: tuple[int, ...] = (200, 400, 800)
+    lmax: int = _PAPER_ENCODER["lmax"]
+    encoder_channels: tuple[int, ...] = _PAPER_ENCODER["encoder_channels"]
+    encoder_out_channels: int = _PAPER_ENCODER["encoder_out_channels"]
+    encoder_k: int = _PAPER_ENCODER["encoder_k"]
+    encoder_heads: int = _PAPER_ENCODER["encoder_heads"]
+    encoder_activation: str = _PAPER_ENCODER["encoder_activation"]
+    encoder_s2_res: tuple[int, int] = _PAPER_ENCODER["encoder_s2_res"]
+    n_cloud_steps: int = 1
     kernel_size: int = 5
     time_channels: int = 128
     unet_activation: str = "s2"
     unet_s2_res: tuple[int, int] = (12, 24)
-    num_train_timesteps: int = 100
-    beta_schedule: str = "squaredcos_cap_v2"
-    num_inference_steps: int = 8
-    sampler: str = "ddim"
-    clip_sample: bool = True
     relative_actions: bool = True
     position_scale: str = "max"
-    prediction_type: str = "epsilon"
     time_gain: bool = False
     noise_samples: int = 1
     loss_weighting: str = "none"
@@ -116,14 +126,11 @@ class SDPConfig(PolicyConfig):
     # (10, 20) grids; the exact "gate" activation gives 6e-16.
     # "paper" keeps the published settings (epsilon prediction, the largest norm as position scale); "cpu-small" is
     # the CPU recipe of docs/learning.md: the root-mean-square position scale and v-prediction, which learned lift in
-    # a fraction of the steps there.
+    # a fraction of the steps there. The encoder's numbers of both are the encoder presets of the same names.
     PRESETS: ClassVar[dict] = {
-        "paper": {"n_cloud_steps": 2},
-        "cpu-small": dict(
-            n_points=256, encoder_channels=(8, 16, 32, 64), encoder_out_channels=64, encoder_heads=4,
-            unet_dims=(32, 64, 128), time_channels=32, encoder_s2_res=(10, 20), unet_s2_res=(10, 20),
-            position_scale="rms", prediction_type="v_prediction",
-        ),
+        "paper": {**_PAPER_ENCODER, "n_points": PRESET_N_POINTS["paper"], "n_cloud_steps": 2},
+        "cpu-small": {**_encoder_fields("cpu-small"), **CPU_SMALL_SHARED, "unet_s2_res": (10, 20),
+                      "position_scale": "rms", "prediction_type": "v_prediction"},
     }
     # training settings of `sdp train --preset P` for what the command line does not give (TrainConfig.recipe);
     # cpu-small: about 35 minutes on one core of the 2-core development machine (docs/learning.md)
@@ -137,8 +144,6 @@ class SDPConfig(PolicyConfig):
             raise ValueError(f"lmax must be >= 1 (positions and rotations are degree 1), got {self.lmax}")
         if not 1 <= self.n_cloud_steps <= self.n_obs_steps:
             raise ValueError(f"n_cloud_steps must be in [1, n_obs_steps={self.n_obs_steps}], got {self.n_cloud_steps}")
-        if self.horizon % 2 ** (len(self.unet_dims) - 1):
-            raise ValueError(f"horizon={self.horizon} must be divisible by 2**(len(unet_dims)-1)")
         for name in ("encoder_activation", "unet_activation"):
             if getattr(self, name) not in ("s2", "separable", "gate"):
                 raise ValueError(f"{name} must be 's2', 'separable' or 'gate', got {getattr(self, name)!r}")
@@ -148,12 +153,6 @@ class SDPConfig(PolicyConfig):
             raise ValueError(f"loss_weighting must be one of {LOSS_WEIGHTINGS}, got {self.loss_weighting!r}")
         if self.noise_samples < 1:
             raise ValueError(f"noise_samples must be >= 1, got {self.noise_samples}")
-        if self.prediction_type not in PREDICTION_TYPES:
-            raise ValueError(f"prediction_type must be one of {PREDICTION_TYPES}, got {self.prediction_type!r}")
-        if self.sampler not in SAMPLERS:
-            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
-        if not 1 <= self.num_inference_steps <= self.num_train_timesteps:
-            raise ValueError(f"num_inference_steps must be in [1, {self.num_train_timesteps}], got {self.num_inference_steps}")
 
 
 class SphericalDiffusionPolicy(Policy):
@@ -164,13 +163,8 @@ class SphericalDiffusionPolicy(Policy):
 
     def __init__(self, config: SDPConfig):
         super().__init__(config)
-        from sdp.encoders import SphericalEncoder
-
         c = config
-        self.encoder = SphericalEncoder(
-            lmax=c.lmax, channels=c.encoder_channels, out_channels=c.encoder_out_channels, k=c.encoder_k,
-            n_heads=c.encoder_heads, activation=c.encoder_activation, s2_res=c.encoder_s2_res,
-        )
+        self.encoder = SphericalEncoder(**{arg: getattr(c, field) for arg, field in _ENCODER_FIELDS.items()})
         a = c.n_arms
         # condition per arm: encoder output of each encoded cloud step + [p_rel, r0, r1, r2, g] of every history step
         self.scene_channels = a * (c.n_cloud_steps * c.encoder_out_channels + CHANNELS_PER_ARM * c.n_obs_steps)
@@ -266,9 +260,7 @@ class SphericalDiffusionPolicy(Policy):
         """The SDTU's timestep part of every SFiLM for every step the sampler will run, in one batched call:
         ``{t: [(B, 1, 2C) per residual block]}``."""
         c = self.config
-        sched = self.scheduler.ddim if c.sampler == "ddim" else self.scheduler.ddpm
-        sched.set_timesteps(c.num_inference_steps)  # the sampler sets the same steps again
-        steps = [int(v) for v in sched.timesteps]
+        steps = self.scheduler.timesteps(c.num_inference_steps, c.sampler)
         t = torch.tensor(steps, device=device).repeat_interleave(batch)  # (S B,)
         parts = self.denoiser.project_time(t)  # [(S B, 1, 2C)]
         return {v: [p[i * batch:(i + 1) * batch] for p in parts] for i, v in enumerate(steps)}

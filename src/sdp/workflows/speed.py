@@ -194,20 +194,24 @@ def _flops(fn) -> float | None:
 
 
 @contextlib.contextmanager
-def _ddim(cfg, ddim_steps: int) -> Iterator[None]:
-    """Within the block the policy samples with DDIM and ``ddim_steps`` steps (settings restored after)."""
-    saved = (getattr(cfg, "num_inference_steps", None), getattr(cfg, "sampler", None))
-    if saved[0] is not None:
-        cfg.num_inference_steps = ddim_steps
-    if saved[1] is not None:
-        cfg.sampler = "ddim"
+def _inference(policy, **settings: Any) -> Iterator[None]:
+    """Within the block ``policy`` samples with ``settings`` (keys of :data:`~sdp.policies.base.INFERENCE_FIELDS`;
+    those its config lacks are skipped). Set, and restored after, by :meth:`~sdp.policies.base.Policy.set_inference`:
+    the config is the policy's, never written from here."""
+    settings = {k: v for k, v in settings.items() if hasattr(policy.config, k)}
+    saved = {k: getattr(policy.config, k) for k in settings}
+    if settings:
+        policy.set_inference(settings)
     try:
         yield
     finally:
-        if saved[0] is not None:
-            cfg.num_inference_steps = saved[0]
-        if saved[1] is not None:
-            cfg.sampler = saved[1]
+        if saved:
+            policy.set_inference(saved)
+
+
+def _ddim(policy, ddim_steps: int) -> contextlib.AbstractContextManager[None]:
+    """Within the block ``policy`` samples with DDIM and ``ddim_steps`` steps (settings restored after)."""
+    return _inference(policy, num_inference_steps=ddim_steps, sampler="ddim")
 
 
 def _observation(cfg, batch: int, device: torch.device) -> dict[str, torch.Tensor]:
@@ -226,7 +230,7 @@ def interleaved_latency(runs: list[tuple[Any, int]], repeats: int = 5, latency_b
         obs = _observation(policy.config, latency_batch, device)
 
         def call(policy=policy, k=k, obs=obs):
-            with _ddim(policy.config, k), torch.no_grad():
+            with _ddim(policy, k), torch.no_grad():
                 policy.predict_action(obs)
 
         policy.eval()
@@ -254,7 +258,8 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
     """Measure one policy: median chunk latency at ``latency_batch``, one training step at ``train_batch``.
 
     The policy's normaliser is fitted on a synthetic batch; ``num_inference_steps`` is set to ``ddim_steps`` for the
-    latency measurement (DDIM sampling), and restored afterwards. The training step can run its loss through
+    latency measurement (DDIM sampling), and restored afterwards, both by
+    :meth:`~sdp.policies.base.Policy.set_inference`. The training step can run its loss through
     ``torch.compile`` (``train_compile``: a backend name; the compilation falls in the warm-up step), under autocast
     (``mixed_precision``: ``"bf16"`` or ``"fp16"``, without loss scaling: a timing, not a training run) and with TF32
     (``tf32_on``), as ``sdp train --compile / --mixed-precision / --tf32`` do.
@@ -263,9 +268,9 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
         raise ValueError(f"mixed_precision must be one of {sorted(AUTOCAST_DTYPES)}, got {mixed_precision!r}")
     device = torch.device(device)
     policy = policy.to(device)
-    cfg = policy.config
+    cfg = policy.config  # for the shapes only: set_inference replaces the config object (with the same shapes)
     policy.fit_normalizer(synthetic_batch(cfg, 64, device))
-    with _ddim(cfg, ddim_steps):
+    with _ddim(policy, ddim_steps):
         obs = _observation(cfg, latency_batch, device)
         policy.eval()
 
@@ -277,14 +282,8 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
         latency, latency_cpu = _median_time(chunk, repeats, warmup, device)
         gflop = None
         if count_flops:  # a FLOP counter sees eager operations only, not inside a TorchScript trace: count those
-            jit = getattr(cfg, "jit_inference", None)
-            if jit is not None:
-                cfg.jit_inference = False
-            try:
+            with _inference(policy, jit_inference=False):
                 gflop = _flops(chunk)
-            finally:
-                if jit is not None:
-                    cfg.jit_inference = jit
         with peak_memory(device) as mem:
             chunk()
         peak = mem.mb
@@ -311,7 +310,7 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
             peak = max(peak, mem.mb)
     return BenchResult(policy.name, preset, latency_batch, ddim_steps, latency, train_s, peak, count_parameters(policy),
                        gflop, latency_cpu, train_cpu, load_avg=load,
-                       jit_inference=getattr(cfg, "jit_inference", None), train_compile=train_compile,
+                       jit_inference=getattr(policy.config, "jit_inference", None), train_compile=train_compile,
                        mixed_precision=mixed_precision, tf32=tf32_on)
 
 

@@ -33,9 +33,9 @@ from sdp.so3 import full_precision
 
 from ..base import Policy
 from ..canonical import actions_to_relative, actions_to_world, canonicalize_obs
-from ..config import PolicyConfig
 from ..diffpo import clip_prediction
-from ..diffusion import PREDICTION_TYPES, SAMPLERS, NoiseScheduler, clip_pose13
+from ..diffusion import NoiseScheduler, clip_pose13
+from ..diffusion_config import CPU_SMALL_SAMPLING, CPU_SMALL_SHARED, DiffusionConfig
 from ..normalizer import STATISTICS, Normalizer
 from ..validation import validate_batch
 
@@ -46,8 +46,13 @@ clip_by_norm = clip_pose13  # the shared equivariant clip of the 13-number layou
 
 
 @dataclasses.dataclass
-class EquiBotConfig(PolicyConfig):
-    """Configuration of :class:`EquiBotPolicy` (plus the shared fields of :class:`PolicyConfig`).
+class EquiBotConfig(DiffusionConfig):
+    """Configuration of :class:`EquiBotPolicy` (plus the shared fields of
+    :class:`~sdp.policies.diffusion_config.DiffusionConfig`, whose defaults are EquiBot's published sampling: DDPM
+    over 100 steps, ``epsilon`` prediction). ``unet_dims``: the VN U-net widths per level (vectors and scalars each).
+    ``clip_sample`` clips the clean-sample estimate equivariantly: each 3-vector to norm <= 1 (positions: to the
+    largest normalised norm of the data), the gripper to ``[-1, 1]`` (:func:`~sdp.policies.diffpo.clip_prediction`,
+    :func:`clip_by_norm`).
 
     Attributes:
         relative_actions: gripper-relative positions (EquiBot Rel., SE(3) equivariant) or world-frame (EquiBot Abs.).
@@ -55,16 +60,9 @@ class EquiBotConfig(PolicyConfig):
         encoder_out_channels: scene vectors per encoded cloud (128, the paper's encoded scene dimension).
         encoder_k: neighbours of the edge layer; encoder_pool: ``max`` or ``mean``.
         n_cloud_steps: how many of the latest observation steps' point clouds are encoded (1 .. n_obs_steps).
-        unet_dims: VN U-net widths per level (vectors and scalars each).
         kernel_size: temporal kernel; time_channels: diffusion-step embedding size;
         cond_invariants: invariant scalars drawn from the condition vectors; negative_slope: of the VN leaky ReLUs.
-        num_train_timesteps, beta_schedule: DDPM training schedule.
-        num_inference_steps: denoising steps at inference; sampler: ``ddpm`` (published) or ``ddim`` (eta 0).
-        clip_sample: clip the clean-sample estimate of every denoising step equivariantly: each 3-vector to norm <= 1
-            (positions: to the largest normalised norm of the data), the gripper to ``[-1, 1]``
-            (:func:`~sdp.policies.diffpo.clip_prediction`, :func:`clip_by_norm`).
         position_scale: ``max`` or ``rms`` isotropic position scale, as SDP's (:class:`~sdp.policies.sdp.SDPConfig`).
-        prediction_type: ``epsilon`` (published) or ``sample``.
     """
 
     relative_actions: bool = True
@@ -73,24 +71,16 @@ class EquiBotConfig(PolicyConfig):
     encoder_k: int = 16
     encoder_pool: str = "max"
     n_cloud_steps: int = 1
-    unet_dims: tuple[int, ...] = (256, 512, 1024)
     kernel_size: int = 5
     time_channels: int = 128
     cond_invariants: int = 64
     negative_slope: float = 0.2
-    num_train_timesteps: int = 100
-    beta_schedule: str = "squaredcos_cap_v2"
-    num_inference_steps: int = 100
-    sampler: str = "ddpm"
-    clip_sample: bool = True
     position_scale: str = "max"
-    prediction_type: str = "epsilon"
 
     PRESETS: ClassVar[dict] = {
         "paper": {},
-        "cpu-small": dict(n_points=256, encoder_channels=(16, 32, 64), encoder_out_channels=32, encoder_k=8,
-                          unet_dims=(32, 64, 128), time_channels=32, cond_invariants=32, sampler="ddim",
-                          num_inference_steps=8),
+        "cpu-small": {**CPU_SMALL_SHARED, **CPU_SMALL_SAMPLING, "encoder_channels": (16, 32, 64),
+                      "encoder_out_channels": 32, "encoder_k": 8, "cond_invariants": 32},
     }
 
     def __post_init__(self) -> None:
@@ -105,22 +95,14 @@ class EquiBotConfig(PolicyConfig):
             raise ValueError(f"n_cloud_steps must be in [1, n_obs_steps={self.n_obs_steps}], got {self.n_cloud_steps}")
         if not self.unet_dims or min(self.unet_dims) < 1:
             raise ValueError(f"unet_dims must be non-empty and positive, got {self.unet_dims}")
-        if self.horizon % 2 ** (len(self.unet_dims) - 1):
-            raise ValueError(f"horizon={self.horizon} must be divisible by 2**(len(unet_dims)-1)")
         if self.time_channels < 2 or self.time_channels % 2:
             raise ValueError(f"time_channels must be even and >= 2, got {self.time_channels}")
         if self.cond_invariants < 1:
             raise ValueError(f"cond_invariants must be >= 1, got {self.cond_invariants}")
         if not 0.0 <= self.negative_slope < 1.0:
             raise ValueError(f"negative_slope must be in [0, 1), got {self.negative_slope}")
-        if self.sampler not in SAMPLERS:
-            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
         if self.position_scale not in STATISTICS:
             raise ValueError(f"position_scale must be one of {STATISTICS}, got {self.position_scale!r}")
-        if self.prediction_type not in PREDICTION_TYPES:
-            raise ValueError(f"prediction_type must be one of {PREDICTION_TYPES}, got {self.prediction_type!r}")
-        if not 1 <= self.num_inference_steps <= self.num_train_timesteps:
-            raise ValueError(f"num_inference_steps must be in [1, {self.num_train_timesteps}], got {self.num_inference_steps}")
 
 
 class EquiBotPolicy(Policy):
