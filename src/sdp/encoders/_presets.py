@@ -1,4 +1,9 @@
-"""Named settings of :class:`~sdp.encoders.SphericalEncoder` (constructor keyword arguments) and their point counts."""
+"""Named settings of :class:`~sdp.encoders.SphericalEncoder` (constructor keyword arguments) and their point counts.
+
+The one place of these numbers: SDP's presets of the same names (``SDPConfig.PRESETS`` in :mod:`sdp.policies.sdp`)
+take their encoder settings and point counts from here, ``SDPConfig``'s encoder defaults are ``paper``, and every
+diffusion policy's ``cpu-small`` preset takes its point count from here.
+"""
 
 from __future__ import annotations
 
