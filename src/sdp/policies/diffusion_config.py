@@ -17,7 +17,8 @@ from .diffusion import PREDICTION_TYPES, SAMPLERS
 
 __all__ = ["DiffusionConfig", "CPU_SMALL_SHARED", "CPU_SMALL_SAMPLING"]
 
-CPU_SMALL_SHARED: dict[str, Any] = dict(n_points=PRESET_N_POINTS["cpu-small"], unet_dims=(32, 64, 128), time_channels=32)
+CPU_SMALL_SHARED: dict[str, Any] = dict(n_points=PRESET_N_POINTS["cpu-small"], unet_dims=(32, 64, 128),
+                                         time_channels=32)
 """Settings every diffusion policy's ``cpu-small`` preset shares: the point count of the encoders' ``cpu-small`` preset
 and a small U-net (every policy here has ``time_channels``, its diffusion-step embedding size)."""
 
