@@ -8,16 +8,11 @@ from __future__ import annotations
 
 import argparse
 
+from ._args import key_value
+
 COMMAND = "quickstart"
 HELP = "collect demos, train the cpu-small SDP and evaluate it under table tilts, in one command"
 DESCRIPTION = __doc__
-
-
-def _key_value(text: str) -> tuple[str, str]:
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    k, v = text.split("=", 1)
-    return k.strip(), v.strip()
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--lr", type=float, default=d.lr, help="learning rate (default: the preset's recipe)")
     a("--policy", default=d.policy, help=f"policy (default {d.policy})")
     a("--preset", default=d.preset, help=f"policy preset (default {d.preset})")
-    a("--set", dest="policy_set", type=_key_value, action="append", metavar="KEY=VALUE",
+    a("--set", dest="policy_set", type=key_value, action="append", metavar="KEY=VALUE",
       help="override a policy config field (repeatable)")
     a("--tilts", type=float, nargs="+", default=list(d.eval_tilts), help="evaluation tilt levels (default 0 15 30)")
     a("--episodes", type=int, default=d.eval_episodes, help=f"evaluation episodes per tilt level (default {d.eval_episodes})")

@@ -9,16 +9,11 @@ from __future__ import annotations
 import argparse
 import json
 
+from ._args import key_value as _key_value
+
 COMMAND = "train"
 HELP = "train a policy on demonstrations (hdf5) into a run folder"
 DESCRIPTION = __doc__
-
-
-def _key_value(text: str) -> tuple[str, str]:
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    k, v = text.split("=", 1)
-    return k.strip(), v.strip()
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
