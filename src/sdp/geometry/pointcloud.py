@@ -37,6 +37,14 @@ def intrinsics_from_fovy(fovy_deg: float, width: int, height: int) -> np.ndarray
     return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
 
 
+def _valid_depth(flat: np.ndarray, max_depth: float | None) -> np.ndarray:
+    """Mask ``(H W,)`` of the pixels of a flat depth image that hold a point: finite, positive, below ``max_depth``."""
+    valid = np.isfinite(flat) & (flat > 0)
+    if max_depth is not None:
+        valid &= flat < max_depth
+    return valid
+
+
 def depth_to_points(depth: np.ndarray, K: np.ndarray, cam_to_world: np.ndarray | None = None,
                     max_depth: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Back-project a depth image to 3-D points.
@@ -59,10 +67,7 @@ def depth_to_points(depth: np.ndarray, K: np.ndarray, cam_to_world: np.ndarray |
         raise ValueError(f"K must be (3, 3), got {K.shape}")
     H, W = depth.shape
     flat = depth.reshape(-1)
-    valid = np.isfinite(flat) & (flat > 0)
-    if max_depth is not None:
-        valid &= flat < max_depth
-    index = np.flatnonzero(valid)
+    index = np.flatnonzero(_valid_depth(flat, max_depth))
     z = flat[index].astype(np.float64)
     rows, cols = np.divmod(index, W)
     x = (cols + 0.5 - K[0, 2]) / K[0, 0] * z
@@ -96,22 +101,30 @@ class RayBackProjector:
         self._cached_pose: np.ndarray | None = None
         self._world_rays: np.ndarray | None = None
 
-    def project(self, depth: np.ndarray, cam_to_world: np.ndarray, max_depth: float | None = None,
-                static: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """``points (M, 3)`` float32 in the world frame and the flat pixel ``index (M,)`` of the valid pixels."""
+    def _pose_rays(self, depth: np.ndarray, cam_to_world, static: bool) -> np.ndarray:
+        """Check the image size and bring the world-frame rays ``self._world_rays (H W, 3)`` up to ``cam_to_world``
+        (recomputed on every call unless ``static``, then only when the pose changes); returns the pose ``(4, 4)``
+        as float64."""
         if depth.shape != self.shape:
             raise ValueError(f"depth must be {self.shape}, got {depth.shape}")
         T = np.asarray(cam_to_world, dtype=np.float64)
         if not static or self._world_rays is None or not np.array_equal(T, self._cached_pose):
             self._world_rays = self.rays @ T[:3, :3].T.astype(np.float32)
             self._cached_pose = T.copy()
+        return T
+
+    def _points(self, flat: np.ndarray, index: np.ndarray, T: np.ndarray) -> np.ndarray:
+        """World-frame points ``(M, 3)`` float32 of the pixels ``index (M,)`` of the flat depth image ``flat``: the
+        camera origin plus the depth times the pixel's world-frame ray (whose camera-frame ``z`` is 1)."""
+        return self._world_rays[index] * flat[index, None].astype(np.float32) + T[:3, 3].astype(np.float32)
+
+    def project(self, depth: np.ndarray, cam_to_world: np.ndarray, max_depth: float | None = None,
+                static: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """``points (M, 3)`` float32 in the world frame and the flat pixel ``index (M,)`` of the valid pixels."""
+        T = self._pose_rays(depth, cam_to_world, static)
         flat = depth.reshape(-1)
-        valid = np.isfinite(flat) & (flat > 0)
-        if max_depth is not None:
-            valid &= flat < max_depth
-        index = np.flatnonzero(valid)
-        pts = self._world_rays[index] * flat[index, None].astype(np.float32) + T[:3, 3].astype(np.float32)
-        return pts, index
+        index = np.flatnonzero(_valid_depth(flat, max_depth))
+        return self._points(flat, index, T), index
 
     def project_above_plane(self, depth: np.ndarray, cam_to_world: np.ndarray, normal, point_on_plane,
                             threshold: float, max_depth: float | None = None,
@@ -121,24 +134,15 @@ class RayBackProjector:
         The plane test runs per pixel before any point is formed (signed distance ``n.(o - c) + z n.r``), so the pixels
         of a table that fills most of the image cost almost nothing. Equals ``remove_plane`` applied to :meth:`project`.
         """
-        if depth.shape != self.shape:
-            raise ValueError(f"depth must be {self.shape}, got {depth.shape}")
-        T = np.asarray(cam_to_world, dtype=np.float64)
-        if not static or self._world_rays is None or not np.array_equal(T, self._cached_pose):
-            self._world_rays = self.rays @ T[:3, :3].T.astype(np.float32)
-            self._cached_pose = T.copy()
+        T = self._pose_rays(depth, cam_to_world, static)
         n = np.asarray(normal, dtype=np.float64)
         n = n / np.linalg.norm(n)
         a = np.float32(n @ (T[:3, 3] - np.asarray(point_on_plane, dtype=np.float64)))
         flat = depth.reshape(-1)
         with np.errstate(invalid="ignore"):  # inf depth of background pixels
             keep = (a + flat * (self._world_rays @ n.astype(np.float32))) > threshold
-        keep &= np.isfinite(flat) & (flat > 0)
-        if max_depth is not None:
-            keep &= flat < max_depth
-        index = np.flatnonzero(keep)
-        pts = self._world_rays[index] * flat[index, None].astype(np.float32) + T[:3, 3].astype(np.float32)
-        return pts, index
+        index = np.flatnonzero(keep & _valid_depth(flat, max_depth))
+        return self._points(flat, index, T), index
 
 
 def crop_box(points: np.ndarray, lo, hi, frame: np.ndarray | None = None) -> np.ndarray:
