@@ -150,6 +150,57 @@ def _results_parallel(task: str, tilt_deg: float, n_points: int, env_kwargs: dic
             p.join(timeout=5)
 
 
+def _camera_intrinsics(task: str, tilt_deg: float, n_points: int, env_kwargs: dict) -> dict:
+    """The cameras' intrinsics of the collection's environment (for the file's attributes), from a throw-away env;
+    ``{}`` when it has no observer."""
+    from . import make_env
+
+    probe = make_env(task, tilt_deg, n_points, **env_kwargs)
+    cameras = probe.observer.intrinsics() if probe.observer is not None else {}
+    probe.close()
+    return cameras
+
+
+def _resume_offset(writer, out: str | Path, seed: int) -> int:
+    """The attempt to continue from: one past the attempt of the file's latest demo (by seed), 0 for an empty file."""
+    if not writer.n_demos:
+        return 0
+    import h5py
+
+    with h5py.File(out, "r") as f:
+        return max(int(f["data"][k].attrs["seed"]) for k in f["data"] if k.startswith("demo_")) + 1 - seed
+
+
+def _attempt_results(task: str, tilt_deg: float, n_points: int, env_kwargs: dict, seeds: list[int],
+                     workers: int) -> Iterator[tuple[int, bool, dict | None]]:
+    """The ``(seed, success, record)`` generator of the attempts at ``seeds``: in this process for ``workers <= 1``,
+    else from worker processes (the same results in the same order); nothing runs before the first item is asked."""
+    if workers <= 1:
+        return _results_serial(task, tilt_deg, n_points, env_kwargs, seeds)
+    return _results_parallel(task, tilt_deg, n_points, env_kwargs, seeds, workers)
+
+
+def _keep_successes(results, writer, need: int, bar) -> tuple[int, int]:
+    """Write the successful attempts of ``results`` as demos until ``need`` more are in (or the attempts run out),
+    advancing ``bar``; returns ``(attempts, failures)``. ``results`` is closed in any case (its workers stop)."""
+    attempts = failures = 0
+    try:
+        for _s, ok, rec in results if need > 0 else ():
+            attempts += 1
+            if ok:
+                writer.add(rec["obs"], rec["actions"], rec["attrs"], rec["states"], rec["rewards"])
+                bar.update(1)
+                need -= 1
+            else:
+                failures += 1
+            bar.set_postfix(failed=failures)
+            if need <= 0:
+                break
+    finally:
+        results.close()
+    return attempts, failures
+
+
 def collect_demos(task: str, episodes: int, tilt_deg: float, out: str | Path, seed: int = 0, workers: int = 1,
                   n_points: int = 1024, overwrite: bool = False, resume: bool = False, max_attempts: int | None = None,
                   compression: str | None = None, progress: bool = True, env_kwargs: dict | None = None) -> CollectResult:
@@ -165,7 +216,7 @@ def collect_demos(task: str, episodes: int, tilt_deg: float, out: str | Path, se
 
     from sdp.data.demos import DemoWriter
 
-    from . import make_env, task_info
+    from . import task_info
 
     info = task_info(task)  # validates the name
     if episodes < 1:
@@ -173,41 +224,20 @@ def collect_demos(task: str, episodes: int, tilt_deg: float, out: str | Path, se
     env_kwargs = dict(env_kwargs or {})
     max_attempts = max_attempts or 2 * episodes + 20
     t0 = time.perf_counter()
-    probe = make_env(task, tilt_deg, n_points, **env_kwargs)
-    cameras = probe.observer.intrinsics() if probe.observer is not None else {}
-    probe.close()
-    writer = DemoWriter(out, env_args_for(task, tilt_deg, seed, n_points),
-                        attrs={"cameras": cameras, "n_arms": info["n_arms"], "max_episode_steps": info["max_episode_steps"]},
-                        mode="a" if resume else "w", overwrite=overwrite, compression=compression)
-    start = 0
-    if writer.n_demos:
-        import h5py
-
-        with h5py.File(out, "r") as f:
-            start = max(int(f["data"][k].attrs["seed"]) for k in f["data"] if k.startswith("demo_")) + 1 - seed
-    need = episodes - writer.n_demos
-    attempts = failures = 0
+    attrs = {"cameras": _camera_intrinsics(task, tilt_deg, n_points, env_kwargs), "n_arms": info["n_arms"],
+             "max_episode_steps": info["max_episode_steps"]}
+    writer = DemoWriter(out, env_args_for(task, tilt_deg, seed, n_points), attrs=attrs, mode="a" if resume else "w",
+                        overwrite=overwrite, compression=compression)
+    start = _resume_offset(writer, out, seed)
     bar = tqdm(total=episodes, initial=writer.n_demos, desc=f"collect {task} tilt {tilt_deg:g}", unit="demo",
                disable=not progress)
     seeds = [seed + start + j for j in range(max_attempts)]
-    results = (_results_serial(task, tilt_deg, n_points, env_kwargs, seeds) if workers <= 1
-               else _results_parallel(task, tilt_deg, n_points, env_kwargs, seeds, workers))
+    results = _attempt_results(task, tilt_deg, n_points, env_kwargs, seeds, workers)
     try:
-        for _s, ok, rec in results if need > 0 else ():
-            attempts += 1
-            if ok:
-                writer.add(rec["obs"], rec["actions"], rec["attrs"], rec["states"], rec["rewards"])
-                bar.update(1)
-                need -= 1
-            else:
-                failures += 1
-            bar.set_postfix(failed=failures)
-            if need <= 0:
-                break
+        attempts, failures = _keep_successes(results, writer, episodes - writer.n_demos, bar)
     finally:
-        results.close()
         bar.close()
-    if need > 0:
+    if writer.n_demos < episodes:
         log.warning("only %d of %d demos after %d attempts", writer.n_demos, episodes, attempts)
     writer.finish()
     return CollectResult(writer.n_demos, attempts, failures, time.perf_counter() - t0, str(out))
