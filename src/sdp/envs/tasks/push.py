@@ -144,9 +144,9 @@ class PushTask(Task):
         return PhaseExpert(sim, plan.phases(rng, speed, c0))
 
     def _expert_aim(self, sim, rng, c0: np.ndarray, R0: np.ndarray) -> np.ndarray:
-        """The expert's aim point (3,), table frame, in the table plane: 6 cm past the red edge, within +-6 cm of its
-        middle, near the eraser's line across the mat; moved to an end of that range when pushing towards it would push
-        the eraser (centre ``c0``, rotation ``R0``) end on (within 30 degrees of its long axis)."""
+        """The expert's aim point (3,), table frame, in the table plane: 6 cm past the red edge, at the eraser's place
+        along the edge +-4 cm, within +-6 cm of the edge's middle; moved to an end of that range when pushing towards
+        it would push the eraser (centre ``c0``, rotation ``R0``) end on (within 30 degrees of its long axis)."""
         y_aim = float(np.clip(self.in_mat(sim)[1] + rng.uniform(-0.04, 0.04), -0.06, 0.06))
         long_axis = R0[:, 0]
 
