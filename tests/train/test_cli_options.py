@@ -13,6 +13,7 @@ from typing import Any
 import pytest
 
 from sdp.cli import build_parser
+from sdp.cli._args import key_value
 from sdp.cli._config_args import add_config_options, field_default, given_values
 from sdp.cli.train import EXCLUDED, RENAMED, add_config_arguments, config_from_args
 from sdp.training import TrainConfig
@@ -163,15 +164,10 @@ class _Example:
     skipped: object = None
 
 
-def _key_value(text: str) -> tuple[str, str]:
-    k, v = text.split("=", 1)
-    return k, v
-
-
 def test_add_config_options_of_every_kind():
     parser = argparse.ArgumentParser()
     options = add_config_options(parser, _Example, exclude=("skipped",), flags={"items": "--item"},
-                                 extra={"name": {"required": True}}, key_value=_key_value)
+                                 extra={"name": {"required": True}}, key_value=key_value)
     assert [o.flag for o in options] == ["--name", "--count", "--scale", "--pair", "--item", "--quiet", "--no-loud",
                                          "--extras", "--mode"]
     helps = {a.dest: a.help for a in parser._actions}
@@ -191,11 +187,11 @@ def test_add_config_options_of_every_kind():
 
 def test_add_config_options_refuses_what_it_cannot_map():
     with pytest.raises(TypeError, match="skipped"):
-        add_config_options(argparse.ArgumentParser(), _Example, key_value=_key_value)
+        add_config_options(argparse.ArgumentParser(), _Example, key_value=key_value)
     with pytest.raises(TypeError, match="extras"):  # a dict field needs a KEY=VALUE parser
         add_config_options(argparse.ArgumentParser(), _Example, exclude=("skipped",))
     with pytest.raises(ValueError, match="nope"):
-        add_config_options(argparse.ArgumentParser(), _Example, exclude=("skipped", "nope"), key_value=_key_value)
+        add_config_options(argparse.ArgumentParser(), _Example, exclude=("skipped", "nope"), key_value=key_value)
 
 
 def test_defaults_are_shown_as_the_same_numbers():

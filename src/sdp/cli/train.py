@@ -10,16 +10,11 @@ from __future__ import annotations
 import argparse
 import json
 
+from ._args import key_value
+
 COMMAND = "train"
 HELP = "train a policy on demonstrations (hdf5) into a run folder"
 DESCRIPTION = __doc__
-
-
-def _key_value(text: str) -> tuple[str, str]:
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    k, v = text.split("=", 1)
-    return k.strip(), v.strip()
 
 
 # TrainConfig fields without an option of their own (``--train-set FIELD=VALUE`` sets them, and any other field).
@@ -41,8 +36,8 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> list:
     from ._config_args import add_config_options
 
     options = add_config_options(parser, TrainConfig, exclude=EXCLUDED, flags=RENAMED, extra=_ARGPARSE,
-                                 key_value=_key_value)
-    parser.add_argument("--train-set", dest="train_set", type=_key_value, action="append", metavar="KEY=VALUE",
+                                 key_value=key_value)
+    parser.add_argument("--train-set", dest="train_set", type=key_value, action="append", metavar="KEY=VALUE",
                         help="set any TrainConfig field (value parsed as JSON, else taken as a string), "
                         "e.g. ema_power=0.5")
     parser.set_defaults(_config_options=options)
