@@ -6,9 +6,9 @@ Floors, bottom to top (a package may import its own floor's packages only where 
     layers      so3, data                                   (data: files and windows; no models)
     parts       encoders, denoisers, envs                   (envs: the benchmark; no models)
     policies    policies
-    training    training
+    training    training, serving                          (serving: sdp serve's server, protocol and client)
     workflows   workflows                                   (evaluation, compare, quickstart, diagnose, speed, selfcheck)
-    interface   cli, __main__
+    interface   cli, __main__, client                       (client: the robot side of sdp serve)
 """
 
 import ast
@@ -32,8 +32,11 @@ ALLOWED: dict[str, set[str]] = {
     "envs": BASE | {"data", "sdp"},  # "sdp": the package root (MUJOCO_GL before mujoco is imported)
     "policies": BASE | {"so3", "data", "encoders", "denoisers"},
     "training": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies"},
-    "workflows": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies", "training", "sdp"},
-    "cli": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies", "training", "workflows", "sdp"},
+    "serving": BASE | {"so3", "data", "encoders", "denoisers", "policies"},
+    "client": {"serving"},  # the robot side: the client alone, no torch
+    "workflows": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies", "training", "serving", "sdp"},
+    "cli": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies", "training", "serving", "workflows",
+                   "sdp"},
     "__main__": {"cli"},
     "__init__": {"sdp", "_moved", "policies"},  # the package root: lazy attributes and the old-path aliases only
     "_moved": set(),

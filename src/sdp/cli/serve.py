@@ -1,0 +1,58 @@
+"""``sdp serve``: serve a trained policy to robot computers over ZeroMQ (:mod:`sdp.serving`).
+
+Binds to 127.0.0.1 unless ``--host`` says otherwise. Clients (``from sdp.client import PolicyClient``) send
+observation histories and get action chunks; a bad request gets an error reply and the server goes on. ``--bench N``
+measures instead: the round trip through a loopback server against local ``predict_action``, N calls each.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+COMMAND = "serve"
+HELP = "serve a trained policy over the network (ZeroMQ + msgpack), or measure its latency with --bench"
+DESCRIPTION = __doc__
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    a = parser.add_argument
+    a("--run", required=True, metavar="RUN_DIR", help="run folder with the trained policy")
+    a("--policy-dir", default="policy", help="sub-folder of the run with the policy (policy or policy_best)")
+    a("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    a("--port", type=int, default=5555, help="port (default 5555; 0: a free port, printed)")
+    a("--device", default="cpu", help="torch device for the policy (default cpu)")
+    a("--token", default=os.environ.get("SDP_SERVE_TOKEN"),
+      help="shared token every request must carry (default: $SDP_SERVE_TOKEN, else none)")
+    a("--max-message-mb", type=float, default=64.0, help="largest request accepted, MiB (default 64)")
+    a("--threads", type=int, help="torch CPU threads (default: torch's choice)")
+    a("--max-requests", type=int, help="stop after answering this many requests (default: serve until interrupted)")
+    a("--bench", type=int, metavar="N", help="measure latency with N requests instead of serving, print a table")
+    a("--batch", type=int, default=1, help="--bench: observations per request (default 1)")
+
+
+def run(args) -> int:
+    import torch
+
+    from sdp.policies import load_policy
+    from sdp.serving.server import PolicyServer
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    policy = load_policy(os.path.join(args.run, args.policy_dir), map_location=args.device)
+    if args.bench:
+        from sdp.serving.latency import format_latency, measure_latency
+
+        print(f"{policy.name} ({args.run}), batch {args.batch}, {args.bench} requests, loopback, "
+              f"{torch.get_num_threads()} torch threads")
+        print(format_latency(measure_latency(policy, args.bench, args.batch)))
+        return 0
+    with PolicyServer(policy, args.host, args.port, token=args.token,
+                      max_message_bytes=int(args.max_message_mb * 2**20)) as server:
+        print(f"serving {policy.name} from {args.run} on {server.endpoint}", flush=True)
+        try:
+            server.serve(max_requests=args.max_requests)
+        except KeyboardInterrupt:
+            pass
+        print(f"answered {server.requests} requests ({server.errors} refused)", flush=True)
+    return 0

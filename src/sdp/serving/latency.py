@@ -1,0 +1,74 @@
+"""Latency of a served policy on this machine: round trip through :class:`PolicyClient` and a loopback server, the
+server's own inference time, and local ``predict_action`` on the same policy and observation (``sdp serve --bench``).
+"""
+
+from __future__ import annotations
+
+import statistics
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from .client import PolicyClient
+from .server import PolicyServer
+
+__all__ = ["synthetic_observation", "measure_latency", "format_latency"]
+
+
+def synthetic_observation(config: dict[str, Any], batch: int = 1, seed: int = 0) -> dict[str, np.ndarray]:
+    """A valid observation history ``(batch, To, ...)`` for a policy config (random cloud, upright grippers)."""
+    rng = np.random.default_rng(seed)
+    to, a, n = int(config["n_obs_steps"]), int(config["n_arms"]), int(config["n_points"])
+    cloud = np.concatenate([rng.uniform(-0.3, 0.3, (batch, to, n, 3)), rng.uniform(0, 1, (batch, to, n, 3))], -1)
+    rot = np.broadcast_to(np.diag([1.0, -1.0, -1.0]), (batch, to, a, 3, 3))
+    return {"point_cloud": cloud.astype(np.float32), "ee_pos": rng.uniform(-0.1, 0.1, (batch, to, a, 3)).astype(np.float32),
+            "ee_rot": np.ascontiguousarray(rot, dtype=np.float32), "gripper": np.zeros((batch, to, a, 1), np.float32)}
+
+
+def _summary(values: list[float]) -> dict[str, float]:
+    ordered = sorted(values)
+    return {"median_ms": 1e3 * statistics.median(ordered), "p90_ms": 1e3 * ordered[int(0.9 * (len(ordered) - 1))]}
+
+
+def measure_latency(policy, requests: int = 20, batch: int = 1, warmup: int = 2) -> dict[str, dict[str, float]]:
+    """Median and 90th percentile (ms) of: local ``predict_action``, the server's inference, the client's round trip,
+    and the round trip of an empty request (``ping``), over ``requests`` calls each after ``warmup`` calls."""
+    import torch
+
+    obs = synthetic_observation(policy.config.to_dict(), batch)
+    local_obs = {k: torch.from_numpy(v).to(policy.device) for k, v in obs.items()}
+    policy.eval()
+    local = []
+    with torch.no_grad():
+        for i in range(warmup + requests):
+            t0 = time.perf_counter()
+            policy.predict_action(local_obs)
+            if i >= warmup:
+                local.append(time.perf_counter() - t0)
+    stop = threading.Event()
+    with PolicyServer(policy, port=0) as server:
+        thread = threading.Thread(target=server.serve, kwargs={"stop": stop}, daemon=True)
+        thread.start()
+        try:
+            with PolicyClient(port=server.port, timeout_s=600) as client:
+                pings, trips, infer = [], [], []
+                for i in range(warmup + requests):
+                    ping = client.ping()
+                    client.predict_action(obs)
+                    if i >= warmup:
+                        pings.append(ping)
+                        trips.append(client.last_timing["round_trip_s"])
+                        infer.append(client.last_timing["infer_s"])
+        finally:
+            stop.set()
+            thread.join()
+    return {"local predict_action": _summary(local), "server inference": _summary(infer),
+            "round trip (predict)": _summary(trips), "round trip (ping)": _summary(pings)}
+
+
+def format_latency(result: dict[str, dict[str, float]]) -> str:
+    lines = [f"{'':24} {'median ms':>10} {'p90 ms':>8}", "-" * 44]
+    lines += [f"{name:24} {v['median_ms']:>10.2f} {v['p90_ms']:>8.2f}" for name, v in result.items()]
+    return "\n".join(lines)
