@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import os
 
+from ._args import key_value
+
 COMMAND = "serve"
 HELP = "serve a trained policy over the network (ZeroMQ + msgpack), or measure its latency with --bench"
 DESCRIPTION = __doc__
@@ -26,6 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
       help="shared token every request must carry (default: $SDP_SERVE_TOKEN, else none)")
     a("--max-message-mb", type=float, default=64.0, help="largest request accepted, MiB (default 64)")
     a("--threads", type=int, help="torch CPU threads (default: torch's choice)")
+    a("--set", action="append", default=[], type=key_value, metavar="KEY=VALUE",
+      help="change an inference setting of the trained policy (repeatable): num_inference_steps, sampler, ...")
     a("--max-requests", type=int, help="stop after answering this many requests (default: serve until interrupted)")
     a("--bench", type=int, metavar="N", help="measure latency with N requests instead of serving, print a table")
     a("--batch", type=int, default=1, help="--bench: observations per request (default 1)")
@@ -40,6 +44,8 @@ def run(args) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     policy = load_policy(os.path.join(args.run, args.policy_dir), map_location=args.device)
+    if args.set:
+        policy.set_inference(dict(args.set))
     if args.bench:
         from sdp.serving.latency import format_latency, measure_latency
 

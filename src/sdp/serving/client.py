@@ -6,14 +6,16 @@ policy (:meth:`sdp.policies.base.Policy.select_action`: the client keeps the obs
 of two modes:
 
 - synchronous: when the action queue is empty, send the history and wait for the next chunk (the robot waits);
-- asynchronous (``asynchronous=True``): when ``threshold`` actions or fewer are left, send the current history and
-  go on executing the queue; when the chunk arrives, the actions the robot executed since that observation are
-  skipped and the rest replaces the queue. The robot waits only if the queue runs dry first.
+- asynchronous (``asynchronous=True``): the queue holds a chunk's actions up to the end of its horizon (indices
+  ``To-1 .. H-1``) as a buffer; when ``threshold`` actions or fewer are left, send the current history and go on
+  executing the queue; when the chunk arrives, the actions the robot executed since that observation are skipped
+  and the rest replaces the queue. The robot waits only if the queue runs dry first. The default threshold asks for
+  the next chunk after ``n_action_steps // 2`` actions of the current one.
 
-Timeline of an asynchronous switch (``To = 2``, ``n_action_steps = 8``, ``threshold = 4``)::
+Timeline of an asynchronous switch (``To = 2``, ``H = 16``: 15 actions per chunk, ``threshold = 11``)::
 
-    step s:    4 actions left -> request with observations o[s-1], o[s]; execute the old a[s]
-    step s+2:  the chunk c arrives (c[To-1] is the action for step s) -> the queue becomes c[To-1+2 : To-1+8]
+    step s:    11 actions left -> request with observations o[s-1], o[s]; execute the old a[s]
+    step s+3:  the chunk c arrives (c[To-1] is the action for step s) -> the queue becomes c[To-1+3 : H]
 
 Errors: a refused request raises :class:`~sdp.serving.protocol.RemoteError` with the server's message (the same
 message the local API raises); no reply within ``timeout_s`` raises ``TimeoutError``.
@@ -52,8 +54,8 @@ class PolicyClient:
         timeout_s: the longest wait for one reply.
         max_message_bytes: the largest request sent and reply accepted.
         asynchronous: how :meth:`select_action` fetches chunks (see the module docstring).
-        threshold: asynchronous mode: request the next chunk when this many actions or fewer are left
-            (default: half of ``n_action_steps``).
+        threshold: asynchronous mode: request the next chunk when this many actions or fewer are left in the
+            queue (default: ``H - To + 1 - n_action_steps // 2``).
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 5555, token: str | None = None, timeout_s: float = 30.0,
@@ -141,8 +143,9 @@ class PolicyClient:
 
     @property
     def threshold(self) -> int:
-        n = int(self.config["n_action_steps"])
-        return n // 2 if self._threshold is None else int(self._threshold)
+        c = self.config
+        chunk = int(c["horizon"]) - int(c["n_obs_steps"]) + 1
+        return chunk - int(c["n_action_steps"]) // 2 if self._threshold is None else int(self._threshold)
 
     @staticmethod
     def _predict_message(obs: dict[str, Any], initial_noise: Any = None, seed: int | None = None) -> dict[str, Any]:
@@ -195,7 +198,8 @@ class PolicyClient:
         chunk = decode_array(result["action"], "action")  # (B, H, A, 13)
         self.stats["chunks"] += 1
         start = int(self.config["n_obs_steps"]) - 1
-        first, end = start + (self._step - requested_at), start + int(self.config["n_action_steps"])
+        first = start + (self._step - requested_at)
+        end = int(self.config["horizon"]) if self.asynchronous else start + int(self.config["n_action_steps"])
         if first >= end:
             self.stats["stale"] += 1
             return False
