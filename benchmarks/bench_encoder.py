@@ -73,7 +73,8 @@ def run_case(preset: str, batch: int, queries: int, threads: int, repeats: int, 
     return {
         "preset": preset, "batch": batch, "queries": queries, "points": n_points, "threads": threads,
         "mode": "forward+backward" if backward else "forward", "params": sum(p.numel() for p in enc.parameters()),
-        "best_ms": 1000 * walls[best], "median_ms": 1000 * statistics.median(walls), "cpu_ms_of_best": 1000 * cpus[best],
+        "best_ms": 1000 * walls[best], "median_ms": 1000 * statistics.median(walls),
+        "cpu_ms_of_best": 1000 * cpus[best],
         "peak_mem_mb": (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss0) / 1024,
         "load_avg_1min": os.getloadavg()[0], "malloc_tuned": all(k in os.environ for k in MALLOC_ENV),
     }
@@ -108,9 +109,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--backward", action="store_true", help="time forward + backward instead of forward only")
-    p.add_argument("--tune-malloc", action="store_true", help="run the cases with " + " ".join(f"{k}={v}" for k, v in MALLOC_ENV.items()))
+    p.add_argument("--tune-malloc", action="store_true",
+                   help="run the cases with " + " ".join(f"{k}={v}" for k, v in MALLOC_ENV.items()))
     p.add_argument("--equivariance", action="store_true", help="measure float64 equivariance errors instead of timing")
-    p.add_argument("--grids", nargs="+", default=["8x16", "10x20", "12x24", "16x16"], help="S2 grids for --equivariance, BETAxALPHA")
+    p.add_argument("--grids", nargs="+", default=["8x16", "10x20", "12x24", "16x16"],
+                   help="S2 grids for --equivariance, BETAxALPHA")
     p.add_argument("--json", help="write the results to this file")
     p.add_argument("--case", help=argparse.SUPPRESS)  # internal: run one case and print its JSON
     a = p.parse_args(argv)
@@ -129,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
         for preset in a.presets:
             for row in equivariance(preset, grids, trials=2):
                 results.append(row)
-                print(f"{row['preset']:10s} {row['activation']:10s} grid {str(row['s2_res']):10s} rel. error {row['rel_error']:.2e}")
+                print(f"{row['preset']:10s} {row['activation']:10s} grid {str(row['s2_res']):10s} "
+                      f"rel. error {row['rel_error']:.2e}")
     else:
         env = dict(os.environ, **(MALLOC_ENV if a.tune_malloc else {}))
         print(f"{'preset':10s} {'mode':17s} {'batch':>5s} {'best ms':>9s} {'median':>9s} {'cpu ms':>9s} {'params':>9s} "
@@ -137,12 +141,13 @@ def main(argv: list[str] | None = None) -> int:
         for preset in a.presets:
             for batch in a.batches:
                 cmd = [sys.executable, __file__, "--case", f"{preset}:{batch}", "--queries", str(a.queries),
-                       "--threads", str(a.threads), "--repeats", str(a.repeats)] + (["--backward"] if a.backward else [])
+                       "--threads", str(a.threads),
+                       "--repeats", str(a.repeats)] + (["--backward"] if a.backward else [])
                 out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
                 r = json.loads(out.strip().splitlines()[-1])
                 results.append(r)
-                print(f"{preset:10s} {r['mode']:17s} {batch:5d} {r['best_ms']:9.1f} {r['median_ms']:9.1f} {r['cpu_ms_of_best']:9.1f} "
-                      f"{r['params']:9d} {r['peak_mem_mb']:8.0f} {r['load_avg_1min']:5.2f}")
+                print(f"{preset:10s} {r['mode']:17s} {batch:5d} {r['best_ms']:9.1f} {r['median_ms']:9.1f} "
+                      f"{r['cpu_ms_of_best']:9.1f} {r['params']:9d} {r['peak_mem_mb']:8.0f} {r['load_avg_1min']:5.2f}")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(results, f, indent=2)

@@ -1,11 +1,12 @@
 """CPU time of SDP's parts, fast path against reference path in the same process, interleaved.
 
 Parts: the encoder and one SDTU denoising step (on the cached condition) at batch 1 and at the training batch, a whole
-action chunk (DDIM, ``--steps``), and forward + backward of encoder and SDTU at the training batch. Each timing is the median of
-``--repeats`` process-CPU-time measurements (``time.process_time``, one thread by default), which a shared machine
-inflates far less than wall time; fast and reference runs alternate so both see the same machine state.
+action chunk (DDIM, ``--steps``), and forward + backward of encoder and SDTU at the training batch. Each timing is the
+median of ``--repeats`` process-CPU-time measurements (``time.process_time``, one thread by default), which a shared
+machine inflates far less than wall time; fast and reference runs alternate so both see the same machine state.
 
-    python benchmarks/bench_sdp_parts.py [--preset cpu-small] [--threads 1] [--repeats 15] [--train-batch 32] [--no-reference]
+    python benchmarks/bench_sdp_parts.py [--preset cpu-small] [--threads 1] [--repeats 15] [--train-batch 32]
+        [--no-reference]
 """
 
 from __future__ import annotations
@@ -44,7 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=8, help="DDIM steps of the chunk")
     p.add_argument("--train-batch", type=int, default=32, help="batch of the forward + backward rows (0 skips them)")
     p.add_argument("--malloc-tuning", action="store_true")
-    p.add_argument("--no-reference", action="store_true", help="time the fast paths only (the paper preset's reference is slow)")
+    p.add_argument("--no-reference", action="store_true",
+                   help="time the fast paths only (the paper preset's reference is slow)")
     a = p.parse_args(argv)
 
     from sdp.policies import make_policy
@@ -76,14 +78,16 @@ def main(argv: list[str] | None = None) -> int:
 
     rows = {
         "encoder B=1": (no_grad(lambda: enc(xyz, rgb, query)), no_grad(lambda: enc.forward_reference(xyz, rgb, query))),
-        "SDTU step B=1": (no_grad(lambda: den(x, t, projected=proj)), no_grad(lambda: den.forward_reference(x, t, scene))),
+        "SDTU step B=1": (no_grad(lambda: den(x, t, projected=proj)),
+                          no_grad(lambda: den.forward_reference(x, t, scene))),
         f"chunk K={a.steps} B=1": (no_grad(lambda: policy.predict_action(obs)),
                                    no_grad(lambda: policy.predict_action(obs, reference=True))),
     }
     if a.train_batch:
         batch = synthetic_batch(cfg, a.train_batch, dev, seed=2)
         cb = policy._canonical(validate_batch(batch, cfg, with_action=True))
-        xb, tb = torch.randn(a.train_batch, cfg.horizon, den.in_channels, scene.shape[-1]), torch.randint(0, 100, (a.train_batch,))
+        xb = torch.randn(a.train_batch, cfg.horizon, den.in_channels, scene.shape[-1])
+        tb = torch.randint(0, 100, (a.train_batch,))
         sb = policy._scene_condition(cb).detach()
         xyzb, rgbb, qb = cb["xyz"][:, -1], cb["rgb"][:, -1], cb["query"]
 
@@ -97,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
         rows[f"encoder B={a.train_batch}"] = (no_grad(lambda: enc(xyzb, rgbb, qb)), None)
         rows[f"SDTU step B={a.train_batch}"] = (no_grad(lambda: den(xb, tb, projected=pb)), None)
         rows[f"encoder fwd+bwd B={a.train_batch}"] = (fb(lambda: enc(xyzb, rgbb, qb)), None)
-        rows[f"SDTU fwd+bwd B={a.train_batch}"] = (fb(lambda: den(xb, tb, sb)), fb(lambda: den.forward_reference(xb, tb, sb)))
+        rows[f"SDTU fwd+bwd B={a.train_batch}"] = (fb(lambda: den(xb, tb, sb)),
+                                                   fb(lambda: den.forward_reference(xb, tb, sb)))
     print(f"preset {a.preset}, {torch.get_num_threads()} thread(s), load average {os.getloadavg()[0]:.2f}; "
           f"median CPU ms of {a.repeats}")
     print(f"{'part':<26} {'fast':>9} {'reference':>10} {'speed-up':>9}")

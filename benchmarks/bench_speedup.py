@@ -54,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
         i = argv.index("--")
         argv, extra = argv[:i], argv[i + 1:]
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--baseline", default=BEFORE_ISSUE_7, help=f"git revision of the 'before' code (default {BEFORE_ISSUE_7})")
+    ap.add_argument("--baseline", default=BEFORE_ISSUE_7,
+                    help=f"git revision of the 'before' code (default {BEFORE_ISSUE_7})")
     ap.add_argument("--rounds", type=int, default=2, help="baseline/current alternations (median over rounds)")
     ap.add_argument("--json", default=None, help="write both result sets and the speed-ups here")
     args = ap.parse_args(argv)
@@ -65,8 +66,8 @@ def main(argv: list[str] | None = None) -> int:
         base_src = export_src(args.baseline, Path(tmp))
         for r in range(args.rounds):
             for label, src in (("before", base_src), ("after", ROOT / "src")):
-                print(f"round {r + 1}/{args.rounds}: {label} ({args.baseline if label == 'before' else 'this checkout'})",
-                      file=sys.stderr, flush=True)
+                print(f"round {r + 1}/{args.rounds}: {label} "
+                      f"({args.baseline if label == 'before' else 'this checkout'})", file=sys.stderr, flush=True)
                 runs[label].append(run_bench(src, bench_args, Path(tmp) / f"{label}{r}.json"))
 
     def medians(label: str) -> dict[tuple, dict]:
@@ -82,7 +83,8 @@ def main(argv: list[str] | None = None) -> int:
 
     before, after = medians("before"), medians("after")
     rows = []
-    print(f"\nbaseline {args.baseline} vs this checkout; sdp bench {' '.join(bench_args)}; median of {args.rounds} rounds")
+    print(f"\nbaseline {args.baseline} vs this checkout; sdp bench {' '.join(bench_args)}; "
+          f"median of {args.rounds} rounds")
     print(f"{'policy':8} {'preset':10} {'B':>3} {'K':>3} | {'chunk before':>12} {'after':>9} {'x':>5} | "
           f"{'train before':>12} {'after':>9} {'x':>5} | {'mem MB before':>13} {'after':>7}")
     for k in after:
@@ -100,8 +102,8 @@ def main(argv: list[str] | None = None) -> int:
             return f"{v:5.2f}" if v is not None else f"{'-':>5}"
 
         print(f"{k[0]:8} {k[1]:10} {k[2]:>3} {k[3]:>3} | {ms(b['chunk_latency_s']):>12} {ms(a['chunk_latency_s'])} "
-              f"{x(ratio('chunk_latency_s'))} | {ms(b['train_step_s']):>12} {ms(a['train_step_s'])} {x(ratio('train_step_s'))} | "
-              f"{b['peak_mem_mb']:13.0f} {a['peak_mem_mb']:7.0f}")
+              f"{x(ratio('chunk_latency_s'))} | {ms(b['train_step_s']):>12} {ms(a['train_step_s'])} "
+              f"{x(ratio('train_step_s'))} | {b['peak_mem_mb']:13.0f} {a['peak_mem_mb']:7.0f}")
         rows.append({"policy": k[0], "preset": k[1], "batch": k[2], "ddim_steps": k[3], "before": b, "after": a,
                      "chunk_speedup": ratio("chunk_latency_s"), "train_speedup": ratio("train_step_s")})
     print("times in ms; x = before / after (above 1: faster now)")

@@ -1,4 +1,5 @@
-"""Run a trained policy on a robot: cameras -> coloured point cloud -> ``policy.select_action`` -> robot, at a fixed rate.
+"""Run a trained policy on a robot: cameras -> coloured point cloud -> ``policy.select_action`` -> robot, at a fixed
+rate.
 
     python examples/real_robot_loop.py --policy runs/lift/policy --steps 100 --rate 10
 
