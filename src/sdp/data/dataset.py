@@ -174,8 +174,9 @@ class DemoDataset(torch.utils.data.Dataset):
         return keys + [ACTION_KEY]
 
     def get_batch(self, indices: Sequence[int] | np.ndarray, with_point_cloud: bool = True) -> dict[str, torch.Tensor]:
-        """Windows ``indices`` stacked: ``point_cloud (B, To, N, 6)``, ``ee_pos (B, To, A, 3)``, ``ee_rot (B, To, A, 3, 3)``,
-        ``gripper (B, To, A, 1)``, ``action (B, H, A, 13)`` (float32 CPU tensors that own their memory)."""
+        """Windows ``indices`` stacked: ``point_cloud (B, To, N, 6)``, ``ee_pos (B, To, A, 3)``,
+        ``ee_rot (B, To, A, 3, 3)``, ``gripper (B, To, A, 1)``, ``action (B, H, A, 13)`` (float32 CPU tensors that own
+        their memory)."""
         idx = np.asarray(indices, dtype=np.int64).reshape(-1)
         if idx.size and (idx.min() < -len(self) or idx.max() >= len(self)):
             raise IndexError(f"window index out of range for a dataset of {len(self)} windows")
@@ -189,14 +190,15 @@ class DemoDataset(torch.utils.data.Dataset):
                          seed: int = 0) -> dict[str, torch.Tensor]:
         """Every window (or a seeded subset of ``max_windows``) as one batch, for ``policy.fit_normalizer``.
 
-        Point clouds are left out unless ``with_point_cloud`` (they are large and the SDP normaliser does not need them).
+        Point clouds are left out unless ``with_point_cloud`` (they are large and the SDP normaliser does not need
+        them).
         """
         idx = np.arange(len(self))
         if max_windows is not None and max_windows < len(self):
             idx = np.sort(np.random.default_rng(seed).choice(len(self), size=max_windows, replace=False))
         return self.get_batch(idx, with_point_cloud=with_point_cloud)
 
-    # ---- splits -------------------------------------------------------------------------------------------------------
+    # ---- splits -----------------------------------------------------------------------------------------------------
     def subset(self, episodes: Sequence[int]) -> DemoDataset:
         """A dataset of the episodes ``episodes`` (indices into :attr:`episode_names`, in the given order) with the same
         window settings; the arrays are copied, so the two datasets are independent."""

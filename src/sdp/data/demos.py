@@ -2,7 +2,8 @@
 
 Layout written by :class:`DemoWriter` (``A`` arms, ``T`` steps, ``N`` points; world frame, metres)::
 
-    data.attrs["env_args"]   JSON: {"env_name", "type", "env_kwargs": {task, tilt_deg, n_points, ...}, "task", "tilt_deg", "seed"}
+    data.attrs["env_args"]   JSON: {"env_name", "type", "env_kwargs": {task, tilt_deg, n_points, ...}, "task",
+                             "tilt_deg", "seed"}
     data.attrs["total"]      total number of samples (steps) over all demos
     data.attrs["complete"]   False while a collection is running, True once it finished
     data/demo_K/obs/point_cloud          (T, N, 6) float32   xyz, rgb in [0, 1]
@@ -40,7 +41,8 @@ def _attr_value(v: Any):
 
 
 def _open(path: Path, mode: str, timeout: float = 30.0):
-    """``h5py.File(path, mode)``, waiting while another process (a reader looking at a running collection) holds its lock."""
+    """``h5py.File(path, mode)``, waiting while another process (a reader looking at a running collection) holds its
+    lock."""
     import time
 
     import h5py
@@ -56,7 +58,8 @@ def _open(path: Path, mode: str, timeout: float = 30.0):
 
 
 def env_to_actions(env_actions: np.ndarray) -> np.ndarray:
-    """Env actions ``(T, A, 13)`` ``[p, R cols, g]`` -> file actions ``(T, 7 A)`` (position, axis-angle, gripper per arm)."""
+    """Env actions ``(T, A, 13)`` ``[p, R cols, g]`` -> file actions ``(T, 7 A)`` (position, axis-angle, gripper per
+    arm)."""
     from sdp.geometry.rotations import matrix_to_axis_angle, project_to_rotation
 
     a = np.asarray(env_actions, dtype=np.float64)
@@ -125,7 +128,8 @@ class DemoWriter:
 
     def add(self, obs: Mapping[str, np.ndarray], actions: np.ndarray, attrs: Mapping[str, Any] | None = None,
             states: np.ndarray | None = None, rewards: np.ndarray | None = None) -> str:
-        """Write one demo (``obs`` keys as in the module docstring, each with ``T`` rows; ``actions (T, 7 A)``); returns its name."""
+        """Write one demo (``obs`` keys as in the module docstring, each with ``T`` rows; ``actions (T, 7 A)``); returns
+        its name."""
         actions = np.asarray(actions, dtype=np.float64)
         T = actions.shape[0]
         for k, v in obs.items():
@@ -195,7 +199,8 @@ def demo_seeds(path: str | os.PathLike) -> dict[str, int | None]:
 
 
 def read_demo(path: str | os.PathLike, name: str) -> dict[str, Any]:
-    """One demo as a dict: ``obs`` (dict of arrays), ``actions``, ``rewards``, ``dones``, ``states`` (if any), ``attrs``."""
+    """One demo as a dict: ``obs`` (dict of arrays), ``actions``, ``rewards``, ``dones``, ``states`` (if any),
+    ``attrs``."""
     import h5py
 
     with h5py.File(path, "r") as f:

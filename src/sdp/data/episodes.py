@@ -1,12 +1,14 @@
 """Read robomimic-style hdf5 demonstrations into memory, converted to the training layout of docs/interfaces.md.
 
-File schema (docs/design.md section 6), per demo ``data/demo_K`` with ``T`` frames and ``A`` arms (``robot1_*`` for the second)::
+File schema (docs/design.md section 6), per demo ``data/demo_K`` with ``T`` frames and ``A`` arms (``robot1_*`` for the
+second)::
 
     obs/point_cloud          (T, N, 6)   xyz (world frame, metres), rgb in [0, 1]
     obs/robot{i}_eef_pos     (T, 3)      gripper position, world frame, metres
     obs/robot{i}_eef_quat    (T, 4)      gripper orientation, quaternion (x, y, z, w)
     obs/robot{i}_gripper_qpos (T, 2)     finger joints, metres; opening = q0 - q1
-    actions                  (T, 7 A)    per arm: absolute position (3), axis-angle (3, radians), gripper command (-1 open, +1 closed)
+    actions                  (T, 7 A)    per arm: absolute position (3), axis-angle (3, radians), gripper command
+                                         (-1 open, +1 closed)
 
 Converted per frame (float32, world frame): ``point_cloud (T, N, 6)``, ``ee_pos (T, A, 3)``, ``ee_rot (T, A, 3, 3)``
 (columns are the gripper axes), ``gripper (T, A, 1)`` and ``action (T, A, 13)`` = ``[p, R[:,0], R[:,1], R[:,2], g]``.
@@ -48,7 +50,8 @@ class Episode:
 
 
 def actions_to_layout(actions: np.ndarray, n_arms: int) -> np.ndarray:
-    """Robomimic absolute actions ``(T, 7 A)`` (position, axis-angle, gripper per arm) -> ``(T, A, 13)`` ``[p, R cols, g]``."""
+    """Robomimic absolute actions ``(T, 7 A)`` (position, axis-angle, gripper per arm) -> ``(T, A, 13)``
+    ``[p, R cols, g]``."""
     actions = np.asarray(actions, dtype=np.float64)
     if actions.ndim != 2 or actions.shape[1] != 7 * n_arms:
         raise ValueError(f"actions: expected shape (T, {7 * n_arms}) for {n_arms} arm(s), got {actions.shape}")

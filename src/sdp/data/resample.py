@@ -3,8 +3,8 @@
 Two methods:
 
 - ``"fps"`` (default): deterministic farthest point sampling on xyz with the rotation-invariant start of
-  :func:`sdp.geometry.pointcloud.sample_points`, the same operation the benchmark applies to its observations, so training
-  clouds and evaluation clouds are sampled alike. Fewer points than asked are repeated cyclically.
+  :func:`sdp.geometry.pointcloud.sample_points`, the same operation the benchmark applies to its observations, so
+  training clouds and evaluation clouds are sampled alike. Fewer points than asked are repeated cyclically.
 - ``"random"``: a seeded uniform choice per frame (without replacement when possible); cheaper, and the same seed
   gives the same subset.
 

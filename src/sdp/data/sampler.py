@@ -1,9 +1,10 @@
 """Which windows go into training batch ``k``: a pure function of ``(seed, k)``, so a resumed run sees the same data.
 
-The stream of window indices is the concatenation of seeded permutations ``perm(seed, epoch 0), perm(seed, epoch 1), ...``
-of ``range(n_windows)``. Global batch ``k`` is the slice ``[k G, (k + 1) G)`` of that stream with ``G = batch_size *
-num_replicas``; process ``rank`` takes its own ``batch_size`` entries of it, so data-parallel processes see disjoint
-samples and together see exactly what one process with batch ``G`` would. Every window appears once per epoch.
+The stream of window indices is the concatenation of seeded permutations
+``perm(seed, epoch 0), perm(seed, epoch 1), ...`` of ``range(n_windows)``. Global batch ``k`` is the slice
+``[k G, (k + 1) G)`` of that stream with ``G = batch_size * num_replicas``; process ``rank`` takes its own
+``batch_size`` entries of it, so data-parallel processes see disjoint samples and together see exactly what one process
+with batch ``G`` would. Every window appears once per epoch.
 """
 
 from __future__ import annotations

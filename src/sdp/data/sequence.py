@@ -49,7 +49,8 @@ def window_frames(starts: np.ndarray, lengths: np.ndarray, offsets: np.ndarray, 
 
     Args:
         starts: ``(W, 2)`` rows ``(episode, start)`` from :func:`window_starts`.
-        lengths: ``(E,)`` frames per episode; offsets: ``(E,)`` index of each episode's first frame in the concatenation.
+        lengths: ``(E,)`` frames per episode; offsets: ``(E,)`` index of each episode's first frame in the
+            concatenation.
         horizon: ``H``.
     """
     ep, s = starts[:, 0], starts[:, 1]

@@ -58,7 +58,8 @@ def _looks_like(head: bytes) -> str:
     """A guess at what a non-hdf5 file is, from its first bytes."""
     if head.startswith(b"version https://git-lfs"):
         return "a Git LFS pointer, not the data (run `git lfs pull`)"
-    for magic, what in ((b"PK\x03\x04", "a zip archive (a torch checkpoint or .npz?)"), (b"\x93NUMPY", "a NumPy .npy file"),
+    for magic, what in ((b"PK\x03\x04", "a zip archive (a torch checkpoint or .npz?)"),
+                        (b"\x93NUMPY", "a NumPy .npy file"),
                         (b"\x80", "a Python pickle"), (b"\x1f\x8b", "a gzip file"), (b"{", "JSON text"),
                         (b"\x89PNG", "a PNG image")):
         if head.startswith(magic):
@@ -211,7 +212,8 @@ class _Range:
         self.hi = hi if self.hi is None else np.maximum(self.hi, hi)
 
     def value(self) -> list[list[float]] | None:
-        return None if self.lo is None else [[round(float(x), 4) for x in self.lo], [round(float(x), 4) for x in self.hi]]
+        return None if self.lo is None else [[round(float(x), 4) for x in self.lo],
+                                             [round(float(x), 4) for x in self.hi]]
 
 
 def _nonfinite(arr: np.ndarray) -> str | None:
@@ -275,7 +277,8 @@ class _DemoChecker:
             why = "as asked" if n_arms is not None else "as the first demo"
             self.problem("obs", f"expected {want} arm(s) ({why}), found {arms} (robot1_* keys "
                                 f"{'present' if arms == 2 else 'absent'})")
-        actions = self.read(d, "actions", "actions", None, f"(T, {7 * arms}) position + axis-angle + gripper per arm", None)
+        actions = self.read(d, "actions", "actions", None, f"(T, {7 * arms}) position + axis-angle + gripper per arm",
+                            None)
         T = None
         if actions is not None:
             if actions.ndim != 2 or actions.shape[1] % 7:
@@ -321,7 +324,8 @@ class _DemoChecker:
             st["ee_pos"].add(p)
             if len(p) and np.median(np.linalg.norm(p, axis=-1)) > 5.0:
                 self.warn(f"obs/robot{i}_eef_pos", f"expected metres, found positions on median "
-                                                    f"{np.median(np.linalg.norm(p, axis=-1)):.3g} from the origin (millimetres?)")
+                                                    f"{np.median(np.linalg.norm(p, axis=-1)):.3g} from the origin "
+                                                    "(millimetres?)")
             if act is not None and len(p):
                 dist = float(np.median(np.linalg.norm(act[:, :3] - p, axis=-1)))
                 if dist > ABSOLUTE_ACTION_M:
@@ -372,8 +376,8 @@ class _DemoChecker:
         spread = np.ptp(pc[..., :3], axis=1).max(-1)  # (T,) largest extent of each frame, metres
         flat = np.nonzero(spread < 1e-6)[0]
         if len(flat):
-            self.warn("obs/point_cloud", f"expected points spread over the scene, found {len(flat)} frame(s) whose points "
-                                         f"all coincide, first at frame {int(flat[0])}")
+            self.warn("obs/point_cloud", f"expected points spread over the scene, found {len(flat)} frame(s) whose "
+                                         f"points all coincide, first at frame {int(flat[0])}")
         if np.median(spread) > 10.0:
             self.warn("obs/point_cloud", f"expected metres, found clouds {np.median(spread):.3g} across (millimetres?)")
 
@@ -400,9 +404,9 @@ def _convention_problems(checks: list[tuple[str, int, QuaternionCheck]], n_demos
     if not weak or len(weak) < max(1, n_demos // 2):
         return strong, []
     where, i, c = weak[0]
-    return strong, [f"{where}/obs/robot{i}_eef_quat: expected (x, y, z, w) quaternions, found (w, x, y, z) (scalar first) "
-                    f"in {len(weak)} of {n_demos} demos judged by their start (grippers are expected to start upright; "
-                    f"if yours do not, ignore this): {c.explain()}; {fix}"]
+    return strong, [f"{where}/obs/robot{i}_eef_quat: expected (x, y, z, w) quaternions, found (w, x, y, z) "
+                    f"(scalar first) in {len(weak)} of {n_demos} demos judged by their start (grippers are expected "
+                    f"to start upright; if yours do not, ignore this): {c.explain()}; {fix}"]
 
 
 def _convention_summary(checks: list[tuple[str, int, QuaternionCheck]], problems: list[str]) -> dict[str, Any]:
