@@ -80,14 +80,16 @@ class SphericalResBlock(nn.Module):
             with torch.no_grad():
                 self.time_proj.weight[2 * out_channels:].zero_()
         self.block2 = SphericalConvBlock(out_channels, out_channels, lmax, kernel_size, activation, s2_res)
-        self.skip = SO3Linear(in_channels, out_channels, lmax, bias=False) if in_channels != out_channels else nn.Identity()
+        self.skip = (SO3Linear(in_channels, out_channels, lmax, bias=False) if in_channels != out_channels
+                     else nn.Identity())
 
     def project_scene(self, scene: torch.Tensor) -> torch.Tensor:
         """``scene (B, C_s, K) -> (B, 1, 2 C_out, K)`` (with the degree-0 bias)."""
         return self.film.project(scene)[:, None]
 
     def _split_time(self, tp: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Timestep projection ``(..., 2C [+ L C])`` -> degree-0 shift ``(..., 2C)`` and gains ``(..., L, C)`` or None."""
+        """Timestep projection ``(..., 2C [+ L C])`` -> degree-0 shift ``(..., 2C)`` and gains ``(..., L, C)`` or
+        None."""
         c = 2 * self.out_channels
         if not self.time_gain:
             return tp, None

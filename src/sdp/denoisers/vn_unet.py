@@ -25,8 +25,8 @@ __all__ = ["VNTemporalConv", "VNConvBlock", "VNResBlock", "VNUnet1D"]
 class VNTemporalConv(nn.Module):
     """Temporal conv of ``(v (B, T, C_in, 3), s (B, T, C_in))``; ``transposed`` for upsampling. Vector part: no bias."""
 
-    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1, padding: int | None = None,
-                 transposed: bool = False):
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1,
+                 padding: int | None = None, transposed: bool = False):
         super().__init__()
         padding = kernel_size // 2 if padding is None else padding
         conv = nn.ConvTranspose1d if transposed else nn.Conv1d
@@ -81,7 +81,8 @@ class VNResBlock(nn.Module):
 
 
 class VNUnet1D(nn.Module):
-    """``(v (B, T, D_v, 3), s (B, T, D_s), t (B,), cond_v (B, G_v, 3), cond_s (B, G_s)) -> (v', s')`` of the same shapes.
+    """``(v (B, T, D_v, 3), s (B, T, D_s), t (B,), cond_v (B, G_v, 3), cond_s (B, G_s)) -> (v', s')`` of the same
+    shapes.
 
     Args:
         vec_dim, scal_dim: vector and scalar channels per step of the input and output (``D_v``, ``D_s``).

@@ -58,7 +58,8 @@ class SO2GraphAttention(nn.Module):
         mmax = 0 if scalar_input else (lmax if mmax is None else mmax)
         if channels % n_heads:
             raise ValueError(f"n_heads={n_heads} must divide channels={channels}")
-        self.channels, self.lmax, self.mmax, self.n_heads, self.alpha_channels = channels, lmax, mmax, n_heads, alpha_channels
+        self.channels, self.lmax, self.mmax = channels, lmax, mmax
+        self.n_heads, self.alpha_channels = n_heads, alpha_channels
         self.use_target, self.scalar_input = use_target, scalar_input
         self.conv1 = SO2Linear(channels, channels, lmax, mmax, extra_m0=n_heads * alpha_channels + channels * lmax)
         self.conv2 = SO2Linear(channels, channels, lmax, mmax, bias=False)
@@ -71,12 +72,14 @@ class SO2GraphAttention(nn.Module):
         self.register_buffer("gate_index", packed_degrees(lmax, mmax)[1:] - 1, persistent=False)
 
     def extra_repr(self) -> str:
-        return f"channels={self.channels}, lmax={self.lmax}, mmax={self.mmax}, heads={self.n_heads}, alpha={self.alpha_channels}"
+        return (f"channels={self.channels}, lmax={self.lmax}, mmax={self.mmax}, heads={self.n_heads}, "
+                f"alpha={self.alpha_channels}")
 
     def _check(self, h_src, s_tgt, r, idx, valid) -> None:
         B, S = h_src.shape[:2]
         if h_src.dim() != 4 or h_src.shape[2:] != (self.channels, num_coeffs(self.lmax)):
-            raise ValueError(f"h_src must be (B, S, {self.channels}, {num_coeffs(self.lmax)}), got {tuple(h_src.shape)}")
+            raise ValueError(f"h_src must be (B, S, {self.channels}, {num_coeffs(self.lmax)}), "
+                             f"got {tuple(h_src.shape)}")
         if r.dim() != 4 or r.shape[0] != B or r.shape[-1] != 3 or idx.shape != r.shape[:-1] or valid.shape != idx.shape:
             raise ValueError(f"r (B, T, k, 3), idx and valid (B, T, k) disagree: {tuple(r.shape)}, {tuple(idx.shape)}, "
                              f"{tuple(valid.shape)}")
@@ -84,9 +87,10 @@ class SO2GraphAttention(nn.Module):
             raise ValueError(f"s_tgt must be (B, T, {self.channels}), got {tuple(s_tgt.shape)}")
 
     def _gate(self, blocks: list[torch.Tensor], g: torch.Tensor, weight: torch.Tensor) -> list[torch.Tensor]:
-        """Order blocks ``[(E, rows_m, C)]``, gate logits ``g (E, L, C)``, attention weights per channel ``weight (E, C)``
-        -> ``weight * gate(z)``: ``silu`` on degree 0, every coefficient of degree ``l > 0`` times ``sigmoid(g_l)``. One
-        factor per channel and degree (SO(2) equivariant); the attention weights ride along for free."""
+        """Order blocks ``[(E, rows_m, C)]``, gate logits ``g (E, L, C)``, attention weights per channel
+        ``weight (E, C)`` -> ``weight * gate(z)``: ``silu`` on degree 0, every coefficient of degree ``l > 0`` times
+        ``sigmoid(g_l)``. One factor per channel and degree (SO(2) equivariant); the attention weights ride along for
+        free."""
         E, C, L = g.shape[0], self.channels, self.lmax
         w = weight[:, None, :]  # (E, 1, C)
         s = torch.sigmoid(g) * w  # (E, L, C)
@@ -109,7 +113,8 @@ class SO2GraphAttention(nn.Module):
 
     def forward(self, h_src: torch.Tensor, s_tgt: torch.Tensor | None, r: torch.Tensor, idx: torch.Tensor,
                 valid: torch.Tensor) -> torch.Tensor:
-        """``h_src (B, S, C, K)``, ``s_tgt (B, T, C)`` or None, ``r (B, T, k, 3)``, ``idx, valid (B, T, k)`` -> ``(B, T, C, K)``."""
+        """``h_src (B, S, C, K)``, ``s_tgt (B, T, C)`` or None, ``r (B, T, k, 3)``, ``idx, valid (B, T, k)`` ->
+        ``(B, T, C, K)``."""
         self._check(h_src, s_tgt, r, idx, valid)
         B, T, k = idx.shape
         C, E = self.channels, B * T * k
@@ -123,7 +128,8 @@ class SO2GraphAttention(nn.Module):
             P = edge_frame_wigner(r, self.lmax, self.mmax)  # (B, T, k, K', K)
         rad = self.radial(basis, gather_points(src_term, idx), tgt_term).reshape(E, -1)
         Kp, K = P.shape[-2:]
-        if self.scalar_input:  # D(Q) leaves degree 0 alone: the edge frame holds h_j^0 at (l, m) = (0, 0), zeros elsewhere
+        # D(Q) leaves degree 0 alone: the edge frame holds h_j^0 at (l, m) = (0, 0), zeros elsewhere
+        if self.scalar_input:
             z, extra = self.conv1.forward_scalar(gather_points(h_src[..., 0], idx).reshape(E, C), rad)
         else:
             x = to_edge_frame(gather_points(h_src, idx).reshape(E, C, K), P.reshape(E, Kp, K))  # (E, K', C)
@@ -175,7 +181,8 @@ class SO2GraphAttention(nn.Module):
                 for c in range(1, K):
                     gated[:, :, c] = z[:, :, c] * g[:, deg[c] - 1]
                 attn = torch.softmax(self._logits(extra[:, :n_alpha]), dim=0)  # (n, heads)
-                gated = (gated.reshape(-1, self.n_heads, C // self.n_heads, K) * attn[:, :, None, None]).reshape(-1, C, K)
+                gated = (gated.reshape(-1, self.n_heads, C // self.n_heads, K)
+                         * attn[:, :, None, None]).reshape(-1, C, K)
                 v, _ = self.conv2.forward_reference(gated)  # (n, C, K)
                 out[b, t] = (v @ D).sum(0)  # D^T per channel, summed over neighbours
         return self.proj(out)

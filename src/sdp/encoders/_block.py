@@ -1,4 +1,5 @@
-r"""One level of the spherical encoder: pre-norm SO(2) graph attention, then a pre-norm feed-forward with an S2 activation.
+r"""One level of the spherical encoder: pre-norm SO(2) graph attention, then a pre-norm feed-forward with an S2
+activation.
 
 .. code-block:: text
 
@@ -7,7 +8,8 @@ r"""One level of the spherical encoder: pre-norm SO(2) graph attention, then a p
     out = skip(u) + W_2 act(W_1 norm_2(u))              (B, T, C_out, K)  W_1: C_in -> ffn_ratio C_in, W_2: -> C_out
 
 ``skip`` is the identity when ``C_in == C_out`` and a per-degree linear map otherwise. ``act`` is any of
-:func:`sdp.so3.make_activation`'s kinds (``"s2"`` grid activation, ``"separable"``, or the exactly equivariant ``"gate"``).
+:func:`sdp.so3.make_activation`'s kinds (``"s2"`` grid activation, ``"separable"``, or the exactly equivariant
+``"gate"``).
 """
 
 from __future__ import annotations
@@ -64,12 +66,13 @@ class EncoderBlock(nn.Module):
         self.in_channels, self.out_channels, self.lmax = in_channels, out_channels, lmax
         self.targets_have_features = targets_have_features
         self.norm1 = SO3RMSNorm(in_channels, lmax)
-        self.attn = SO2GraphAttention(in_channels, lmax, mmax, n_heads, alpha_channels, n_rbf, radial_range, radial_hidden,
-                                      use_target=targets_have_features, scalar_input=scalar_input)
+        self.attn = SO2GraphAttention(in_channels, lmax, mmax, n_heads, alpha_channels, n_rbf, radial_range,
+                                      radial_hidden, use_target=targets_have_features, scalar_input=scalar_input)
         self.norm2 = SO3RMSNorm(in_channels, lmax)
         hidden = max(1, int(round(ffn_ratio * in_channels)))
         self.ffn = FeedForward(in_channels, hidden, out_channels, lmax, activation, s2_res, act)
-        self.skip = nn.Identity() if in_channels == out_channels else SO3Linear(in_channels, out_channels, lmax, bias=False)
+        self.skip = (nn.Identity() if in_channels == out_channels
+                     else SO3Linear(in_channels, out_channels, lmax, bias=False))
 
     def forward(self, x_src: torch.Tensor, x_tgt: torch.Tensor | None, r: torch.Tensor, idx: torch.Tensor,
                 valid: torch.Tensor, reference: bool = False) -> torch.Tensor:

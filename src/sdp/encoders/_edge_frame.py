@@ -5,8 +5,8 @@ For an edge with vector ``r`` let ``Q = edge_rotation(r)`` (``Q r/|r| = e_y``) a
 :func:`~sdp.encoders._so2_linear.m_major_index` gives ``P = D[perm]`` ``(K', K)``, which rotates *and* packs in one
 product: ``x_edge = P x`` ``(K', C)``; rotating back unpacks as well: ``x = P^T x_edge`` (``P`` has orthonormal rows).
 
-Fast path for ``lmax <= 2`` (:func:`edge_frame_wigner`): ``D^0 = 1``, ``D^1 = Q`` and ``D^2`` is a fixed linear map of the
-9 x 9 products ``Q_ij Q_kl`` (a quadratic polynomial in ``Q``, like every degree-2 Wigner matrix); the map is fitted
+Fast path for ``lmax <= 2`` (:func:`edge_frame_wigner`): ``D^0 = 1``, ``D^1 = Q`` and ``D^2`` is a fixed linear map of
+the 9 x 9 products ``Q_ij Q_kl`` (a quadratic polynomial in ``Q``, like every degree-2 Wigner matrix); the map is fitted
 once, exactly, from :func:`sdp.so3.wigner_D` on random rotations, and ``P`` is assembled by one gather. Larger ``lmax``
 and the reference path (:func:`edge_frame_wigner_reference`) use :func:`sdp.so3.wigner_D` directly.
 """
@@ -48,8 +48,8 @@ def _degree2_map_cpu() -> torch.Tensor:
 def _degree2_m0_map_cpu() -> torch.Tensor:
     """``W (9, 5)`` with ``D^2(Q)[m = 0, :] = (n (x) n).flatten() @ W`` for every rotation ``Q`` with ``Q n = e_y``.
 
-    The ``m = 0`` row of a Wigner matrix in the edge frame depends only on the edge direction ``n = Q^T e_y`` (a rotation
-    about ``y`` leaves it alone): degree 1 gives ``n`` itself, degree 2 a quadratic form in ``n`` (float64)."""
+    The ``m = 0`` row of a Wigner matrix in the edge frame depends only on the edge direction ``n = Q^T e_y`` (a
+    rotation about ``y`` leaves it alone): degree 1 gives ``n`` itself, degree 2 a quadratic form in ``n`` (float64)."""
     Q = rand_rotation(200, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
     n = Q[:, 1]  # (200, 3): the direction each rotation takes onto y
     nn2 = (n[:, :, None] * n[:, None, :]).reshape(-1, 9)

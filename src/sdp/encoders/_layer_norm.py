@@ -53,6 +53,7 @@ def layer_norm(x: torch.Tensor, norm: nn.LayerNorm) -> torch.Tensor:
         x = x.float()  # under autocast a layer norm runs in float32, as autocast runs its own (sdp.so3._autocast)
     recording = torch.is_grad_enabled() and (x.requires_grad or norm.weight.requires_grad)
     recording = recording and not torch.compiler.is_compiling()  # a compiler derives its own backward
-    if recording and d <= SMALL_ROWS and norm.weight is not None and norm.bias is not None and norm.normalized_shape == (d,):
+    if (recording and d <= SMALL_ROWS and norm.weight is not None and norm.bias is not None
+            and norm.normalized_shape == (d,)):
         return _SmallRowsLayerNorm.apply(x, norm.weight, norm.bias, norm.eps)
     return F.layer_norm(x, norm.normalized_shape, norm.weight, norm.bias, norm.eps)

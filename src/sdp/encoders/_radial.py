@@ -54,7 +54,8 @@ class RadialMLP(nn.Module):
     the gather, so their cost is per node, not per edge. The last layer starts at weights ``* 0.1`` and bias 1, so the
     weights start near 1 and do not shrink the messages at initialisation.
 
-    Shapes: ``rbf (..., n_rbf)``, ``src_term``, ``tgt_term`` broadcastable to ``(..., hidden)`` -> ``(..., out_features)``.
+    Shapes: ``rbf (..., n_rbf)``, ``src_term``, ``tgt_term`` broadcastable to ``(..., hidden)`` ->
+    ``(..., out_features)``.
     """
 
     def __init__(self, n_rbf: int, node_channels: int, hidden: int, out_features: int, use_target: bool = True):
@@ -70,7 +71,8 @@ class RadialMLP(nn.Module):
             self.lin_out.bias.fill_(1.0)
 
     def node_terms(self, s_src: torch.Tensor, s_tgt: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Per-node projections: ``s_src (B, S, C) -> (B, S, hidden)``, ``s_tgt (B, T, C) -> (B, T, hidden)`` (or None)."""
+        """Per-node projections: ``s_src (B, S, C) -> (B, S, hidden)``, ``s_tgt (B, T, C) -> (B, T, hidden)`` (or
+        None)."""
         tgt = self.lin_tgt(s_tgt) if (self.lin_tgt is not None and s_tgt is not None) else None
         return self.lin_src(s_src), tgt
 

@@ -60,7 +60,8 @@ def farthest_point_sampling(xyz: torch.Tensor, m: int) -> torch.Tensor:
 
 @torch.no_grad()
 def farthest_point_sampling_reference(xyz: torch.Tensor, m: int, start: torch.Tensor | None = None) -> torch.Tensor:
-    """Plain per-sample, per-pick loop; equals :func:`farthest_point_sampling`. ``start (B,)`` overrides the first pick."""
+    """Plain per-sample, per-pick loop; equals :func:`farthest_point_sampling`. ``start (B,)`` overrides the first
+    pick."""
     out = []
     for b in range(xyz.shape[0]):
         p = xyz[b]
@@ -85,8 +86,8 @@ def knn(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``k`` nearest sources of every target: ``targets (B, T, 3)``, ``sources (B, S, 3)`` -> ``idx, valid (B, T, k')``.
 
-    ``k' = min(k, S)``; neighbours come sorted by distance. ``self_index (B, T)`` (optional) names each target's own
-    row among the sources, which is never chosen. ``valid`` is false for neighbours closer than ``eps`` metres (duplicates)
+    ``k' = min(k, S)``; neighbours come sorted by distance. ``self_index (B, T)`` (optional) names each target's own row
+    among the sources, which is never chosen. ``valid`` is false for neighbours closer than ``eps`` metres (duplicates)
     and for padding when fewer than ``k'`` other sources exist; callers must ignore those edges.
     """
     if targets.dim() != 3 or sources.dim() != 3 or targets.shape[-1] != 3 or sources.shape[-1] != 3:

@@ -13,9 +13,9 @@ Orders ``|m| > mmax`` are dropped. This is the eSCN / EquiformerV2 SO(2) convolu
 rotation of an edge onto ``y`` it equals a full tensor-product convolution with the edge direction.
 
 **Packed layout.** The fast path works on edge-frame features ``(E, K', C)`` whose coefficient axis is ordered by order
-(see :func:`m_major_index`): ``m = 0`` (``l = 0..L``), then for ``m = 1..mmax`` the ``-m`` coefficients
-(``l = m..L``) followed by the ``+m`` ones. Every order's block is then a contiguous slab, so each ``m`` costs one matrix
-product over all edges.
+(see :func:`m_major_index`): ``m = 0`` (``l = 0..L``), then for ``m = 1..mmax`` the ``-m`` coefficients (``l = m..L``)
+followed by the ``+m`` ones. Every order's block is then a contiguous slab, so each ``m`` costs one matrix product over
+all edges.
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ __all__ = ["SO2Linear", "m_major_index", "m_major_order", "packed_degrees"]
 
 @constant_cache
 def m_major_order(lmax: int, mmax: int) -> tuple[int, ...]:
-    """For every packed position, its index in the standard ``l*l + l + m`` layout (:func:`m_major_index` as a tuple)."""
+    """For every packed position, its index in the standard ``l*l + l + m`` layout (:func:`m_major_index` as a
+    tuple)."""
     idx = [l * l + l for l in range(lmax + 1)]
     for m in range(1, mmax + 1):
         idx += [l * l + l - m for l in range(m, lmax + 1)]
@@ -42,7 +43,8 @@ def m_major_order(lmax: int, mmax: int) -> tuple[int, ...]:
 
 
 def m_major_index(lmax: int, mmax: int, device: torch.device | None = None) -> torch.Tensor:
-    """``(K',)`` long: for every packed position, its index in the standard ``l*l + l + m`` layout (``K' <= (L+1)**2``)."""
+    """``(K',)`` long: for every packed position, its index in the standard ``l*l + l + m`` layout
+    (``K' <= (L+1)**2``)."""
     return torch.tensor(m_major_order(lmax, mmax), dtype=torch.long, device=device)
 
 
@@ -73,7 +75,8 @@ class SO2Linear(nn.Module):
         mmax = lmax if mmax is None else mmax
         if not 0 <= mmax <= lmax:
             raise ValueError(f"need 0 <= mmax <= lmax, got mmax={mmax}, lmax={lmax}")
-        self.in_channels, self.out_channels, self.lmax, self.mmax, self.extra_m0 = in_channels, out_channels, lmax, mmax, extra_m0
+        self.in_channels, self.out_channels, self.lmax = in_channels, out_channels, lmax
+        self.mmax, self.extra_m0 = mmax, extra_m0
         n0 = lmax + 1
         # m = 0: ((L+1) C_in) -> ((L+1) C_out + extra); fan-in (L+1) C_in
         self.weight_m0 = nn.Parameter(torch.empty(n0 * in_channels, n0 * out_channels + extra_m0))
@@ -91,14 +94,16 @@ class SO2Linear(nn.Module):
         self.radial_size = sum((lmax - m + 1) * in_channels for m in range(mmax + 1))
 
     def extra_repr(self) -> str:
-        return (f"{self.in_channels} -> {self.out_channels}, lmax={self.lmax}, mmax={self.mmax}, extra_m0={self.extra_m0}, "
-                f"bias={self.bias is not None}")
+        return (f"{self.in_channels} -> {self.out_channels}, lmax={self.lmax}, mmax={self.mmax}, "
+                f"extra_m0={self.extra_m0}, bias={self.bias is not None}")
 
     def _check(self, x: torch.Tensor, rad: torch.Tensor | None) -> None:
         if x.dim() != 3 or x.shape[1:] != (self.packed_size, self.in_channels):
-            raise ValueError(f"SO2Linear expects packed (E, {self.packed_size}, {self.in_channels}), got {tuple(x.shape)}")
+            raise ValueError(f"SO2Linear expects packed (E, {self.packed_size}, {self.in_channels}), "
+                             f"got {tuple(x.shape)}")
         if rad is not None and rad.shape != (x.shape[0], self.radial_size):
-            raise ValueError(f"radial weights must have shape ({x.shape[0]}, {self.radial_size}), got {tuple(rad.shape)}")
+            raise ValueError(f"radial weights must have shape ({x.shape[0]}, {self.radial_size}), "
+                             f"got {tuple(rad.shape)}")
 
     def block_rows(self) -> list[int]:
         """Rows of every order block in the packed layout: ``[L+1, 2L, 2(L-1), ...]`` for ``m = 0..mmax``."""
@@ -129,7 +134,8 @@ class SO2Linear(nn.Module):
             raise ValueError(f"radial weights must have shape ({E}, {self.radial_size}), got {tuple(rad.shape)}")
         weights = self.dense_weights()
         # torch.split (not slicing): its backward is one concatenation instead of a zero-filled copy per slice
-        rads = torch.split(rad, [(self.lmax - m + 1) * ci for m in range(self.mmax + 1)], dim=1) if rad is not None else None
+        rads = (torch.split(rad, [(self.lmax - m + 1) * ci for m in range(self.mmax + 1)], dim=1) if rad is not None
+                else None)
         outs, extra = [], None
         for m, (xb, w) in enumerate(zip(blocks, weights)):
             n = self.lmax - m + 1
@@ -147,7 +153,8 @@ class SO2Linear(nn.Module):
             outs.append(y.view(E, -1, co))
         return outs, extra
 
-    def forward_scalar(self, x0: torch.Tensor, rad0: torch.Tensor | None = None) -> tuple[list[torch.Tensor], torch.Tensor]:
+    def forward_scalar(self, x0: torch.Tensor,
+                       rad0: torch.Tensor | None = None) -> tuple[list[torch.Tensor], torch.Tensor]:
         """Special case of :meth:`forward_blocks` for inputs with degree 0 only: ``x0 (E, C_in)`` is the (l = 0, m = 0)
         coefficient (the only non-zero one in any edge frame), ``rad0 (E, C_in)`` its radial weights. Returns the single
         ``m = 0`` output block ``(E, L+1, C_out)`` (all other orders are exactly zero) and ``extra``."""
@@ -170,7 +177,8 @@ class SO2Linear(nn.Module):
         return torch.cat(blocks, dim=1), extra
 
     def forward_reference(self, x: torch.Tensor, rad: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """Plain path on the standard layout: ``x (E, C_in, K)`` -> ``y (E, C_out, K)`` (zero where ``|m| > mmax``), ``extra``.
+        """Plain path on the standard layout: ``x (E, C_in, K)`` -> ``y (E, C_out, K)`` (zero where ``|m| > mmax``),
+        ``extra``.
 
         Loops over orders and over input and output degrees, one ``C_out x C_in`` matrix per (degree, degree) pair.
         """

@@ -8,12 +8,13 @@ r"""The spherical point-cloud encoder of SDP: an EquiformerV2-style hierarchy en
     output norm  ->  (B, Q, out_channels, (L+1)**2)
 
 ``channels = (C_0, ..., C_G)``: ``G = len(channels) - 1`` graph levels. The published network is
-``channels = (16, 32, 64, 128, 256)``, ``out_channels = 128``, ``L = 2``, 1024 points (1024 -> 512 -> 256 -> 128 -> 64 -> 1).
+``channels = (16, 32, 64, 128, 256)``, ``out_channels = 128``, ``L = 2``, 1024 points
+(1024 -> 512 -> 256 -> 128 -> 64 -> 1).
 
 Equivariance: only relative vectors (source minus target) enter, through exactly equivariant edge-frame maps; FPS and
 kNN are geometric. Rotating ``xyz`` and ``query`` by ``R`` rotates the output by ``wigner_D(R)`` (exactly with
-``activation="gate"``, up to the S2 grid error otherwise); translating both leaves it unchanged; the point order does not
-matter (up to exact distance ties).
+``activation="gate"``, up to the S2 grid error otherwise); translating both leaves it unchanged; the point order does
+not matter (up to exact distance ties).
 """
 
 from __future__ import annotations
@@ -36,12 +37,13 @@ class SphericalEncoder(nn.Module):
 
     Args:
         lmax: maximum degree ``L`` of the spherical features.
-        channels: widths ``(C_0, ..., C_G)``: the input embedding, then one per graph level (each level halves the points).
+        channels: widths ``(C_0, ..., C_G)``: the input embedding, then one per graph level (each level halves the
+            points).
         out_channels: width of the output on every query node.
         k: neighbours per point in the graph levels.
         n_heads: attention heads (must divide every width in ``channels``).
-        activation: feed-forward nonlinearity: ``"s2"`` (S2 grid, approximately equivariant), ``"separable"``, or ``"gate"``
-            (exactly equivariant).
+        activation: feed-forward nonlinearity: ``"s2"`` (S2 grid, approximately equivariant), ``"separable"``, or
+            ``"gate"`` (exactly equivariant).
         s2_res: S2 grid ``(res_beta, res_alpha)`` of the ``"s2"``/``"separable"`` activations; larger is more accurate.
         mmax: maximum order in the edge frame (default ``lmax``).
         in_channels: per-point invariant inputs (3 for rgb).
@@ -63,7 +65,8 @@ class SphericalEncoder(nn.Module):
         super().__init__()
         channels = tuple(int(c) for c in channels)
         if not channels or min(channels) < 1 or out_channels < 1 or k < 1:
-            raise ValueError(f"need non-empty positive channels, out_channels and k; got {channels}, {out_channels}, {k}")
+            raise ValueError("need non-empty positive channels, out_channels and k; "
+                             f"got {channels}, {out_channels}, {k}")
         bad = [c for c in channels if c % n_heads]
         if bad:
             raise ValueError(f"n_heads={n_heads} must divide every width in channels={channels}")
@@ -75,11 +78,12 @@ class SphericalEncoder(nn.Module):
             # the first block reads degree-0 features only: in the edge frame they sit at (l, m) = (0, 0) alone, so the
             # general path would rotate and multiply exact zeros; its scalar-input path computes the same function
             return EncoderBlock(c_in, c_out, lmax, self.mmax, n_heads, alpha_channels=max(4, c_in // n_heads),
-                                n_rbf=n_rbf, radial_range=tuple(radial_range), radial_hidden=max(8, c_in // 2), ffn_ratio=ffn_ratio,
-                                activation=activation, s2_res=s2_res, act=act, targets_have_features=has_target,
-                                scalar_input=first)
+                                n_rbf=n_rbf, radial_range=tuple(radial_range), radial_hidden=max(8, c_in // 2),
+                                ffn_ratio=ffn_ratio, activation=activation, s2_res=s2_res, act=act,
+                                targets_have_features=has_target, scalar_input=first)
 
-        self.blocks = nn.ModuleList(block(a, b, True, n == 0) for n, (a, b) in enumerate(zip(channels[:-1], channels[1:])))
+        self.blocks = nn.ModuleList(block(a, b, True, n == 0)
+                                    for n, (a, b) in enumerate(zip(channels[:-1], channels[1:])))
         self.origin = block(channels[-1], out_channels, False, len(channels) == 1)
         self.out_norm = SO3RMSNorm(out_channels, lmax)
 
@@ -89,24 +93,28 @@ class SphericalEncoder(nn.Module):
         return len(self.blocks)
 
     def level_sizes(self, n_points: int) -> list[int]:
-        """Points at every level, ``[N, N // 2, ..., N // 2^G]``; the origin convolution pools the last onto the queries."""
+        """Points at every level, ``[N, N // 2, ..., N // 2^G]``; the origin convolution pools the last onto the
+        queries."""
         sizes = [n_points]
         for _ in range(self.n_levels):
             sizes.append(sizes[-1] // 2)
         if min(sizes) < 2:
-            raise ValueError(f"{n_points} points are too few for {self.n_levels} halving levels (need >= {2 ** (self.n_levels + 1)})")
+            raise ValueError(f"{n_points} points are too few for {self.n_levels} halving levels "
+                             f"(need >= {2 ** (self.n_levels + 1)})")
         return sizes
 
     def _check(self, xyz: torch.Tensor, rgb: torch.Tensor, query: torch.Tensor) -> None:
         if xyz.dim() != 3 or xyz.shape[-1] != 3:
             raise ValueError(f"xyz must be (B, N, 3), got {tuple(xyz.shape)}")
         if rgb.shape != (*xyz.shape[:2], self.in_channels):
-            raise ValueError(f"rgb must be (B, N, {self.in_channels}) = {(*xyz.shape[:2], self.in_channels)}, got {tuple(rgb.shape)}")
+            raise ValueError(f"rgb must be (B, N, {self.in_channels}) = {(*xyz.shape[:2], self.in_channels)}, "
+                             f"got {tuple(rgb.shape)}")
         if query.dim() != 3 or query.shape[0] != xyz.shape[0] or query.shape[-1] != 3:
             raise ValueError(f"query must be (B, Q, 3) with B = {xyz.shape[0]}, got {tuple(query.shape)}")
 
     def forward(self, xyz: torch.Tensor, rgb: torch.Tensor, query: torch.Tensor) -> torch.Tensor:
-        """``xyz (B, N, 3)``, ``rgb (B, N, in_channels)``, ``query (B, Q, 3)`` -> ``(B, Q, out_channels, (lmax+1)**2)``."""
+        """``xyz (B, N, 3)``, ``rgb (B, N, in_channels)``, ``query (B, Q, 3)`` ->
+        ``(B, Q, out_channels, (lmax+1)**2)``."""
         return self._run(xyz, rgb, query, reference=False)
 
     def forward_reference(self, xyz: torch.Tensor, rgb: torch.Tensor, query: torch.Tensor) -> torch.Tensor:

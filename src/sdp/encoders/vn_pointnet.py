@@ -1,4 +1,5 @@
-"""A vector-neuron PointNet (VN-PointNet, Deng et al. 2021): the SO(3)-equivariant point-cloud encoder of the EquiBot-style baseline.
+"""A vector-neuron PointNet (VN-PointNet, Deng et al. 2021): the SO(3)-equivariant point-cloud encoder of the
+EquiBot-style baseline.
 
 ``xyz (B, N, 3)`` (already translation-free, e.g. relative to the gripper, and isotropically scaled) ->
 ``(B, C_out, 3)`` degree-1 features, rotating with the input: ``enc(xyz R^T) = enc(xyz) R^T``.
