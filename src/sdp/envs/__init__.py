@@ -1,8 +1,8 @@
 """The embedded SE(3) benchmark: tilted-table MuJoCo tasks with scripted experts and point-cloud observations.
 
 - :data:`TASKS`: task names (``lift``, ``stack``, ``push``, ``lever``, ``bi-lift``, ``bi-handover``).
-- :func:`make_env` ``(task, tilt_deg=0, n_points=1024, ...)`` -> :class:`~sdp.envs.env.TiltedTableEnv` (a ``gymnasium.Env``);
-  the same envs are registered as ``SDP/<Name>-v0`` (:data:`~sdp.envs.registration.GYM_IDS`).
+- :func:`make_env` ``(task, tilt_deg=0, n_points=1024, ...)`` -> :class:`~sdp.envs.env.TiltedTableEnv` (a
+  ``gymnasium.Env``); the same envs are registered as ``SDP/<Name>-v0`` (:data:`~sdp.envs.registration.GYM_IDS`).
 - :mod:`sdp.envs.runner`: the evaluation runner; :mod:`sdp.envs.collect`: demonstration collection.
 
 Observation and action layout: docs/interfaces.md; tasks, success checks and timings: docs/benchmark.md.
@@ -22,7 +22,8 @@ register_envs()
 
 
 def make_env(task: str, tilt_deg: float = 0.0, n_points: int = 1024, **kwargs):
-    """A tilted-table environment: ``task`` from :data:`TASKS`, tilt level ``tilt_deg`` (degrees), ``n_points`` per cloud.
+    """A tilted-table environment: ``task`` from :data:`TASKS`, tilt level ``tilt_deg`` (degrees), ``n_points`` per
+    cloud.
 
     Other keyword arguments go to :class:`~sdp.envs.env.TiltedTableEnv` (``point_cloud``, ``cameras``, ``image_size``,
     ``render_mode``, ``terminate_on_success``). Close it with ``env.close()``.

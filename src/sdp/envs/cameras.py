@@ -1,9 +1,10 @@
 """Offscreen colour + depth rendering of fixed MuJoCo cameras, with OpenCV-convention intrinsics and extrinsics.
 
-One :class:`CameraRenderer` owns one OpenGL context (EGL on a headless machine: ``MUJOCO_GL=egl``, set by ``import sdp``)
-and renders colour and depth of a camera in a single pass (``mjr_render`` + one ``mjr_readPixels``). Shadows,
-reflections, skybox, fog and haze are off and multi-sampling is off in the model (``offsamples = 0``). Call
-:meth:`CameraRenderer.close` (or use it as a context manager): EGL complains at interpreter exit about contexts left open.
+One :class:`CameraRenderer` owns one OpenGL context (EGL on a headless machine: ``MUJOCO_GL=egl``, set by
+``import sdp``) and renders colour and depth of a camera in a single pass (``mjr_render`` + one ``mjr_readPixels``).
+Shadows, reflections, skybox, fog and haze are off and multi-sampling is off in the model (``offsamples = 0``). Call
+:meth:`CameraRenderer.close` (or use it as a context manager): EGL complains at interpreter exit about contexts left
+open.
 """
 
 from __future__ import annotations
@@ -43,7 +44,8 @@ def camera_intrinsics(model: mujoco.MjModel, cam_id: int, width: int, height: in
 
 
 def camera_to_world(data: mujoco.MjData, cam_id: int) -> np.ndarray:
-    """Pose ``(4, 4)`` of camera ``cam_id`` in the world, OpenCV camera convention (z along the optical axis, y down)."""
+    """Pose ``(4, 4)`` of camera ``cam_id`` in the world, OpenCV camera convention (z along the optical axis, y
+    down)."""
     T = np.eye(4)
     T[:3, :3] = data.cam_xmat[cam_id].reshape(3, 3) @ _GL_TO_CV
     T[:3, 3] = data.cam_xpos[cam_id]
@@ -100,7 +102,8 @@ class CameraRenderer:
             raise RuntimeError("render called after close()")
         self._gl.make_current()
         self._camera.fixedcamid = cam_id
-        mujoco.mjv_updateScene(self.model, data, self._option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        mujoco.mjv_updateScene(self.model, data, self._option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL,
+                               self._scene)
         mujoco.mjr_render(self._rect, self._scene, self._ctx)
         mujoco.mjr_readPixels(self._rgb, self._depth if depth else None, self._rect, self._ctx)
         rgb = np.flipud(self._rgb).copy()

@@ -155,7 +155,8 @@ class RandomSweepPolicy(_Control):
 
 
 class RandomWalkPolicy(_Control):
-    """A smooth random walk of the TCP between the table top and ``top`` metres above it, within ``+-reach`` (table frame).
+    """A smooth random walk of the TCP between the table top and ``top`` metres above it, within ``+-reach`` (table
+    frame).
 
     Velocity per table-frame axis: ``v <- a v + sigma eps`` with ``a = 0.9`` and ``sigma`` giving a stationary spread
     of ``speed`` m/s; the position reflects at the box walls. The yaw about the table normal walks the same way
@@ -171,7 +172,8 @@ class RandomWalkPolicy(_Control):
 
     def _box(self) -> tuple[np.ndarray, np.ndarray]:
         """Table-frame TCP box (lo, hi), metres: fingertips from touching the top to ``top`` above it."""
-        return (np.array([-self.reach, -self.reach, TIP_OFFSET]), np.array([self.reach, self.reach, TIP_OFFSET + self.top]))
+        return (np.array([-self.reach, -self.reach, TIP_OFFSET]),
+                np.array([self.reach, self.reach, TIP_OFFSET + self.top]))
 
     def _start(self, b, rng, pos, rot):
         R_tab, origin = self._table(b)
@@ -243,7 +245,8 @@ CONTROLS: dict[str, type] = {"hold": HoldPolicy, "sweep": RandomSweepPolicy, "wa
 
 def chance_levels(task: str, tilts: Sequence[float] = (0.0, 30.0), episodes: int = 50, seed: int = 100_000,
                   controls: Sequence[str] = tuple(CONTROLS), n_envs: int = 10, progress: bool = False) -> dict:
-    """Success rates of the controls on ``task``: ``{control: run_episodes(...)["results"]}`` (one entry per tilt level).
+    """Success rates of the controls on ``task``: ``{control: run_episodes(...)["results"]}`` (one entry per tilt
+    level).
 
     Runs each control for ``episodes`` episodes per tilt level (degrees) through :func:`sdp.envs.runner.run_episodes`
     from the evaluation seeds (``seed + e``), without point clouds (the controls do not look).

@@ -5,8 +5,9 @@ Observation (NumPy float32, world frame, metres; docs/interfaces.md):
 - ``point_cloud (N, 6)``: xyz + rgb in [0, 1] from the fixed depth cameras (see :mod:`sdp.envs.observation`);
 - ``ee_pos (A, 3)``, ``ee_rot (A, 3, 3)`` (columns = gripper axes), ``gripper (A, 1)`` (finger opening, metres).
 
-Action ``(A, 13)``: absolute TCP targets ``[p (3), R[:, 0], R[:, 1], R[:, 2], g]`` per arm; the rotation block is projected
-to the nearest rotation (SVD), ``g`` in [-1 open, +1 closed] sets the finger target linearly. Control at 20 Hz.
+Action ``(A, 13)``: absolute TCP targets ``[p (3), R[:, 0], R[:, 1], R[:, 2], g]`` per arm; the rotation block is
+projected to the nearest rotation (SVD), ``g`` in [-1 open, +1 closed] sets the finger target linearly. Control at
+20 Hz.
 
 Episode: ``reset(seed=s)`` draws the table tilt (level ``tilt_deg``, see :mod:`sdp.envs.tilt`), small offsets of the
 gripper start (upright, within 1.5 cm of home), the task's object poses, and lets the objects settle for 0.3 s.
@@ -95,7 +96,8 @@ class TiltedTableEnv(gym.Env):
 
     # ---- gym API -----------------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Start an episode. ``options`` may hold ``"tilt": (t_deg, d_deg)`` to force the table pose (tests, analysis)."""
+        """Start an episode. ``options`` may hold ``"tilt": (t_deg, d_deg)`` to force the table pose (tests,
+        analysis)."""
         super().reset(seed=seed)
         rng = self.np_random
         options = options or {}
@@ -116,8 +118,8 @@ class TiltedTableEnv(gym.Env):
         for _ in range(int(round(SETTLE_SECONDS * CONTROL_HZ))):
             sim.control(hold_pos, hold_rot, -np.ones(self.n_arms))
         self._steps = 0
-        self._episode = {"seed": seed, "tilt_deg": float(np.rad2deg(tilt.t)), "tilt_axis_deg": float(np.rad2deg(tilt.d)),
-                         "tilt_level_deg": self.tilt_deg, **facts}
+        self._episode = {"seed": seed, "tilt_deg": float(np.rad2deg(tilt.t)),
+                         "tilt_axis_deg": float(np.rad2deg(tilt.d)), "tilt_level_deg": self.tilt_deg, **facts}
         return self._observe(), self._info(False)
 
     def step(self, action):

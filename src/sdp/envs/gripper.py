@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["GripperXML", "gripper_xml", "UPRIGHT", "MAX_OPENING", "FINGER_LENGTH", "PAD_HALF_WIDTH", "FINGER_HALF_THICKNESS",
-           "command_to_opening"]
+__all__ = ["GripperXML", "gripper_xml", "UPRIGHT", "MAX_OPENING", "FINGER_LENGTH", "PAD_HALF_WIDTH",
+           "FINGER_HALF_THICKNESS", "command_to_opening"]
 
 UPRIGHT = np.diag([1.0, -1.0, -1.0])  # gripper rotation (columns = gripper axes in the world) pointing down
 MAX_OPENING = 0.08  # metres between the finger pads
@@ -62,7 +62,8 @@ def gripper_xml(i: int, home) -> GripperXML:
       <freejoint name="gripper{i}_free"/>
       <site name="tcp{i}" size="0.004" rgba="1 0 0 0" group="4"/>
       <geom name="g{i}_palm" type="box" pos="0 0 {palm_z:.4f}" size="0.056 0.022 0.015" mass="0.45" material="{mat}"/>
-      <geom name="g{i}_wrist" type="cylinder" pos="0 0 {palm_z - 0.045:.4f}" size="0.032 0.03" mass="0.3" material="{mat}"/>
+      <geom name="g{i}_wrist" type="cylinder" pos="0 0 {palm_z - 0.045:.4f}" size="0.032 0.03" mass="0.3"
+            material="{mat}"/>
       <body name="g{i}_finger_a" gravcomp="1">
         <joint name="g{i}_a" type="slide" axis="1 0 0" range="0 {MAX_OPENING / 2}" damping="6" armature="0.002"/>
         <geom name="g{i}_pad_a" type="box" pos="{th} 0 {zc:.4f}" size="{th} {wd} {L}" mass="0.03" material="pad"
@@ -79,7 +80,8 @@ def gripper_xml(i: int, home) -> GripperXML:
     <position name="g{i}_a" joint="g{i}_a" kp="{FINGER_KP}" ctrlrange="0 {MAX_OPENING / 2}" forcerange="-{f} {f}"/>
     <position name="g{i}_b" joint="g{i}_b" kp="{FINGER_KP}" ctrlrange="{-MAX_OPENING / 2} 0" forcerange="-{f} {f}"/>"""
     equality = f"""
-    <weld name="weld{i}" body1="mocap{i}" body2="gripper{i}" relpose="0 0 0 1 0 0 0" solref="0.01 1" solimp="0.95 0.99 0.001"/>"""
+    <weld name="weld{i}" body1="mocap{i}" body2="gripper{i}" relpose="0 0 0 1 0 0 0" solref="0.01 1"
+          solimp="0.95 0.99 0.001"/>"""
     contact = f"""
     <exclude body1="g{i}_finger_a" body2="g{i}_finger_b"/>"""
     return GripperXML(bodies, actuators, equality, contact)

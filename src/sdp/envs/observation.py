@@ -3,13 +3,15 @@
 Per control step (all in the world frame, metres):
 
 1. render colour + depth of every observation camera (:class:`~sdp.envs.cameras.CameraRenderer`);
-2. back-project the valid depth pixels with the camera intrinsics and pose (:class:`sdp.geometry.pointcloud.RayBackProjector`,
-   the cached fast path of :func:`sdp.geometry.pointcloud.depth_to_points`);
-3. keep the points inside the workspace box ``WORKSPACE_LO``/``WORKSPACE_HI`` (world axes; :func:`~sdp.geometry.pointcloud.crop_box`);
+2. back-project the valid depth pixels with the camera intrinsics and pose
+   (:class:`sdp.geometry.pointcloud.RayBackProjector`, the cached fast path of
+   :func:`sdp.geometry.pointcloud.depth_to_points`);
+3. keep the points inside the workspace box ``WORKSPACE_LO``/``WORKSPACE_HI`` (world axes;
+   :func:`~sdp.geometry.pointcloud.crop_box`);
 4. drop the table: points less than ``plane_threshold`` above the table-top plane, and everything below it
    (:func:`~sdp.geometry.pointcloud.remove_plane`);
-5. farthest point sampling to ``n_points`` with a deterministic start (:func:`sdp.geometry.pointcloud.sample_points`), after
-   an even thinning of the raw points to at most ``fps_candidates`` (default 1536) that bounds the FPS cost.
+5. farthest point sampling to ``n_points`` with a deterministic start (:func:`sdp.geometry.pointcloud.sample_points`),
+   after an even thinning of the raw points to at most ``fps_candidates`` (default 1536) that bounds the FPS cost.
 
 The result is ``point_cloud (N, 6)`` float32: xyz, then rgb in [0, 1]. :attr:`PointCloudObserver.timings` keeps the
 wall-clock seconds spent in each stage of the last call (``render``, ``points``, ``fps``, ``total``) and the process
@@ -35,7 +37,8 @@ WORKSPACE_HI = (0.5, 0.5, 0.7)
 
 
 def robot_state(sim: Sim) -> dict[str, np.ndarray]:
-    """Per-arm state in the world frame: ``ee_pos (A, 3)``, ``ee_rot (A, 3, 3)``, ``gripper (A, 1)`` (opening, metres), float32."""
+    """Per-arm state in the world frame: ``ee_pos (A, 3)``, ``ee_rot (A, 3, 3)``, ``gripper (A, 1)`` (opening,
+    metres), float32."""
     pos = np.zeros((sim.n_arms, 3), dtype=np.float32)
     rot = np.zeros((sim.n_arms, 3, 3), dtype=np.float32)
     grip = np.zeros((sim.n_arms, 1), dtype=np.float32)
@@ -74,7 +77,8 @@ class PointCloudObserver:
 
     def intrinsics(self) -> dict[str, list]:
         """Per camera: ``K`` (3x3 list), ``width``, ``height`` (JSON-friendly, for file attributes)."""
-        return {n: {"K": self.renderer.intrinsics(c).tolist(), "width": self.renderer.width, "height": self.renderer.height}
+        return {n: {"K": self.renderer.intrinsics(c).tolist(), "width": self.renderer.width,
+                    "height": self.renderer.height}
                 for n, c in zip(self.camera_names, self.camera_ids)}
 
     def raw_points(self) -> np.ndarray:

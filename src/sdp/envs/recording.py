@@ -83,7 +83,8 @@ def task_picture(task: str, out_dir: str | Path, tilt_deg: float = 30.0, seed: i
     ax.set_box_aspect((1, 1, 1))
     ax.set_title(f"point cloud (N = {len(pc)}, world frame, m)", fontsize=10)
     info = task_info(task)
-    fig.suptitle(f"{task}: {info['summary']}\n(table tilted {tilt:+.1f} deg; tilt level {tilt_deg:g}; seed {s})", fontsize=11)
+    fig.suptitle(f"{task}: {info['summary']}\n(table tilted {tilt:+.1f} deg; tilt level {tilt_deg:g}; seed {s})",
+                 fontsize=11)
     fig.tight_layout()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

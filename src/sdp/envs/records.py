@@ -37,7 +37,8 @@ def _rate_from(value: Any) -> tuple[float, int | None, int | None]:
     return float(value), None, None
 
 
-def records_from_result(result: Any, task: str, tilts: Sequence[float], episodes: int, seed: int) -> list[dict[str, Any]]:
+def records_from_result(result: Any, task: str, tilts: Sequence[float], episodes: int,
+                        seed: int) -> list[dict[str, Any]]:
     """Normalise a runner's result into one record per tilt level (in the order of ``tilts``).
 
     Accepted results: a list of dicts with ``tilt_deg`` (or ``tilt``) and ``success_rate`` or a ``successes`` list;

@@ -1,9 +1,11 @@
-"""The MuJoCo scene shared by every task: floor, tilted table, lights, fixed cameras, grippers, and the task's own bodies.
+"""The MuJoCo scene shared by every task: floor, tilted table, lights, fixed cameras, grippers, and the task's own
+bodies.
 
-World frame: the origin is the centre of the table top at tilt 0, ``z`` up, gravity ``-z``. The robot (one arm) stands at
-``-x``; with two arms, arm 0 stands at ``-y`` and arm 1 at ``+y``. The table body ``table`` has its origin at the centre of
-its top surface and its ``z`` axis along the surface normal (the *table frame*); its pose is set per episode (see
-:mod:`sdp.envs.tilt`), and everything a task attaches to it (mats, hinges) moves with it. Free objects are placed on it.
+World frame: the origin is the centre of the table top at tilt 0, ``z`` up, gravity ``-z``. The robot (one arm) stands
+at ``-x``; with two arms, arm 0 stands at ``-y`` and arm 1 at ``+y``. The table body ``table`` has its origin at the
+centre of its top surface and its ``z`` axis along the surface normal (the *table frame*); its pose is set per episode
+(see :mod:`sdp.envs.tilt`), and everything a task attaches to it (mats, hinges) moves with it. Free objects are placed
+on it.
 
 Physics: 2 ms time step, ``implicitfast`` integrator, elliptic friction cones with ``impratio = 10`` (stable grasps).
 Rendering: shadows, reflections and multi-sampling off, so that a depth + colour render stays cheap on the CPU
@@ -18,8 +20,8 @@ import numpy as np
 
 from .gripper import gripper_xml
 
-__all__ = ["TABLE_HALF", "TABLE_THICKNESS", "PHYSICS_DT", "CONTROL_HZ", "CameraSpec", "DEFAULT_CAMERAS", "OVERVIEW_CAMERA",
-           "build_scene_xml", "look_at_xyaxes"]
+__all__ = ["TABLE_HALF", "TABLE_THICKNESS", "PHYSICS_DT", "CONTROL_HZ", "CameraSpec", "DEFAULT_CAMERAS",
+           "OVERVIEW_CAMERA", "build_scene_xml", "look_at_xyaxes"]
 
 TABLE_HALF = (0.40, 0.40)  # metres, half extents of the table top in its own x and y
 TABLE_THICKNESS = 0.04  # metres
@@ -29,7 +31,8 @@ CONTROL_HZ = 20  # control steps per second: 25 physics steps each
 
 @dataclass(frozen=True)
 class CameraSpec:
-    """A fixed camera looking from ``pos`` at ``target`` (world frame, metres), vertical field of view ``fovy`` (degrees)."""
+    """A fixed camera looking from ``pos`` at ``target`` (world frame, metres), vertical field of view ``fovy``
+    (degrees)."""
 
     name: str
     pos: tuple[float, float, float]
@@ -47,7 +50,8 @@ OVERVIEW_CAMERA = CameraSpec("overview", (0.72, -0.52, 0.5), (0.0, 0.0, 0.1), 45
 
 
 def look_at_xyaxes(pos, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
-    """MuJoCo camera ``xyaxes`` (6,) for a camera at ``pos`` looking at ``target`` (MuJoCo cameras look along their -z)."""
+    """MuJoCo camera ``xyaxes`` (6,) for a camera at ``pos`` looking at ``target`` (MuJoCo cameras look along their
+    -z)."""
     pos, target, up = (np.asarray(v, dtype=np.float64) for v in (pos, target, up))
     f = target - pos
     f /= np.linalg.norm(f)
@@ -105,7 +109,8 @@ def build_scene_xml(*, n_arms: int, arm_homes, assets: str = "", table_children:
     <default class="visual"><geom contype="0" conaffinity="0" group="1"/></default>
   </default>
   <asset>
-    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.72 0.78 0.85" rgb2="0.25 0.28 0.33" width="64" height="64"/>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.72 0.78 0.85" rgb2="0.25 0.28 0.33" width="64"
+             height="64"/>
     <material name="floor" rgba="0.42 0.44 0.47 1"/>
     <material name="table" rgba="0.74 0.66 0.55 1" specular="0.1"/>
     <material name="stand" rgba="0.25 0.25 0.27 1"/>
@@ -115,12 +120,14 @@ def build_scene_xml(*, n_arms: int, arm_homes, assets: str = "", table_children:
     {assets}
   </asset>
   <worldbody>
-    <light name="sun" pos="0.3 -0.2 2.5" dir="-0.1 0.1 -1" directional="true" diffuse="0.55 0.55 0.55" castshadow="false"/>
+    <light name="sun" pos="0.3 -0.2 2.5" dir="-0.1 0.1 -1" directional="true" diffuse="0.55 0.55 0.55"
+           castshadow="false"/>
     <geom name="floor" type="plane" pos="0 0 -0.75" size="2 2 0.05" material="floor" contype="0" conaffinity="0"/>
     <geom name="stand" class="visual" type="cylinder" pos="0 0 -0.4" size="0.05 0.33" material="stand"/>
     {cams}
     <body name="table" pos="0 0 0">
-      <geom name="table_top" type="box" pos="0 0 {-t}" size="{hx} {hy} {t}" material="table" friction="0.9 0.005 0.0001"/>
+      <geom name="table_top" type="box" pos="0 0 {-t}" size="{hx} {hy} {t}" material="table"
+            friction="0.9 0.005 0.0001"/>
       {table_children}
     </body>
     {objects}

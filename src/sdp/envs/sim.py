@@ -4,9 +4,9 @@ Everything is in the world frame, metres and radians. Rotations are (3, 3) matri
 
 Arm control (one control step of :meth:`Sim.control`, 25 physics steps at 2 ms): the commanded TCP pose moves from the
 previous command towards the new one at most ``MAX_LINEAR_SPEED`` and ``MAX_ANGULAR_SPEED``, interpolated over the
-control step; the mocap body that the gripper is welded to follows the command but is kept within ``MAX_TRACKING_OFFSET``
-(and ``MAX_TRACKING_ANGLE``) of the gripper's actual pose, so that pushing into the table or an object gives a bounded
-force (an impedance-controlled arm) instead of an explosion.
+control step; the mocap body that the gripper is welded to follows the command but is kept within
+``MAX_TRACKING_OFFSET`` (and ``MAX_TRACKING_ANGLE``) of the gripper's actual pose, so that pushing into the table or an
+object gives a bounded force (an impedance-controlled arm) instead of an explosion.
 """
 
 from __future__ import annotations
@@ -159,7 +159,8 @@ class Sim:
         return float(q[0] - q[1])
 
     def reset_arm(self, arm: int, pos, R, opening: float = MAX_OPENING) -> None:
-        """Place gripper ``arm`` (and its mocap target and command) at ``pos``, ``R`` with the fingers at ``opening``."""
+        """Place gripper ``arm`` (and its mocap target and command) at ``pos``, ``R`` with the fingers at
+        ``opening``."""
         R = np.asarray(R, dtype=np.float64)
         qa, va = self.free_qadr[arm], self.free_vadr[arm]
         self.data.qpos[qa:qa + 3] = pos
@@ -190,7 +191,8 @@ class Sim:
 
     # ---- control -----------------------------------------------------------------------------------------------------
     def control(self, pos: np.ndarray, rot: np.ndarray, grip: np.ndarray) -> None:
-        """One control step: TCP targets ``pos (A, 3)``, ``rot (A, 3, 3)`` (proper rotations), commands ``grip (A,)`` in [-1, 1]."""
+        """One control step: TCP targets ``pos (A, 3)``, ``rot (A, 3, 3)`` (proper rotations), commands ``grip (A,)``
+        in [-1, 1]."""
         dt = 1.0 / CONTROL_HZ
         start_p = self._cmd_pos.copy()
         start_q = [_quat(self._cmd_rot[i]) for i in range(self.n_arms)]
@@ -224,10 +226,10 @@ class Sim:
     def _step(self, n: int) -> None:
         """``n`` physics steps, recovering from MuJoCo's rare box-box collision error.
 
-        MuJoCo 3.9's box-box collider can report more contacts than it may (``mj_narrowphase: collision function
-        returned 9 contacts ...``), a fatal error, for nearly coplanar resting boxes (seen once in some ten thousand stacking
-        steps). The state is then restored, the free objects are shifted by a few micrometres (deterministically, each
-        by a different amount) and the steps are run again.
+        MuJoCo 3.9's box-box collider can report more contacts than it may
+        (``mj_narrowphase: collision function returned 9 contacts ...``), a fatal error, for nearly coplanar resting
+        boxes (seen once in some ten thousand stacking steps). The state is then restored, the free objects are shifted
+        by a few micrometres (deterministically, each by a different amount) and the steps are run again.
         """
         m, d = self.model, self.data
         mujoco.mj_getState(m, d, self._state, self._state_spec)

@@ -1,8 +1,8 @@
 """Table tilts and the table frame.
 
 A tilt level ``T`` (degrees) draws the table rotation ``R = Rz(d) Rx(t) Rz(d)^T`` with ``t ~ U[-T, T]`` and
-``d ~ U[-180, 180]`` degrees: a tilt by ``t`` about the horizontal axis ``Rz(d) e_x`` (docs/design.md section 8). The table
-frame has its origin at the centre of the table top and its ``z`` axis along the surface normal ``R e_z``.
+``d ~ U[-180, 180]`` degrees: a tilt by ``t`` about the horizontal axis ``Rz(d) e_x`` (docs/design.md section 8). The
+table frame has its origin at the centre of the table top and its ``z`` axis along the surface normal ``R e_z``.
 """
 
 from __future__ import annotations
@@ -24,7 +24,8 @@ def tilt_matrix(t_rad: float, d_rad: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class TableTilt:
-    """One drawn table pose: tilt ``t`` and axis azimuth ``d`` (radians), the rotation ``R`` (3, 3) and ``origin`` (3,) (metres)."""
+    """One drawn table pose: tilt ``t`` and axis azimuth ``d`` (radians), the rotation ``R`` (3, 3) and ``origin``
+    (3,) (metres)."""
 
     t: float
     d: float
@@ -58,7 +59,8 @@ class TableTilt:
 def sample_tilt(rng: np.random.Generator, tilt_deg: float, origin=(0.0, 0.0, 0.0)) -> TableTilt:
     """Draw a table pose for tilt level ``tilt_deg`` (the bound ``T``, degrees; 0 gives the flat table).
 
-    Draws ``t`` then ``d`` from ``rng`` (always two draws, so the rest of an episode's random stream does not depend on ``T``).
+    Draws ``t`` then ``d`` from ``rng`` (always two draws, so the rest of an episode's random stream does not depend on
+    ``T``).
     """
     if tilt_deg < 0 or tilt_deg > 90:
         raise ValueError(f"tilt level must be in [0, 90] degrees, got {tilt_deg}")

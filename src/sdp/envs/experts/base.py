@@ -1,4 +1,5 @@
-"""Scripted experts as sequences of phases: smooth (minimum-jerk) motions between TCP targets planned in the table frame.
+"""Scripted experts as sequences of phases: smooth (minimum-jerk) motions between TCP targets planned in the table
+frame.
 
 A :class:`Phase` names a target pose for every arm and a gripper command; its target is a callable evaluated when the
 phase starts, from the state of the simulation at that moment (closed-loop re-planning: a place pose can use how the
@@ -19,7 +20,8 @@ from sdp.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle, r
 
 from ..gripper import UPRIGHT
 
-__all__ = ["Phase", "PhaseExpert", "min_jerk", "pack_action", "down_rotation", "pick_yaw", "rotation_angle", "speed_steps"]
+__all__ = ["Phase", "PhaseExpert", "min_jerk", "pack_action", "down_rotation", "pick_yaw", "rotation_angle",
+           "speed_steps"]
 
 Targets = tuple[np.ndarray, np.ndarray]  # positions (A, 3), rotations (A, 3, 3)
 
@@ -31,7 +33,8 @@ def min_jerk(s: float) -> float:
 
 
 def pack_action(pos: np.ndarray, rot: np.ndarray, grip: np.ndarray) -> np.ndarray:
-    """``pos (A, 3)``, ``rot (A, 3, 3)``, ``grip (A,)`` -> the env action ``(A, 13)`` ``[p, R[:,0], R[:,1], R[:,2], g]``."""
+    """``pos (A, 3)``, ``rot (A, 3, 3)``, ``grip (A,)`` -> the env action ``(A, 13)``
+    ``[p, R[:,0], R[:,1], R[:,2], g]``."""
     A = pos.shape[0]
     cols = np.swapaxes(rot, -1, -2).reshape(A, 9)  # rows of R^T are the columns of R
     return np.concatenate([pos, cols, np.asarray(grip, dtype=np.float64).reshape(A, 1)], axis=1)
@@ -44,13 +47,15 @@ def rotation_angle(R1: np.ndarray, R2: np.ndarray) -> float:
 
 
 def down_rotation(table_R: np.ndarray, yaw: float) -> np.ndarray:
-    """Gripper rotation pointing into the table (approach axis ``-n``) with the closing axis at ``yaw`` in the table plane."""
+    """Gripper rotation pointing into the table (approach axis ``-n``) with the closing axis at ``yaw`` in the table
+    plane."""
     return table_R @ rot_z(yaw) @ UPRIGHT
 
 
 def pick_yaw(rng: np.random.Generator, table_R: np.ndarray, current: np.ndarray, base_yaw: float, symmetry: int,
              explore: float = 0.3, max_angle: float = np.deg2rad(110.0)) -> float:
-    """Choose a grasp yaw among ``base_yaw + k 2 pi / symmetry``: the closest to ``current`` (3, 3), sometimes the next one.
+    """Choose a grasp yaw among ``base_yaw + k 2 pi / symmetry``: the closest to ``current`` (3, 3), sometimes the next
+    one.
 
     With probability ``explore`` the second-closest option is taken when it is within ``max_angle`` of ``current``
     (variety between demonstrations: the gripper approaches from another side).
@@ -71,14 +76,16 @@ def speed_steps(rng: np.random.Generator, seconds: float, speed: float, hz: int 
 
 @dataclass
 class Phase:
-    """One motion: ``target(sim) -> (pos (A, 3), rot (A, 3, 3))`` reached in ``steps`` control steps with gripper ``grip (A,)``."""
+    """One motion: ``target(sim) -> (pos (A, 3), rot (A, 3, 3))`` reached in ``steps`` control steps with gripper
+    ``grip (A,)``."""
 
     name: str
     target: Callable[[object], Targets]
     steps: int
     grip: Sequence[float]
     path: Callable[[object, Targets], Callable[[float], Targets]] | None = None
-    """Optional curved motion: ``path(sim, start)`` returns ``f(s) -> targets`` for ``s`` in [0, 1] (``f(0)`` = start)."""
+    """Optional curved motion: ``path(sim, start)`` returns ``f(s) -> targets`` for ``s`` in [0, 1] (``f(0)`` =
+    start)."""
     linear: bool = False
     """Constant speed instead of the minimum-jerk profile (for chained segments of one continuous motion)."""
     skip: Callable[[object], bool] | None = None

@@ -14,10 +14,11 @@ def pick_phases(sim, rng, body: int, half_height: float, symmetry: int, yaw_offs
                 speed: float | None = None, along: float = 0.0, other_grip: float = -1.0) -> list[Phase]:
     """Phases of a top-down grasp of ``body`` (resting on the table): pre-grasp above it, descend, close.
 
-    The grasp yaw is one of the ``symmetry`` equivalent closing directions of the object (``yaw_offset`` from its x axis),
-    the one closest to the current gripper rotation or sometimes the next; the pre-grasp height (7-13 cm), a small lateral
-    offset of the pre-grasp and the speed vary between demonstrations. ``along`` moves the grasp point along the object's
-    planar x axis (metres). With several arms, the other arms hold their poses with gripper command ``other_grip``.
+    The grasp yaw is one of the ``symmetry`` equivalent closing directions of the object (``yaw_offset`` from its x
+    axis), the one closest to the current gripper rotation or sometimes the next; the pre-grasp height (7-13 cm), a
+    small lateral offset of the pre-grasp and the speed vary between demonstrations. ``along`` moves the grasp point
+    along the object's planar x axis (metres). With several arms, the other arms hold their poses with gripper command
+    ``other_grip``.
     """
     speed = rng.uniform(0.8, 1.25) if speed is None else speed
     tab = sim.table
@@ -40,7 +41,8 @@ def pick_phases(sim, rng, body: int, half_height: float, symmetry: int, yaw_offs
         return target
 
     return [
-        Phase("pregrasp", grasp_pose(pre_h, pre_off), speed_steps(rng, 1.6, speed), grip_for(sim, arm, -1.0, other_grip)),
+        Phase("pregrasp", grasp_pose(pre_h, pre_off), speed_steps(rng, 1.6, speed),
+              grip_for(sim, arm, -1.0, other_grip)),
         Phase("descend", grasp_pose(grasp_dz), speed_steps(rng, 1.0, speed), grip_for(sim, arm, -1.0, other_grip)),
         Phase("close", grasp_pose(grasp_dz), speed_steps(rng, 0.4, 1.0), grip_for(sim, arm, 1.0, other_grip)),
     ]

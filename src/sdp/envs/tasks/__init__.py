@@ -12,7 +12,8 @@ from .stack import StackTask
 
 __all__ = ["TASK_CLASSES", "get_task", "Task"]
 
-TASK_CLASSES: dict[str, type[Task]] = {cls.name: cls for cls in (LiftTask, StackTask, PushTask, LeverTask, BiLiftTask, HandoverTask)}
+TASK_CLASSES: dict[str, type[Task]] = {cls.name: cls for cls in (LiftTask, StackTask, PushTask, LeverTask, BiLiftTask,
+                                                                 HandoverTask)}
 
 
 def get_task(name: str) -> Task:

@@ -65,7 +65,8 @@ class Task:
         """Look up the ids the task needs once the model is compiled."""
 
     def place(self, sim, rng: np.random.Generator) -> dict:
-        """Put the task's bodies at random poses on the table (``sim.table`` is already set); return episode facts (JSON-able)."""
+        """Put the task's bodies at random poses on the table (``sim.table`` is already set); return episode facts
+        (JSON-able)."""
         raise NotImplementedError
 
     def success(self, sim) -> bool:
@@ -83,7 +84,8 @@ class Task:
     # ---- helpers shared by tasks -------------------------------------------------------------------------------------
     @staticmethod
     def place_free(sim, joint: str, xy, yaw: float, height: float) -> None:
-        """Put a free body at table-frame ``(x, y)``, yaw ``yaw`` (radians, about the normal), centre ``height`` above the top."""
+        """Put a free body at table-frame ``(x, y)``, yaw ``yaw`` (radians, about the normal), centre ``height`` above
+        the top."""
         tab = sim.table
         pos = tab.to_world([xy[0], xy[1], height])
         sim.set_free_pose(joint, pos, tab.rot_to_world(rot_z(yaw)))

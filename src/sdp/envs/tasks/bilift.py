@@ -89,7 +89,8 @@ class BiLiftTask(Task):
 
         pre = rng.uniform(0.03, 0.05)
         return PhaseExpert(sim, [
-            Phase("approach", pose(touch + pre, BOX[2] + h + rng.uniform(0.08, 0.12)), speed_steps(rng, 1.8, speed), [1.0, 1.0]),
+            Phase("approach", pose(touch + pre, BOX[2] + h + rng.uniform(0.08, 0.12)), speed_steps(rng, 1.8, speed),
+                  [1.0, 1.0]),
             Phase("descend", pose(touch + pre, h), speed_steps(rng, 1.0, speed), [1.0, 1.0]),
             Phase("pinch", pose(touch - squeeze, h), speed_steps(rng, 0.9, speed), [1.0, 1.0]),
             hold_phase(rng, 0.3, [1.0, 1.0], "settle"),

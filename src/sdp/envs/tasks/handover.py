@@ -103,7 +103,8 @@ class HandoverTask(Task):
                 ax = R_bar[:, 0] if R_bar[1, 0] > 0 else -R_bar[:, 0]  # bar axis pointing to +y
                 if "R1" not in held:
                     _, R = s.command
-                    held["R1"] = rot_z(pick_yaw(rng, np.eye(3), R[1], np.arctan2(ax[1], ax[0]) + np.pi / 2, 2, explore=0.0)) @ UPRIGHT
+                    held["R1"] = rot_z(pick_yaw(rng, np.eye(3), R[1], np.arctan2(ax[1], ax[0]) + np.pi / 2, 2,
+                                                explore=0.0)) @ UPRIGHT
                 p = p_bar + GRASP_ALONG * ax + np.array([0.0, 0.0, height])
                 return with_arm(s, 1, p, held["R1"])
             return target
@@ -120,7 +121,8 @@ class HandoverTask(Task):
         pre1 = rng.uniform(0.07, 0.11)
         dz1 = rng.uniform(-0.004, 0.002)
         return PhaseExpert(sim, [
-            *pick_phases(sim, rng, self.bar, BAR[2], symmetry=2, yaw_offset=np.pi / 2, arm=0, speed=speed, along=along0),
+            *pick_phases(sim, rng, self.bar, BAR[2], symmetry=2, yaw_offset=np.pi / 2, arm=0, speed=speed,
+                         along=along0),
             lift_phase(sim, rng, rng.uniform(0.06, 0.09), arm=0, seconds=0.9),
             Phase("to_handover", to_handover, speed_steps(rng, 1.8, speed), [1.0, -1.0]),
             Phase("pregrasp1", grasp1(pre1), speed_steps(rng, 1.8, speed), [1.0, -1.0]),

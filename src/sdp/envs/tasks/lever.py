@@ -1,9 +1,10 @@
-"""``lever``: turn a hinged lever counter-clockwise into its red target sector and let go of it (one arm), like Turn_Lever.
+"""``lever``: turn a hinged lever counter-clockwise into its red target sector and let go of it (one arm), like
+Turn_Lever.
 
 Lever: an orange 16 x 2.5 x 2 cm bar (100 g) on a hub that turns about a pin perpendicular to the table, mounted on a
-post 2.5 cm above the surface; the pin has dry friction (0.08 N m, so the lever stays put on a tilted table) and damping,
-and turns at most 175 degrees either way from the start (a stop in the hub). The mount is clamped to the table at a random position
-(+-10 cm) with the bar at a uniform yaw (hinge angle 0).
+post 2.5 cm above the surface; the pin has dry friction (0.08 N m, so the lever stays put on a tilted table) and
+damping, and turns at most 175 degrees either way from the start (a stop in the hub). The mount is clamped to the table
+at a random position (+-10 cm) with the bar at a uniform yaw (hinge angle 0).
 
 Target sector: hinge angles 65 to 85 degrees counter-clockwise (about the table normal) from the start, marked beyond
 the bar's tip (radius 19 cm from the pin, clear of the bar) by two red posts (1.6 cm wide, 3.5 cm tall) at the sector's
@@ -67,7 +68,8 @@ class LeverTask(Task):
         mid = float(np.mean(SECTOR))
         qm = f"{np.cos(mid / 2):.6f} 0 0 {np.sin(mid / 2):.6f}"
         marks += (f'<geom name="lever_mark_mid" type="box" size="{MARK_BLOCK[0]} {MARK_BLOCK[1]} {MARK_BLOCK[2]}" '
-                  f'pos="{MARK_R * np.cos(mid):.5f} {MARK_R * np.sin(mid):.5f} {MARK_BLOCK[2]}" quat="{qm}" rgba="{RED}"/>')
+                  f'pos="{MARK_R * np.cos(mid):.5f} {MARK_R * np.sin(mid):.5f} {MARK_BLOCK[2]}" quat="{qm}" '
+                  f'rgba="{RED}"/>')
         body = f"""
       <body name="lever_base">
         <geom name="lever_post" type="cylinder" size="0.018 {POST_H / 2}" pos="0 0 {POST_H / 2}" rgba="0.3 0.3 0.33 1"/>
@@ -160,7 +162,8 @@ class LeverTask(Task):
         steps = speed_steps(rng, r * sweep / 0.045, speed)
         end = theta0 + sweep
         return PhaseExpert(sim, [
-            Phase("approach", fixed(theta0, clear, h_tcp + rng.uniform(0.07, 0.11)), speed_steps(rng, 1.6, speed), [1.0]),
+            Phase("approach", fixed(theta0, clear, h_tcp + rng.uniform(0.07, 0.11)), speed_steps(rng, 1.6, speed),
+                  [1.0]),
             Phase("descend", fixed(theta0, clear, h_tcp), speed_steps(rng, 0.9, speed), [1.0]),
             Phase("turn", None, steps, [1.0], path=arc),
             Phase("backoff", fixed(end, 0.02, h_tcp), speed_steps(rng, 0.4, speed), [1.0]),

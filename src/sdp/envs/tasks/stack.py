@@ -1,9 +1,9 @@
 """``stack``: put the small red block on the large green block (one arm).
 
 Blocks: red 4.4 cm cube (60 g) and green 6 cm cube (150 g), both friction 1.0, placed uniformly in a 26 x 26 cm square
-around the table centre at least 11 cm apart, with uniform yaws. Success: the red block rests on the green one (its centre
-2.2 cm +- 1 cm above the green top face along the table normal, within 3 cm of the green centre in the table plane, the
-blocks in contact) and the gripper has let go (no finger pad touches it). Step limit 300 (15 s).
+around the table centre at least 11 cm apart, with uniform yaws. Success: the red block rests on the green one (its
+centre 2.2 cm +- 1 cm above the green top face along the table normal, within 3 cm of the green centre in the table
+plane, the blocks in contact) and the gripper has let go (no finger pad touches it). Step limit 300 (15 s).
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ class StackTask(Task):
     max_episode_steps = 300
     chance_levels = {0.0: 0.0, 30.0: 0.0}  # docs/benchmark.md, chance level
     summary = "stack the small red block on the large green block and let go"
-    success_text = ("red centre 2.2 +- 1 cm above the green top face, within 3 cm of the green centre in the table plane, "
-                    "blocks in contact, no finger pad touching the red block")
+    success_text = ("red centre 2.2 +- 1 cm above the green top face, within 3 cm of the green centre in the table "
+                    "plane, blocks in contact, no finger pad touching the red block")
 
     def xml(self) -> TaskXML:
         return TaskXML(objects=box_body("cube_a", (HALF_A,) * 3, 0.06, (0.85, 0.15, 0.12, 1))
