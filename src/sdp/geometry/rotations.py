@@ -1,8 +1,8 @@
 """Rotation conversions in NumPy, float64, batched over leading axes.
 
-Conventions (docs/design.md section 3): quaternions are robomimic's ``(x, y, z, w)``; axis-angle is a 3-vector whose direction
-is the axis and whose norm is the angle in radians; rotation matrices act on column vectors, and their columns are the
-axes of the rotated frame in the world frame.
+Conventions (docs/design.md section 3): quaternions are robomimic's ``(x, y, z, w)``; axis-angle is a 3-vector whose
+direction is the axis and whose norm is the angle in radians; rotation matrices act on column vectors, and their columns
+are the axes of the rotated frame in the world frame.
 """
 
 from __future__ import annotations

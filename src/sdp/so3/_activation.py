@@ -35,7 +35,8 @@ def _grid_apply(x: torch.Tensor, A: torch.Tensor, B: torch.Tensor, act: nn.Modul
     return y
 
 
-def _grid_rows(x: torch.Tensor, A: torch.Tensor, B: torch.Tensor, act: nn.Module, separable: bool, rows: int) -> torch.Tensor:
+def _grid_rows(x: torch.Tensor, A: torch.Tensor, B: torch.Tensor, act: nn.Module, separable: bool,
+               rows: int) -> torch.Tensor:
     """:func:`_grid_apply` on ``x (M, K)``, ``rows`` rows at a time (the grid values of one chunk stay in cache)."""
     y = torch.empty_like(x)
     for i in range(0, x.shape[0], rows):
@@ -44,11 +45,12 @@ def _grid_rows(x: torch.Tensor, A: torch.Tensor, B: torch.Tensor, act: nn.Module
 
 
 class _ChunkedGrid(torch.autograd.Function):
-    """The grid activation chunk by chunk; the backward pass recomputes each chunk's grid values instead of storing them.
+    """The grid activation chunk by chunk; the backward pass recomputes each chunk's grid values instead of storing
+    them.
 
-    The grid values ``(M, G)`` are ``G / K`` times larger than the features (22x at (10, 20), 57x at (16, 32)): the plain
-    path streams them through memory several times and autograd keeps two copies. Chunks of about a megabyte stay in
-    cache, and training stores only the input. Backward per chunk: ``z = x A``, ``gx = (act'(z) * (gy B^T)) A^T``
+    The grid values ``(M, G)`` are ``G / K`` times larger than the features (22x at (10, 20), 57x at (16, 32)): the
+    plain path streams them through memory several times and autograd keeps two copies. Chunks of about a megabyte stay
+    in cache, and training stores only the input. Backward per chunk: ``z = x A``, ``gx = (act'(z) * (gy B^T)) A^T``
     (three products and one elementwise pass; the separable form's degree 0 adds ``act'(x_0) gy_0``).
     """
 
@@ -194,7 +196,8 @@ class S2Activation(nn.Module):
         A, B = self._mats(dtype, x.device)
         flat = x.reshape(-1, x.shape[-1]).to(dtype)
         with full_precision(x.device):
-            if torch.compiler.is_compiling():  # one plain graph for the compiler to fuse (no chunks, no custom backward)
+            # one plain graph for the compiler to fuse (no chunks, no custom backward)
+            if torch.compiler.is_compiling():
                 return _grid_apply(flat, A, B, self.act, self.separable).view(x.shape)
             rows = self._chunk(x.device)
             if not recording(flat):  # no graph: the chunk loop itself (also what a TorchScript trace can record)
@@ -204,8 +207,8 @@ class S2Activation(nn.Module):
     def forward_cm(self, z: torch.Tensor) -> torch.Tensor:
         """Coefficient-major ``(K, ..., C) -> (K, ..., C)``; equals :meth:`forward` in the other layout."""
         if z.shape[0] != num_coeffs(self.lmax):
-            raise ValueError(f"{type(self).__name__}(lmax={self.lmax}).forward_cm expects ({num_coeffs(self.lmax)}, ..., C), "
-                             f"got {tuple(z.shape)}")
+            raise ValueError(f"{type(self).__name__}(lmax={self.lmax}).forward_cm expects "
+                             f"({num_coeffs(self.lmax)}, ..., C), got {tuple(z.shape)}")
         dtype = compute_dtype(z)
         A, B = self._mats(dtype, z.device)
         At, Bt = cached(self, ("grid_t", dtype), lambda: (A.t(), B.t()), [self.to_grid, self.from_grid])
@@ -282,7 +285,8 @@ class GatedActivation(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.shape[-2:] != (self.channels, num_coeffs(self.lmax)):
-            raise ValueError(f"GatedActivation expects (..., {self.channels}, {num_coeffs(self.lmax)}), got {tuple(x.shape)}")
+            raise ValueError(f"GatedActivation expects (..., {self.channels}, {num_coeffs(self.lmax)}), "
+                             f"got {tuple(x.shape)}")
         if self.lmax == 0:
             return self.act(x)
         x0 = x[..., :1]  # (..., C, 1)
@@ -300,7 +304,8 @@ class GatedActivation(nn.Module):
             return self.act(z)
         x0 = z[0]  # (..., C)
         sq = z[1:].square()
-        norms = torch.stack([sq[l * l - 1:(l + 1) * (l + 1) - 1].sum(0) for l in range(1, self.lmax + 1)])  # (L, ..., C)
+        norms = torch.stack([sq[l * l - 1:(l + 1) * (l + 1) - 1].sum(0)
+                             for l in range(1, self.lmax + 1)])  # (L, ..., C)
         norms = (norms + self.eps * self.eps).sqrt()
         shape = (self.lmax, *[1] * (z.dim() - 2), c)
 
@@ -313,7 +318,8 @@ class GatedActivation(nn.Module):
         return torch.cat([y0[None], z[1:] * gates[self.gate_index]])
 
 
-def make_activation(kind: str, channels: int, lmax: int, res: tuple[int, int] = (16, 32), act: str = "silu") -> nn.Module:
+def make_activation(kind: str, channels: int, lmax: int, res: tuple[int, int] = (16, 32),
+                    act: str = "silu") -> nn.Module:
     """Build an activation by name: ``"s2"`` (:class:`S2Activation`), ``"separable"`` or ``"gate"`` (exact)."""
     if kind == "s2":
         return S2Activation(lmax, res, act)

@@ -1,11 +1,12 @@
-"""Mixed precision (``torch.autocast``, as ``sdp train --mixed-precision bf16|fp16`` turns on): what runs in which dtype.
+"""Mixed precision (``torch.autocast``, as ``sdp train --mixed-precision bf16|fp16`` turns on): what runs in which
+dtype.
 
 Autocast casts the inputs of matrix products to the low-precision dtype and leaves most other operations alone. Two
 kinds of code need more than that:
 
 - geometry (rotations, SVD projections, nearest neighbours, edge frames, Wigner matrices) and the loss must stay in
-  float32: neighbour ranks and rotation matrices in bf16 would be wrong, and ``det`` / SVD have no bf16 kernels. They run
-  under :func:`full_precision`.
+  float32: neighbour ranks and rotation matrices in bf16 would be wrong, and ``det`` / SVD have no bf16 kernels. They
+  run under :func:`full_precision`.
 - the fast paths' custom autograd functions and ``out=`` products, which autocast does not reach (their backward runs
   outside autocast; an ``out=`` product refuses mixed dtypes). They compute in :func:`compute_dtype` explicitly, with
   autocast off inside.

@@ -1,11 +1,11 @@
 """The coefficient-major layout ``(K, ..., C)`` of the fast paths: conversions, the per-degree product, a weight cache.
 
-The package's public layout is ``(..., C, K)`` (docs/design.md section 3). Layers that mix channels within each degree (per-degree
-linear maps, temporal convolutions) need, for every degree ``l``, a matrix of rows ``(m, position)`` by channels; in
-``(..., C, K)`` each such product needs a transposed copy of its input and of its output, and the degrees' results a
-concatenation. With the coefficient axis first and channels last, the degree-``l`` block ``z[l*l:(l+1)**2]`` of a
-contiguous tensor is a contiguous ``((2l+1) N, C)`` matrix, and so is the matching block of the output: one plain product
-per degree, written straight into its rows. An S2 grid activation reads the same tensor as a ``(K, M)`` matrix.
+The package's public layout is ``(..., C, K)`` (docs/design.md section 3). Layers that mix channels within each degree
+(per-degree linear maps, temporal convolutions) need, for every degree ``l``, a matrix of rows ``(m, position)`` by
+channels; in ``(..., C, K)`` each such product needs a transposed copy of its input and of its output, and the degrees'
+results a concatenation. With the coefficient axis first and channels last, the degree-``l`` block ``z[l*l:(l+1)**2]``
+of a contiguous tensor is a contiguous ``((2l+1) N, C)`` matrix, and so is the matching block of the output: one plain
+product per degree, written straight into its rows. An S2 grid activation reads the same tensor as a ``(K, M)`` matrix.
 
 Layers offer ``forward_cm`` methods on this layout beside their ``forward`` (the reference, in the public layout); a
 network converts once at its input (:func:`to_coeff_major`) and once at its output (:func:`from_coeff_major`).
@@ -50,8 +50,8 @@ def cached(module: nn.Module, key, build: Callable[[], torch.Tensor | tuple[torc
            sources: Sequence[torch.Tensor]):
     """``build()`` (a tensor or a tuple of tensors derived from ``sources``), cached on ``module`` under ``key``.
 
-    While autograd records on a source, ``build()`` runs every call (differentiable, possibly returning views). Otherwise
-    the result is made contiguous and reused until a source changes: an in-place update (optimizer step,
+    While autograd records on a source, ``build()`` runs every call (differentiable, possibly returning views).
+    Otherwise the result is made contiguous and reused until a source changes: an in-place update (optimizer step,
     ``load_state_dict``) bumps its version counter, ``.to()`` changes its storage, dtype or device. The cache is a plain
     attribute, not part of the state dict; its tensors are ordinary ones even when built under ``torch.inference_mode``.
     """

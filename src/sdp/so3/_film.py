@@ -17,7 +17,8 @@ def spherical_film(h: torch.Tensor, gamma: torch.Tensor, beta: torch.Tensor, eps
                    gain: torch.Tensor | None = None) -> torch.Tensor:
     r"""``SFiLM(h | gamma, beta)`` per channel and degree.
 
-    - ``l = 0``: ``gamma_0 h_0 + beta_0`` (plain FiLM: keeps the sign of ``h_0``, which the ``l > 0`` formula would drop).
+    - ``l = 0``: ``gamma_0 h_0 + beta_0`` (plain FiLM: keeps the sign of ``h_0``, which the ``l > 0`` formula would
+      drop).
     - ``l > 0``: ``(<gamma_l, h_l> / sqrt(|h_l|^2 + eps^2) + s_l) h_l + beta_l``, with ``s_l`` an optional invariant
       gain (``gain``, e.g. a function of the diffusion step: without it nothing but the scene's degree-``l`` part
       scales the degree-``l`` features).
@@ -85,7 +86,8 @@ def _degree_sums(lmax: int, dtype: torch.dtype, device: torch.device) -> torch.T
 
 
 class SphericalFiLM(nn.Module):
-    """SFiLM layer: ``gamma = Gamma(c)``, ``beta = B(c)`` by per-degree linear maps of the condition, then :func:`spherical_film`.
+    """SFiLM layer: ``gamma = Gamma(c)``, ``beta = B(c)`` by per-degree linear maps of the condition, then
+    :func:`spherical_film`.
 
     The projections are linear, so a caller may split the condition into parts and project each once
     (:meth:`project`), e.g. the scene part once per action chunk and the timestep part per denoising step.
@@ -129,7 +131,8 @@ class SphericalFiLM(nn.Module):
         """
         c = self.channels
         if h.shape[0] != num_coeffs(self.lmax) or h.shape[-1] != c:
-            raise ValueError(f"SphericalFiLM.modulate_cm expects h ({num_coeffs(self.lmax)}, ..., {c}), got {tuple(h.shape)}")
+            raise ValueError(f"SphericalFiLM.modulate_cm expects h ({num_coeffs(self.lmax)}, ..., {c}), "
+                             f"got {tuple(h.shape)}")
         gamma, beta = projected[..., :c], projected[..., c:]
         if shift0 is None:
             return spherical_film_cm(h, gamma, beta, self.eps, gain=gain)
@@ -138,5 +141,6 @@ class SphericalFiLM(nn.Module):
 
     def forward(self, h: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         if h.shape[-2:] != (self.channels, num_coeffs(self.lmax)):
-            raise ValueError(f"SphericalFiLM expects h (..., {self.channels}, {num_coeffs(self.lmax)}), got {tuple(h.shape)}")
+            raise ValueError(f"SphericalFiLM expects h (..., {self.channels}, {num_coeffs(self.lmax)}), "
+                             f"got {tuple(h.shape)}")
         return self.modulate(h, self.project(cond))

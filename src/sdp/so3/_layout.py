@@ -103,5 +103,6 @@ def block_norms(x: torch.Tensor, eps: float = 0.0) -> torch.Tensor:
 
 
 def add_to_degree0(x: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
-    """``x (..., C, K)`` plus ``bias (C,)`` on degree 0 only, as one broadcast add (no copy of ``x`` by concatenation)."""
+    """``x (..., C, K)`` plus ``bias (C,)`` on degree 0 only, as one broadcast add (no copy of ``x`` by
+    concatenation)."""
     return x + torch.nn.functional.pad(bias[:, None], (0, x.shape[-1] - 1))

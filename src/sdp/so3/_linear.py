@@ -38,7 +38,8 @@ class SO3Linear(nn.Module):
         self.register_buffer("degree_index", degree_of_coeff(lmax), persistent=False)
 
     def extra_repr(self) -> str:
-        return f"{self.in_channels}x(0..{self.lmax}) -> {self.out_channels}x(0..{self.lmax}), bias={self.bias is not None}"
+        return (f"{self.in_channels}x(0..{self.lmax}) -> {self.out_channels}x(0..{self.lmax}), "
+                f"bias={self.bias is not None}")
 
     def _check(self, x: torch.Tensor) -> None:
         if x.dim() < 2 or x.shape[-2] != self.in_channels or x.shape[-1] != num_coeffs(self.lmax):
@@ -47,7 +48,8 @@ class SO3Linear(nn.Module):
             )
 
     def forward(self, x: torch.Tensor, with_bias: bool = True) -> torch.Tensor:
-        """``(..., C_in, K) -> (..., C_out, K)``; ``with_bias=False`` skips the degree-0 bias (for split projections)."""
+        """``(..., C_in, K) -> (..., C_out, K)``; ``with_bias=False`` skips the degree-0 bias (for split
+        projections)."""
         self._check(x)
         xt = x.transpose(-1, -2)  # (..., K, C_in)
         # torch.split, not slicing: the backward is one concatenation instead of a zero-filled copy per degree

@@ -38,7 +38,8 @@ class SO3RMSNorm(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.shape[-2:] != (self.channels, num_coeffs(self.lmax)):
-            raise ValueError(f"SO3RMSNorm expects (..., {self.channels}, {num_coeffs(self.lmax)}), got {tuple(x.shape)}")
+            raise ValueError(f"SO3RMSNorm expects (..., {self.channels}, {num_coeffs(self.lmax)}), "
+                             f"got {tuple(x.shape)}")
         k = x.shape[-1]
         if self.center:  # torch.split, not slicing: one concatenation in the backward, no zero-filled copies
             x0, rest = torch.split(x, [1, k - 1], dim=-1)
@@ -63,13 +64,16 @@ class SO3RMSNorm(nn.Module):
             x0, rest = torch.split(z, [1, k - 1])
             z = torch.cat([x0 - x0.mean(dim=-1, keepdim=True), rest])
         balance = cached(self, ("balance", z.dtype), lambda: self.balance.to(z.dtype)[None], [self.balance])  # (1, K)
-        ms = (balance @ z.square().reshape(k, -1)).view(z.shape[1:]).mean(-1, keepdim=True)  # (1, K) @ (K, N C) -> (..., 1)
+        # (1, K) @ (K, N C) -> (..., 1)
+        ms = (balance @ z.square().reshape(k, -1)).view(z.shape[1:]).mean(-1, keepdim=True)
         inv = torch.rsqrt(ms + self.eps)
         if self.weight is None:
             return z * inv
-        w = cached(self, ("weight_cm", z.dim()), lambda: self.weight[self.degree_index].reshape(k, *[1] * (z.dim() - 2), c),
+        w = cached(self, ("weight_cm", z.dim()),
+                   lambda: self.weight[self.degree_index].reshape(k, *[1] * (z.dim() - 2), c),
                    [self.weight])  # (K, 1.., C) per-coefficient scale
-        if recording(z, self.weight, self.bias):  # the bias on degree 0 as a zero-padded (K, 1.., C) term: one fused pass
+        # the bias on degree 0 as a zero-padded (K, 1.., C) term: one fused pass
+        if recording(z, self.weight, self.bias):
             b = torch.nn.functional.pad(self.bias[None], (0, 0, 0, k - 1)).view(k, *[1] * (z.dim() - 2), c)
             return torch.addcmul(b, z * inv, w)
         y = z.mul(inv) if not self.center else z.mul_(inv)  # z is our own copy when centred

@@ -60,8 +60,10 @@ def _matrices_cpu(lmax: int, res_beta: int, res_alpha: int, quadrature: str) -> 
 
 
 def s2_grid_matrices(lmax: int, res: tuple[int, int], dtype: torch.dtype = torch.float64,
-                     device: torch.device | None = None, quadrature: str = "gauss") -> tuple[torch.Tensor, torch.Tensor]:
-    """``(A, B)`` with ``A (K, G)`` mapping coefficients to grid values and ``B (G, K)`` back; ``G = res_beta * res_alpha``.
+                     device: torch.device | None = None,
+                     quadrature: str = "gauss") -> tuple[torch.Tensor, torch.Tensor]:
+    """``(A, B)`` with ``A (K, G)`` mapping coefficients to grid values and ``B (G, K)`` back;
+    ``G = res_beta * res_alpha``.
 
     ``res = (res_beta, res_alpha)``: points in polar angle and in azimuth. Grid values follow e3nn's ``ToS2Grid``
     convention, so an activation sees the same numbers as e3nn's S2 activation would. ``quadrature``:
@@ -78,6 +80,7 @@ def s2_grid_matrices(lmax: int, res: tuple[int, int], dtype: torch.dtype = torch
     if quadrature == "soft" and (res_beta % 2 or res_beta < 2 * (lmax + 1)):
         raise ValueError(f"the 'soft' S2 grid for lmax={lmax} needs an even res_beta >= {2 * (lmax + 1)}, got {res}")
     if res_beta < lmax + 1 or res_alpha < 2 * lmax + 1:
-        raise ValueError(f"an S2 grid for lmax={lmax} needs res_beta >= {lmax + 1} and res_alpha >= {2 * lmax + 1}, got {res}")
+        raise ValueError(f"an S2 grid for lmax={lmax} needs res_beta >= {lmax + 1} and res_alpha >= {2 * lmax + 1}, "
+                         f"got {res}")
     A, B = _matrices_cpu(lmax, res_beta, res_alpha, quadrature)
     return A.to(dtype=dtype, device=device), B.to(dtype=dtype, device=device)

@@ -96,12 +96,14 @@ class SphericalConv1d(nn.Module):
     def forward_cm(self, z: torch.Tensor) -> torch.Tensor:
         """Coefficient-major ``z (K, B, T, C_in) -> (K, B, T', C_out)``; equals :meth:`forward` in the other layout.
 
-        Pad (and zero-insert, if transposed) the time axis, unfold the windows into ``(K, B T', C_in ks)`` rows (the only
-        copy), then one product per degree with the cached ``(C_in ks, C_out)`` kernels and the bias fused into degree 0.
+        Pad (and zero-insert, if transposed) the time axis, unfold the windows into ``(K, B T', C_in ks)`` rows (the
+        only copy), then one product per degree with the cached ``(C_in ks, C_out)`` kernels and the bias fused into
+        degree 0.
         """
         k, ks = num_coeffs(self.lmax), self.kernel_size
         if z.dim() != 4 or z.shape[0] != k or z.shape[-1] != self.in_channels:
-            raise ValueError(f"SphericalConv1d.forward_cm expects ({k}, B, T, {self.in_channels}), got {tuple(z.shape)}")
+            raise ValueError(f"SphericalConv1d.forward_cm expects ({k}, B, T, {self.in_channels}), "
+                             f"got {tuple(z.shape)}")
         if self.transposed:
             _, b, t, c = z.shape
             if self.stride > 1:  # insert stride-1 zeros between time steps
@@ -120,12 +122,14 @@ class SphericalConv1d(nn.Module):
         return degree_matmul(cols, weights, self.bias).view(k, b, tp, self.out_channels)
 
     def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
-        """The definition, tap by tap: ``y[t'] = sum_j x[t' s + j - p] W_l[:, :, j]`` for a convolution, and for a transposed
-        one every input step scattered to ``y[t s + j - p] += x[t] W_l[:, :, j]``; equals :meth:`forward`."""
+        """The definition, tap by tap: ``y[t'] = sum_j x[t' s + j - p] W_l[:, :, j]`` for a convolution, and for a
+        transposed one every input step scattered to ``y[t s + j - p] += x[t] W_l[:, :, j]``; equals
+        :meth:`forward`."""
         self._check(x)
         b, t, _, k = x.shape
         ks, s, p = self.kernel_size, self.stride, self.padding
-        w = self.weight[degree_of_coeff(self.lmax, x.device)]  # per coefficient: (K, C_out, C_in, ks) or (K, C_in, C_out, ks)
+        # per coefficient: (K, C_out, C_in, ks) or (K, C_in, C_out, ks)
+        w = self.weight[degree_of_coeff(self.lmax, x.device)]
         if self.transposed:
             t_out = (t - 1) * s - 2 * p + ks + self.output_padding
             full = x.new_zeros(b, (t - 1) * s + ks + self.output_padding, self.out_channels, k)  # before cropping p
@@ -146,7 +150,8 @@ class SphericalConv1d(nn.Module):
 
 
 class SphericalDownsample1d(SphericalConv1d):
-    """Halve the time axis: per-degree convolution with kernel 3, stride 2, padding 1. ``(B, T, C, K) -> (B, ceil(T/2), C, K)``."""
+    """Halve the time axis: per-degree convolution with kernel 3, stride 2, padding 1.
+    ``(B, T, C, K) -> (B, ceil(T/2), C, K)``."""
 
     def __init__(self, channels: int, lmax: int):
         super().__init__(channels, channels, lmax, kernel_size=3, stride=2, padding=1)

@@ -17,14 +17,16 @@ def sinusoidal_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0)
     if dim % 2:
         raise ValueError(f"sinusoidal embedding dim must be even, got {dim}")
     half = dim // 2
-    freqs = torch.exp(-math.log(max_period) * torch.arange(half, dtype=torch.float64, device=t.device) / max(half - 1, 1))
+    freqs = torch.exp(-math.log(max_period) * torch.arange(half, dtype=torch.float64, device=t.device)
+                      / max(half - 1, 1))
     args = t.to(torch.float64)[:, None] * freqs[None, :]
     dtype = t.dtype if t.is_floating_point() else torch.get_default_dtype()
     return torch.cat([args.sin(), args.cos()], dim=-1).to(dtype)
 
 
 class TimestepEmbedding(nn.Module):
-    """Diffusion-step embedding as degree-0 spherical channels: sinusoid -> Linear -> Mish -> Linear (as Diffusion Policy).
+    """Diffusion-step embedding as degree-0 spherical channels: sinusoid -> Linear -> Mish -> Linear (as Diffusion
+    Policy).
 
     Args:
         dim: output channels ``C_t`` (and sinusoid size).

@@ -100,10 +100,12 @@ def rand_rotation(*shape: int, dtype: torch.dtype | None = None, generator: torc
 
 
 def edge_rotation(r: torch.Tensor, eps: float = 1e-12) -> torch.Tensor:
-    """Rotations ``Q (..., 3, 3)`` that take each direction ``r (..., 3)`` onto e3nn's polar axis ``y``: ``Q r/|r| = e_y``.
+    """Rotations ``Q (..., 3, 3)`` that take each direction ``r (..., 3)`` onto e3nn's polar axis ``y``:
+    ``Q r/|r| = e_y``.
 
-    The roll of ``Q`` about ``y`` is arbitrary (a fixed choice that is smooth away from a switch); any function built from
-    a map that commutes with rotations about ``y`` does not depend on it. Zero vectors give an arbitrary valid rotation.
+    The roll of ``Q`` about ``y`` is arbitrary (a fixed choice that is smooth away from a switch); any function built
+    from a map that commutes with rotations about ``y`` does not depend on it. Zero vectors give an arbitrary valid
+    rotation.
     """
     n = r / r.norm(dim=-1, keepdim=True).clamp_min(eps)
     # helper axis: the world axis least aligned with n, so the cross product is well conditioned

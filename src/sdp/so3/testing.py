@@ -63,7 +63,8 @@ def _transform_tensor(x: torch.Tensor, kind: TypeSpec, R: torch.Tensor, t: torch
 
 def transform(obj: Any, types: TypeSpec, R: torch.Tensor, t: torch.Tensor) -> Any:
     """Apply the rotation ``R (3, 3)`` and translation ``t (3,)`` to a structure of tensors described by ``types``."""
-    if isinstance(obj, torch.Tensor) or obj is None or not isinstance(types, (Mapping, Sequence)) or isinstance(types, str):
+    if (isinstance(obj, torch.Tensor) or obj is None or not isinstance(types, (Mapping, Sequence))
+            or isinstance(types, str)):
         if isinstance(obj, torch.Tensor):
             return _transform_tensor(obj, types, R, t)
         return obj
@@ -117,12 +118,15 @@ def equivariance_error(
     with torch.no_grad():
         base = fn(*args)
         for _ in range(trials):
-            R = rand_rotation(dtype=torch.float64, generator=gen).to(ref_dtype) if rotate else torch.eye(3, dtype=ref_dtype)
-            t = (torch.randn(3, generator=gen, dtype=torch.float64) if translate else torch.zeros(3, dtype=torch.float64))
+            R = (rand_rotation(dtype=torch.float64, generator=gen).to(ref_dtype) if rotate
+                 else torch.eye(3, dtype=ref_dtype))
+            t = (torch.randn(3, generator=gen, dtype=torch.float64) if translate
+                 else torch.zeros(3, dtype=torch.float64))
             t = t.to(ref_dtype)
             out_rot = fn(*transform(tuple(args), tuple(in_types), R, t))
             expected = transform(base, out_types, R, t)
-            for (name, got, kind), (_, want, _) in zip(_flatten(out_rot, out_types, ""), _flatten(expected, out_types, "")):
+            for (name, got, kind), (_, want, _) in zip(_flatten(out_rot, out_types, ""),
+                                                       _flatten(expected, out_types, "")):
                 if kind is None:
                     continue
                 scale = want.abs().max().clamp_min(torch.finfo(want.dtype).tiny).item()
@@ -145,9 +149,11 @@ def assert_equivariant(
 ) -> dict[str, float]:
     """Raise ``AssertionError`` naming every output whose relative equivariance error exceeds ``tol``.
 
-    ``tol`` defaults to :func:`default_tolerance` of the inputs' dtype. Returns the errors, so a test can also report them.
+    ``tol`` defaults to :func:`default_tolerance` of the inputs' dtype. Returns the errors, so a test can also report
+    them.
     """
-    errors = equivariance_error(fn, args, in_types, out_types, translate=translate, rotate=rotate, trials=trials, seed=seed)
+    errors = equivariance_error(fn, args, in_types, out_types, translate=translate, rotate=rotate, trials=trials,
+                                seed=seed)
     if not errors:
         raise AssertionError("no output was checked: every output type is None")
     if tol is None:

@@ -1,4 +1,5 @@
-"""Vector-neuron layers (Deng et al., 2021): SO(3)-equivariant maps of degree-1 features, used by the EquiBot-style baseline.
+"""Vector-neuron layers (Deng et al., 2021): SO(3)-equivariant maps of degree-1 features, used by the EquiBot-style
+baseline.
 
 A vector-neuron feature is a list of ``C`` 3-vectors, laid out ``(..., C, 3)`` (channels, then x y z); a rotation ``R``
 acts on every vector: ``V -> V R^T``. Everything here commutes with that action exactly:
@@ -71,7 +72,8 @@ class VNLeakyReLU(nn.Module):
 
 
 class VNLayerNorm(nn.Module):
-    """``(..., C, 3) -> (..., C, 3)``: ``g_c v_c / sqrt(mean_c |v_c|^2 + eps)``; the statistics are over the channels."""
+    """``(..., C, 3) -> (..., C, 3)``: ``g_c v_c / sqrt(mean_c |v_c|^2 + eps)``; the statistics are over the
+    channels."""
 
     def __init__(self, channels: int, eps: float = 1e-6):
         super().__init__()
@@ -85,7 +87,8 @@ class VNLayerNorm(nn.Module):
 
 
 class VNInvariant(nn.Module):
-    """Rotation-invariant scalars of vector features: ``(..., C, 3) -> (..., S)``, ``s_o = <a_o, b_o> / sqrt(|b_o|^2 + eps^2)``.
+    """Rotation-invariant scalars of vector features: ``(..., C, 3) -> (..., S)``,
+    ``s_o = <a_o, b_o> / sqrt(|b_o|^2 + eps^2)``.
 
     ``a = A v`` and ``b = B v`` are two learned :class:`VNLinear` maps; the result is the signed length of ``a_o``
     along ``b_o``, so it scales like the input (degree 1), unlike a plain dot product.
@@ -121,7 +124,8 @@ def vn_max_pool(v: torch.Tensor, direction: torch.Tensor, dim: int) -> torch.Ten
 
 
 class VNMaxPool(nn.Module):
-    """:func:`vn_max_pool` over the points of ``(B, N, C, 3) -> (B, C, 3)``; each channel's direction is its mean over N.
+    """:func:`vn_max_pool` over the points of ``(B, N, C, 3) -> (B, C, 3)``; each channel's direction is its mean over
+    N.
 
     The direction is not learned: a hard pick passes no gradient to whatever chooses it (a learned direction, as in
     the VN paper, would stay at its initial value), while the channel mean is an equivariant, data-dependent choice.

@@ -2,10 +2,10 @@
 
 The network compiles to one graph per shape: its fast paths take their plain form while compiling (``S2Activation``,
 ``cached``, the small-row layer norm) and its constant tables (edge-frame Wigner maps, degree sums) are read from the
-process-wide cache (:func:`sdp.so3._cache.constant_cache`) as constants. Those tables must exist before tracing: a builder
-traced inside the encoder's loop over levels would break the graph there and send the whole loop back to eager mode.
-:func:`compile_loss` therefore runs the loss once eagerly first. Only the input checks at the start of a loss break the
-graph (they read tensor values).
+process-wide cache (:func:`sdp.so3._cache.constant_cache`) as constants. Those tables must exist before tracing: a
+builder traced inside the encoder's loop over levels would break the graph there and send the whole loop back to eager
+mode. :func:`compile_loss` therefore runs the loss once eagerly first. Only the input checks at the start of a loss
+break the graph (they read tensor values).
 
 The option is meant for GPUs. On a CPU, inductor compiled for long and the step was no faster than the eager fast
 paths; worse, with PyTorch 2.13 its generated CPU code for the small test SDP's origin block (32 points onto one

@@ -1,4 +1,5 @@
-"""The training run's configuration: one dataclass, validated on construction, saved as ``RUN_DIR/train_config.json``."""
+"""The training run's configuration: one dataclass, validated on construction, saved as
+``RUN_DIR/train_config.json``."""
 
 from __future__ import annotations
 
@@ -157,7 +158,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.lr must be > 0, got {self.lr}")
         if len(self.betas) != 2 or not all(0.0 <= b < 1.0 for b in self.betas):
             raise ValueError(f"TrainConfig.betas must be two numbers in [0, 1), got {self.betas}")
-        for name in ("weight_decay", "grad_clip_norm", "warmup_steps", "eval_every", "ema_update_after_step", "val_demos"):
+        for name in ("weight_decay", "grad_clip_norm", "warmup_steps", "eval_every", "ema_update_after_step",
+                     "val_demos"):
             if getattr(self, name) < 0:
                 raise ValueError(f"TrainConfig.{name} must be >= 0, got {getattr(self, name)}")
         if self.lr_schedule not in SCHEDULES:
@@ -166,7 +168,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig: need 0 <= ema_min_decay <= ema_max_decay < 1, "
                              f"got {self.ema_min_decay}, {self.ema_max_decay}")
         if self.ema_power <= 0 or self.ema_inv_gamma <= 0:
-            raise ValueError(f"TrainConfig: ema_power and ema_inv_gamma must be > 0, got {self.ema_power}, {self.ema_inv_gamma}")
+            raise ValueError("TrainConfig: ema_power and ema_inv_gamma must be > 0, "
+                             f"got {self.ema_power}, {self.ema_inv_gamma}")
         if not 0.0 <= self.augment_rotation_deg <= 180.0:
             raise ValueError(f"TrainConfig.augment_rotation_deg must be in [0, 180], got {self.augment_rotation_deg}")
         if self.seed < 0 or self.eval_seed < 0:
@@ -182,7 +185,8 @@ class TrainConfig:
         if self.threads is not None and (not isinstance(self.threads, int) or self.threads < 1):
             raise ValueError(f"TrainConfig.threads must be an integer >= 1 or None, got {self.threads!r}")
         if self.eval_every and not self.eval_task:
-            raise ValueError("TrainConfig.eval_every is set but eval_task is not: name the benchmark task to evaluate on")
+            raise ValueError("TrainConfig.eval_every is set but eval_task is not: "
+                             "name the benchmark task to evaluate on")
         if not self.eval_tilts:
             raise ValueError("TrainConfig.eval_tilts: give at least one tilt level")
 
@@ -192,7 +196,8 @@ class TrainConfig:
         return min(self.warmup_steps, self.steps // 10)
 
     def to_dict(self) -> dict[str, Any]:
-        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in dataclasses.fields(self)}
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
+                for f in dataclasses.fields(self)}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TrainConfig:

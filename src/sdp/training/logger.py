@@ -24,7 +24,8 @@ class RunLogger:
     """
 
     def __init__(self, directory: str | Path, enabled: bool = True, wandb_project: str | None = None,
-                 wandb_config: dict[str, Any] | None = None, wandb_id: str | None = None, purge_step: int | None = None):
+                 wandb_config: dict[str, Any] | None = None, wandb_id: str | None = None,
+                 purge_step: int | None = None):
         self.enabled = enabled
         self._tb = None
         self._wandb = None
