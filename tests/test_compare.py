@@ -29,7 +29,8 @@ def fake_records():
     for (label, task), vals in rates.items():
         for tilt, v in zip((0.0, 15.0, 30.0), vals):
             for seed, delta in ((0, -0.1), (1, 0.1)):  # two seeds average to v
-                recs.append({"label": label, "task": task, "tilt_deg": tilt, "success_rate": v + delta, "train_seed": seed})
+                recs.append({"label": label, "task": task, "tilt_deg": tilt, "success_rate": v + delta,
+                             "train_seed": seed})
     return recs
 
 
@@ -101,7 +102,8 @@ def _write_demos(path, n_demos=2, T=24, n_points=32):
                                               rng.uniform(0, 1, (T, n_points, 3))], -1),
                "robot0_eef_pos": pos, "robot0_eef_quat": np.tile([1.0, 0, 0, 0], (T, 1)),
                "robot0_gripper_qpos": np.tile([0.02, -0.02], (T, 1))}
-        actions = np.concatenate([pos + 0.01, np.tile([np.pi, 0, 0], (T, 1)), np.where(np.arange(T)[:, None] > T / 2, 1.0, -1.0)], -1)
+        actions = np.concatenate([pos + 0.01, np.tile([np.pi, 0, 0], (T, 1)),
+                                  np.where(np.arange(T)[:, None] > T / 2, 1.0, -1.0)], -1)
         w.add(obs, actions)
     w.finish()
     return path

@@ -7,7 +7,8 @@ Floors, bottom to top (a package may import its own floor's packages only where 
     parts       encoders, denoisers, envs                   (envs: the benchmark; no models)
     policies    policies
     training    training
-    workflows   workflows                                   (evaluation, compare, quickstart, diagnose, speed, selfcheck)
+    workflows   workflows                                   (evaluation, compare, quickstart, diagnose, speed,
+                                                             selfcheck)
     interface   cli, __main__
 """
 
@@ -137,6 +138,7 @@ def test_package_imports_without_heavy_modules():
     import subprocess
     import sys
 
-    code = "import sys, sdp, sdp.cli; sdp.cli.build_parser(); print(sorted(m for m in ('mujoco','diffusers','h5py') if m in sys.modules))"
+    code = ("import sys, sdp, sdp.cli; sdp.cli.build_parser(); "
+            "print(sorted(m for m in ('mujoco','diffusers','h5py') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]", f"`sdp --help` imports heavy modules: {out}"

@@ -15,8 +15,8 @@ from sdp import SDPConfig, SphericalDiffusionPolicy
 from sdp.so3 import rand_rotation
 
 D64 = torch.float64
-SMALL = dict(n_points=64, horizon=8, n_action_steps=4, encoder_channels=(8, 16), encoder_out_channels=8, encoder_heads=2,
-             encoder_k=8, unet_dims=(8, 16), time_channels=8, num_inference_steps=4)
+SMALL = dict(n_points=64, horizon=8, n_action_steps=4, encoder_channels=(8, 16), encoder_out_channels=8,
+             encoder_heads=2, encoder_k=8, unet_dims=(8, 16), time_channels=8, num_inference_steps=4)
 
 
 def observation(b: int, arms: int, seed: int = 0, n: int = 64) -> dict[str, torch.Tensor]:
@@ -54,13 +54,15 @@ def rel_err(a: torch.Tensor, b: torch.Tensor) -> float:
 
 
 @pytest.mark.parametrize("arms, kw", [(1, {}), (2, {}), (1, {"unet_activation": "gate", "encoder_activation": "gate"}),
-                                      (1, {"unet_activation": "separable", "sampler": "ddpm", "num_inference_steps": 5})])
+                                      (1, {"unet_activation": "separable", "sampler": "ddpm",
+                                           "num_inference_steps": 5})])
 def test_actions_of_the_fast_path_equal_the_reference_path(arms, kw):
     p = policy(arms, **kw)
     obs = observation(2, arms)
     noise = torch.randn(2, p.config.horizon, arms, 13, dtype=D64)
     fast = p.predict_action(obs, initial_noise=noise, generator=torch.Generator().manual_seed(5))["action"]
-    ref = p.predict_action(obs, initial_noise=noise, generator=torch.Generator().manual_seed(5), reference=True)["action"]
+    ref = p.predict_action(obs, initial_noise=noise, generator=torch.Generator().manual_seed(5),
+                           reference=True)["action"]
     assert rel_err(fast, ref) < 1e-10, rel_err(fast, ref)
 
 

@@ -170,7 +170,8 @@ def test_normalizer_batch_and_low_dim_loading(demo_file):
     sub = ds.normalizer_batch(max_windows=3, seed=1)
     assert sub["action"].shape[0] == 3
     low = DemoDataset(demo_file, horizon=4, n_action_steps=2, with_point_cloud=False)
-    assert "point_cloud" not in low.get_batch([0]) and torch.equal(low.get_batch([5])["action"], ds.get_batch([5])["action"])
+    assert "point_cloud" not in low.get_batch([0]) and torch.equal(low.get_batch([5])["action"],
+                                                                   ds.get_batch([5])["action"])
 
 
 def test_isotropic_normaliser_statistics_are_rotation_invariant(demo_file):

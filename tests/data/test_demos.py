@@ -39,7 +39,8 @@ def test_round_trip(tmp_path):
     written = []
     for k in range(3):
         obs, a = fake_demo(rng, T=5 + k)
-        w.add(obs, env_to_actions(a), attrs={"seed": 3 + k, "episode": {"tilt_deg": 1.5}}, states=rng.random((5 + k, 4)))
+        w.add(obs, env_to_actions(a), attrs={"seed": 3 + k, "episode": {"tilt_deg": 1.5}},
+              states=rng.random((5 + k, 4)))
         written.append((obs, env_to_actions(a)))
     w.finish()
     assert list_demos(path) == ["demo_0", "demo_1", "demo_2"]
@@ -86,7 +87,8 @@ def test_writer_waits_for_a_reader_in_another_process(tmp_path):
 
     path = tmp_path / "locked.hdf5"
     w = DemoWriter(path, {"task": "lift"})
-    code = f"import h5py, time; f = h5py.File({str(path)!r}, 'r'); print('open', flush=True); time.sleep(0.8); f.close()"
+    code = (f"import h5py, time; f = h5py.File({str(path)!r}, 'r'); print('open', flush=True); "
+            "time.sleep(0.8); f.close()")
     reader = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE)
     try:
         assert reader.stdout.readline().strip() == b"open"

@@ -1,4 +1,5 @@
-"""SO(2) graph attention: exactly equivariant, equals the naive per-target path, ignores invalid edges, finite gradients."""
+"""SO(2) graph attention: exactly equivariant, equals the naive per-target path, ignores invalid edges, finite
+gradients."""
 
 import torch
 

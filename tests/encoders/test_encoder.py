@@ -124,7 +124,8 @@ def test_gradients_reach_every_parameter_and_not_the_coordinates():
     rgb.requires_grad_(True)
     y = enc(xyz, rgb, q)
     (y * torch.randn_like(y)).sum().backward()
-    missing = [n for n, p in enc.named_parameters() if p.grad is None or not torch.isfinite(p.grad).all() or p.grad.abs().max() == 0]
+    missing = [n for n, p in enc.named_parameters()
+               if p.grad is None or not torch.isfinite(p.grad).all() or p.grad.abs().max() == 0]
     assert not missing, missing
     assert torch.isfinite(rgb.grad).all() and rgb.grad.abs().max() > 0
     assert xyz.grad is None  # geometry is a constant of the graph, like the FPS / kNN choices

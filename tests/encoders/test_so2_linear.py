@@ -1,5 +1,5 @@
-"""The packed SO(2) linear map: equals its per-order reference, commutes with rotations about y, is the most general such
-map, and, between edge-frame rotations, gives an SO(3)-equivariant map that ignores the roll of the frame."""
+"""The packed SO(2) linear map: equals its per-order reference, commutes with rotations about y, is the most general
+such map, and, between edge-frame rotations, gives an SO(3)-equivariant map that ignores the roll of the frame."""
 
 import math
 
@@ -71,7 +71,8 @@ def test_commutes_with_rotations_about_y(lmax):
 
 
 def test_is_the_most_general_map_that_commutes_with_y_rotations():
-    """The dimension of the commutant of the y-rotations equals the number of free weights, and random weights span it."""
+    """The dimension of the commutant of the y-rotations equals the number of free weights, and random weights span
+    it."""
     lmax, ci, co = 2, 2, 2
     K = num_coeffs(lmax)
     # commutant projector: average of D_out(t) X D_in(t)^T over enough angles to be exact for orders up to 2 lmax
@@ -84,7 +85,8 @@ def test_is_the_most_general_map_that_commutes_with_y_rotations():
     n_weights = sum(p.numel() for p in SO2Linear(ci, co, lmax, bias=False).parameters())
     assert dim_commutant == n_weights == ((lmax + 1) ** 2 + 2 * 2**2 + 2 * 1**2) * ci * co
     # dense matrices of random SO2Linear maps span the same space
-    mats = torch.stack([dense_matrix(SO2Linear(ci, co, lmax, bias=False).double(), lmax).reshape(-1) for _ in range(n_weights + 4)])
+    mats = torch.stack([dense_matrix(SO2Linear(ci, co, lmax, bias=False).double(), lmax).reshape(-1)
+                        for _ in range(n_weights + 4)])
     assert torch.linalg.matrix_rank(mats).item() == n_weights
 
 

@@ -61,9 +61,10 @@ def test_recorded_actions_replay_to_success(tmp_path):
 
 def test_killed_collection_keeps_finished_demos(tmp_path):
     out = tmp_path / "killed.hdf5"
-    cmd = [sys.executable, "-m", "sdp", "collect", "--task", "lift", "--episodes", "40", "--tilt", "15", "--out", str(out),
-           "--seed", "0", "--n-points", "128", "--no-progress"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env={**os.environ, "MUJOCO_GL": "egl"})
+    cmd = [sys.executable, "-m", "sdp", "collect", "--task", "lift", "--episodes", "40", "--tilt", "15",
+           "--out", str(out), "--seed", "0", "--n-points", "128", "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            env={**os.environ, "MUJOCO_GL": "egl"})
     n, deadline = 0, time.time() + 120
     try:
         while time.time() < deadline and proc.poll() is None:

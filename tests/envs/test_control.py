@@ -46,7 +46,8 @@ def test_handover_reach_limits():
     try:
         obs, _ = env.reset(seed=0)
         R = obs["ee_rot"].astype(float)
-        far = np.stack([action(np.array([0.0, 0.3, 0.2]), R[0], -1.0)[0], action(np.array([0.0, -0.3, 0.2]), R[1], -1.0)[0]])
+        far = np.stack([action(np.array([0.0, 0.3, 0.2]), R[0], -1.0)[0],
+                        action(np.array([0.0, -0.3, 0.2]), R[1], -1.0)[0]])
         for _ in range(40):
             obs, *_ = env.step(far)
         assert obs["ee_pos"][0, 1] < 0.035 and obs["ee_pos"][1, 1] > -0.035

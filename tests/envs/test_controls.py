@@ -1,4 +1,5 @@
-"""Scripted controls (sdp.envs.controls): the chance level of a task is low, repeatable, and the controls obey the API."""
+"""Scripted controls (sdp.envs.controls): the chance level of a task is low, repeatable, and the controls obey the
+API."""
 
 import numpy as np
 import pytest

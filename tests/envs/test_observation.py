@@ -50,7 +50,8 @@ def test_points_lie_on_object_and_gripper_surfaces(lift_env, tilt):
     on_cube = surface_distance(sim, pc[:, :3], lift_env.task.cube_geoms) < TOL
     assert on_cube.sum() > 50
     red = pc[on_cube, 3:]
-    assert np.all((red[:, 0] > 2 * red[:, 1]) & (red[:, 0] > 2 * red[:, 2]) & (red[:, 0] > 0.2)), "cube points should be red"
+    assert np.all((red[:, 0] > 2 * red[:, 1]) & (red[:, 0] > 2 * red[:, 2])
+                  & (red[:, 0] > 0.2)), "cube points should be red"
     assert np.all((pc[:, 3:] >= 0) & (pc[:, 3:] <= 1))
 
 

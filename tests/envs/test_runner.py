@@ -41,7 +41,8 @@ def test_hold_policy_fails_and_sees_the_documented_batch():
     assert all(e["steps"] == 300 for e in res["episodes"])
     first = pol.calls[0]
     assert first["point_cloud"] == ((3, 2, 64, 6), torch.float32)
-    assert first["ee_pos"][0] == (3, 2, 2, 3) and first["ee_rot"][0] == (3, 2, 2, 3, 3) and first["gripper"][0] == (3, 2, 2, 1)
+    assert (first["ee_pos"][0] == (3, 2, 2, 3) and first["ee_rot"][0] == (3, 2, 2, 3, 3)
+            and first["gripper"][0] == (3, 2, 2, 1))
     assert len(pol.calls) == int(np.ceil(300 / 8))  # n_action_steps = 8 actions per prediction
 
 

@@ -17,7 +17,8 @@ while True:
     pc = np.full((T, 256, 6), 0.5, dtype=np.float32)
     pc[:, :, 0], pc[:, :, 1] = k, np.linspace(0.0, 0.3, 256)  # x encodes the demo, y the point
     obs = {"point_cloud": pc, "robot0_eef_pos": np.stack([t, t * 0 + k, t * 0], -1),
-           "robot0_eef_quat": np.tile([1.0, 0.0, 0.0, 0.0], (T, 1)), "robot0_gripper_qpos": np.tile([0.04, -0.04], (T, 1))}
+           "robot0_eef_quat": np.tile([1.0, 0.0, 0.0, 0.0], (T, 1)),
+           "robot0_gripper_qpos": np.tile([0.04, -0.04], (T, 1))}
     actions = np.concatenate([obs["robot0_eef_pos"], np.tile([np.pi, 0.0, 0.0], (T, 1)), np.ones((T, 1))], -1)
     writer.add(obs, actions, attrs={"k": k})
     k += 1

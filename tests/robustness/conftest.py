@@ -6,7 +6,8 @@ import sys
 import pytest
 
 HERE = pathlib.Path(__file__).resolve().parent
-for helpers in (HERE.parent / "train", HERE.parent / "policies"):  # _demo_files, _tiny_policy, _run_cli; policy_fixtures
+# _demo_files, _tiny_policy, _run_cli; policy_fixtures
+for helpers in (HERE.parent / "train", HERE.parent / "policies"):
     if str(helpers) not in sys.path:
         sys.path.insert(0, str(helpers))
 

@@ -147,7 +147,8 @@ CASES = [
      ["demo_1", "point_cloud", "(T, N, 6)", "(7, 32, 3)"], {}),
     ("eight action columns", _edit(_replace("actions", lambda a: np.pad(a, ((0, 0), (0, 1))))), ValueError,
      ["demo_1", "actions", "(7, 8)"], {}),
-    ("string actions", _edit(_replace("actions", lambda a: a.astype("S8"))), ValueError, ["demo_1", "actions", "dtype"], {}),
+    ("string actions", _edit(_replace("actions", lambda a: a.astype("S8"))), ValueError,
+     ["demo_1", "actions", "dtype"], {}),
     ("NaN finger joint", _edit(_set("demo_0", "obs/robot0_gripper_qpos", (2, 0), np.nan)), ValueError,
      ["demo_0", "robot0_gripper_qpos", "NaN"], {}),
     ("inf point", _edit(_set("demo_1", "obs/point_cloud", (3, 4, 1), np.inf)), ValueError,
@@ -157,14 +158,15 @@ CASES = [
      ["demo_1", "robot0_eef_quat", "zero quaternion"], {}),
     ("num_samples disagrees", _edit(lambda d: d["demo_1"].attrs.__setitem__("num_samples", 9)), ValueError,
      ["demo_1", "num_samples", "9"], {}),
-    ("empty demo", _edit(lambda d: [_replace(k, lambda a: a[:0])(d) for k in ("actions", "obs/robot0_eef_pos",
-                                                                             "obs/robot0_eef_quat", "obs/robot0_gripper_qpos",
-                                                                             "obs/point_cloud")]
+    ("empty demo", _edit(lambda d: [_replace(k, lambda a: a[:0])(d)
+                                    for k in ("actions", "obs/robot0_eef_pos", "obs/robot0_eef_quat",
+                                              "obs/robot0_gripper_qpos", "obs/point_cloud")]
                          and d["demo_1"].attrs.__setitem__("num_samples", 0)),
      ValueError, ["demo_1", "0 frames"], {}),
     ("scalar-first quaternions (actions tell)", _edit(lambda d: (_absolute_actions(d), _scalar_first(d))), ValueError,
      ["demo_0", "robot0_eef_quat", "(w, x, y, z)", "deg from the actions"], {}),
-    ("two-arm file for a one-arm policy", _two_arms, ValueError, ["demo_0", "2 arm(s)", "1 were expected"], {"n_arms": 1}),
+    ("two-arm file for a one-arm policy", _two_arms, ValueError, ["demo_0", "2 arm(s)", "1 were expected"],
+     {"n_arms": 1}),
     ("one-arm file for a two-arm policy", lambda p: write_demo_file(p, lengths=(5, 7), n_points=32), ValueError,
      ["demo_0", "1 arm(s)", "2 were expected"], {"n_arms": 2}),
     ("second arm missing in one demo", lambda p: _two_arms(p) and _edit_file(p, _del(
@@ -193,7 +195,8 @@ def test_bad_file_is_refused_naming_demo_and_key(tmp_path, name, make, error, ne
     # sdp validate lists it as a problem too (the same demo and key)
     report = validate_file(path, n_arms=kw.get("n_arms"))
     assert not report.ok
-    demo_and_key = [n for n in needles if n.startswith("demo_") or n.startswith("robot") or n in ("actions", "point_cloud")]
+    demo_and_key = [n for n in needles
+                    if n.startswith("demo_") or n.startswith("robot") or n in ("actions", "point_cloud")]
     assert any(all(n.strip("'") in p for n in demo_and_key) for p in report.problems), report.problems
 
 
@@ -212,7 +215,8 @@ GOOD = [
     ("hand-made, two arms", _two_arms),
     ("absolute actions", _edit(_absolute_actions)),
     ("upright start, yaw 60", _edit(_upright(60, scalar_first=False))),
-    ("upright start, yaw 0, stored scalar-first (undetectable, both readings upright)", _edit(_upright(0, scalar_first=True))),
+    ("upright start, yaw 0, stored scalar-first (undetectable, both readings upright)",
+     _edit(_upright(0, scalar_first=True))),
 ]
 
 
@@ -313,8 +317,8 @@ def test_file_locked_by_a_writer(tmp_path):
     import time
 
     path, marker = write_demo_file(tmp_path / "busy.hdf5", lengths=(5, 7), n_points=32), tmp_path / "open"
-    holder = ("import h5py, pathlib, sys, time\nf = h5py.File(sys.argv[1], 'a')\npathlib.Path(sys.argv[2]).write_text('')\n"
-              "time.sleep(120)\n")
+    holder = ("import h5py, pathlib, sys, time\nf = h5py.File(sys.argv[1], 'a')\n"
+              "pathlib.Path(sys.argv[2]).write_text('')\ntime.sleep(120)\n")
     proc = subprocess.Popen([sys.executable, "-c", holder, str(path), str(marker)])
     try:
         deadline = time.monotonic() + 60
@@ -335,7 +339,8 @@ def _random_rotation(rng) -> np.ndarray:
     return quat_to_matrix(q / np.linalg.norm(q))
 
 
-@settings(max_examples=25, deadline=None, derandomize=True)  # fixed examples: the start vote misfires for 0.14 % of random starts
+# fixed examples: the start vote misfires for 0.14 % of random starts
+@settings(max_examples=25, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 2**32 - 1), n_demos=st.integers(1, 3), arms=st.integers(1, 2), upright=st.booleans(),
        delta=st.booleans())
 def test_valid_random_files_never_raise_and_validate_clean(seed, n_demos, arms, upright, delta):

@@ -96,8 +96,8 @@ def test_sigkill_inside_the_checkpoint_writer(demos, reference, tmp_path, stage)
 
 
 def test_repeated_sigkills_at_random_moments(demos, reference, tmp_path):
-    """Three kills at random moments of a run that checkpoints every step (so kills land inside writes, in resumes,
-    in logging ...); every time the folder holds a readable checkpoint, and the finished run is the uninterrupted one."""
+    """Three kills at random moments of a run that checkpoints every step (so kills land inside writes, in resumes, in
+    logging ...); every time the folder holds a readable checkpoint, and the finished run is the uninterrupted one."""
     out = tmp_path / "run"
     info = out / "checkpoints" / "last.json"
     env = {**os.environ, "TINY_POLICY_SLEEP": "0.04"}

@@ -59,10 +59,12 @@ def test_same_seed_same_training_curve_and_weights(sdp_demos, tmp_path):
         assert torch.equal(v, b.policy.state_dict()[k]), k
     # another process (its own hash seed, import order, allocator), through the CLI
     sets = [f"{k}={','.join(map(str, v)) if isinstance(v, tuple) else v}" for k, v in SDP_TINY.items()]
-    cmd = [sys.executable, str(TRAIN_TESTS / "_run_cli.py"), "train", "--data", str(sdp_demos), "--out", str(tmp_path / "c"),
-           "--policy", "sdp", "--steps", "6", "--batch-size", "4", "--lr", "1e-3", "--checkpoint-every", "3",
-           "--log-every", "3", "--seed", "0", "--no-progress"] + [x for s in sets for x in ("--set", s)]
-    done = subprocess.run(cmd, env={"PYTHONPATH": str(TRAIN_TESTS), **_env()}, capture_output=True, text=True, timeout=300)
+    cmd = [sys.executable, str(TRAIN_TESTS / "_run_cli.py"), "train", "--data", str(sdp_demos),
+           "--out", str(tmp_path / "c"), "--policy", "sdp", "--steps", "6", "--batch-size", "4", "--lr", "1e-3",
+           "--checkpoint-every", "3", "--log-every", "3", "--seed", "0",
+           "--no-progress"] + [x for s in sets for x in ("--set", s)]
+    done = subprocess.run(cmd, env={"PYTHONPATH": str(TRAIN_TESTS), **_env()}, capture_output=True, text=True,
+                          timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     assert json.loads((tmp_path / "c" / "train_config.json").read_text())["policy"] == "sdp"
     c = load_file(str(tmp_path / "c" / "policy" / "model.safetensors"))
@@ -121,8 +123,8 @@ def test_same_seed_same_evaluation_whatever_ran_before(sdp_policy):
     assert r1 == r2 and len(r1[0]["per_episode"]) == 1  # identical per-episode records
     assert len(c1) == len(c2) > 1 and all(torch.equal(x, y) for x, y in zip(c1, c2))  # ... and identical actions
     assert not torch.equal(after1, after2)  # the caller's generator state is restored, not reset
-    # the limit behind that seeding: the bare runner (sdp.envs.runner.run_episodes) draws the policy's noise from torch's
-    # global generator as it finds it, so it repeats evaluate_policy only from the same generator state
+    # the limit behind that seeding: the bare runner (sdp.envs.runner.run_episodes) draws the policy's noise from
+    # torch's global generator as it finds it, so it repeats evaluate_policy only from the same generator state
     from sdp.envs.runner import run_episodes
 
     torch.manual_seed(1)

@@ -1,5 +1,6 @@
 """SIGKILL during demonstration collection: in the middle of an episode, inside the demo writer, and at random moments
-of a writer that never stops; every finished demo stays readable, and a resumed collection equals an uninterrupted one."""
+of a writer that never stops; every finished demo stays readable, and a resumed collection equals an uninterrupted
+one."""
 
 import os
 import pathlib
@@ -35,8 +36,8 @@ def _assert_same_demos(a, b):
 @pytest.mark.parametrize("moment", ["episode", "write"])
 def test_sigkill_during_collection_keeps_finished_demos_and_resumes(collected_lift, tmp_path, moment):
     out, marker = tmp_path / "lift.hdf5", tmp_path / "stopped"
-    cmd = [sys.executable, str(HERE / "_collect_stopped.py"), "collect", "--task", "lift", "--episodes", "3", "--tilt", "15",
-           "--out", str(out), "--seed", "0", "--n-points", "64", "--no-progress"]
+    cmd = [sys.executable, str(HERE / "_collect_stopped.py"), "collect", "--task", "lift", "--episodes", "3",
+           "--tilt", "15", "--out", str(out), "--seed", "0", "--n-points", "64", "--no-progress"]
     env = {**os.environ, "STOP_AT": moment, "STOP_EPISODE": "2", "STOP_MARKER": str(marker)}
     run_until_then_kill(cmd, marker.is_file, env=env, timeout=180)
     assert list_demos(out) == ["demo_0", "demo_1"]  # the demo in progress is absent, not half there
@@ -44,7 +45,8 @@ def test_sigkill_during_collection_keeps_finished_demos_and_resumes(collected_li
     assert report.ok, report.problems
     assert any("complete = False" in w for w in report.warnings)
     with h5py.File(out, "r") as f:
-        assert int(f["data"].attrs["total"]) == sum(int(f["data"][k].attrs["num_samples"]) for k in ("demo_0", "demo_1"))
+        assert int(f["data"].attrs["total"]) == sum(int(f["data"][k].attrs["num_samples"])
+                                                    for k in ("demo_0", "demo_1"))
     assert DemoDataset(out, horizon=4, n_action_steps=2).n_episodes == 2
     # resumed from the next seed, it equals the uninterrupted collection (collected in another process)
     collect_demos("lift", 3, 15.0, out, seed=0, n_points=64, resume=True, progress=False)

@@ -86,7 +86,8 @@ def test_s2_activation_error_shrinks_with_grid_and_is_bounded():
     assert all(b < a for a, b in zip(errs, errs[1:])), errs
     # measured (Gauss grid, unit-variance inputs): (6,12) 2.8e-3, (8,16) 2.5e-4, (12,24) 3e-6, (16,32) 4e-8
     assert errs[1] < 1e-3 and errs[3] < 1e-6 and errs[4] < 1e-8, errs
-    soft = [equivariance_error(S2Activation(L, r, quadrature="soft"), (x,), ("sph",), "sph")["output"] for r in [(8, 16), (16, 32)]]
+    soft = [equivariance_error(S2Activation(L, r, quadrature="soft"), (x,), ("sph",), "sph")["output"]
+            for r in [(8, 16), (16, 32)]]
     assert soft[1] < soft[0] and errs[1] < soft[0], (soft, errs)
 
 

@@ -1,4 +1,5 @@
-"""Data-parallel training with the test policy; every process writes its final raw weights to ``OUT/rank{r}.safetensors``.
+"""Data-parallel training with the test policy; every process writes its final raw weights to
+``OUT/rank{r}.safetensors``.
 
 Usage: ``accelerate launch --num_processes 2 --cpu _ddp_train.py CONFIG_JSON`` (or torchrun).
 """

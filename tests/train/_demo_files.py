@@ -4,7 +4,8 @@ For demo ``d``, frame ``t`` and arm ``i``:
 
 - ``robot{i}_eef_pos = (t, d, i)``, ``robot{i}_eef_quat``: rotation by ``0.1 t`` about z, ``(x, y, z, w)``;
 - ``robot{i}_gripper_qpos = (0.01 t, -0.01 t)`` (opening ``0.02 t``);
-- ``actions`` per arm: position ``(t + 0.5, d, i)``, axis-angle ``(0, 0, 0.1 t + 0.05)``, gripper ``+1`` if ``t`` odd else ``-1``;
+- ``actions`` per arm: position ``(t + 0.5, d, i)``, axis-angle ``(0, 0, 0.1 t + 0.05)``, gripper ``+1`` if ``t`` odd
+  else ``-1``;
 - ``point_cloud[t, n] = (t, n, d, 0.5, 0.5, 0.5)`` (so a point's x says its frame and y its index).
 """
 

@@ -89,7 +89,8 @@ def test_no_option_default_was_lost():
                   "whole samples (default 0: off)", "offline action metrics (default 0)",
                   "on the validation split (default 500)", "steps between checkpoints (default 1000)",
                   "steps between log entries (default 20)", "(default 0: only at the end)",
-                  "in those evaluations (default 10)", "in degrees (default 0)", "autocast precision on GPUs (default no)",
+                  "in those evaluations (default 10)", "in degrees (default 0)",
+                  "autocast precision on GPUs (default no)",
                   "or no (default no)", "wandb project (default sdp)", "registered policy name (default sdp)",
                   "(default: torch's choice)", "--set KEY=VALUE override a policy config field (repeatable)",
                   "--no-ema save the raw weights instead of their EMA", "--no-progress no progress bar",
@@ -124,7 +125,8 @@ def test_command_lines_give_the_same_configs_as_before(tmp_path):
     # --resume: the saved run's settings, then the command line's
     run = tmp_path / "run"
     run.mkdir()
-    (run / "train_config.json").write_text(json.dumps({"data": ["old.hdf5"], "out": "elsewhere", "steps": 7, "lr": 0.5}))
+    (run / "train_config.json").write_text(json.dumps({"data": ["old.hdf5"], "out": "elsewhere", "steps": 7,
+                                                       "lr": 0.5}))
     assert _parse("--out", str(run), "--resume", "--batch-size", "3") == \
         TrainConfig(data=("old.hdf5",), out=str(run), steps=7, lr=0.5, batch_size=3, resume=True)
 

@@ -82,7 +82,8 @@ def test_replay_check_and_report_of_a_run(lift_demos, sdp_policy, tmp_path):
     sdp_policy.save_pretrained(run / "policy")
     (run / "train_config.json").write_text(json.dumps({"data": [str(lift_demos)], "val_demos": 1}))
     (run / "offline_metrics.json").write_text(json.dumps([{"train_step": 5, "windows": 3, "position_cm": 1.5,
-                                                           "rotation_deg": 2.0, "gripper_agreement": 0.9, "loss": 0.1}]))
+                                                           "rotation_deg": 2.0, "gripper_agreement": 0.9,
+                                                           "loss": 0.1}]))
     report = diagnose_run(run, episodes=None, tilts=[0.0], progress=False)
     assert report["oracle"]["episodes"] == 2  # the held-out demo is not replayed
     assert json.loads((run / "diagnose.json").read_text())["oracle"]["successes"] == report["oracle"]["successes"]

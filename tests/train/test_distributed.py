@@ -1,4 +1,5 @@
-"""Data-parallel training on 2 CPU processes (gloo) through HF Accelerate: completes, ranks agree, equals one process."""
+"""Data-parallel training on 2 CPU processes (gloo) through HF Accelerate: completes, ranks agree, equals one
+process."""
 
 import json
 import os
@@ -53,7 +54,8 @@ def test_two_process_gloo_run_agrees_with_one_process(tmp_path, launcher):
     # two processes with batch 4 see the same samples as one process with batch 8, and DDP averages gradients:
     one = train(TrainConfig(**common, out=str(tmp_path / "single"), batch_size=8))
     for k, v in one.policy.state_dict().items():
-        assert torch.allclose(v, w0[k], atol=1e-5, rtol=0), f"{k}: 2 x 4 differs from 1 x 8 by {(v - w0[k]).abs().max()}"
+        assert torch.allclose(v, w0[k], atol=1e-5, rtol=0), (f"{k}: 2 x 4 differs from 1 x 8 by "
+                                                             f"{(v - w0[k]).abs().max()}")
     ema_ddp = load_file(str(out / "policy" / "model.safetensors"))
     for k, v in load_file(str(tmp_path / "single" / "policy" / "model.safetensors")).items():
         assert torch.allclose(v, ema_ddp[k], atol=1e-5, rtol=0)

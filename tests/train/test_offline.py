@@ -21,7 +21,8 @@ class _Replay:
         from types import SimpleNamespace
 
         self.config = SimpleNamespace(n_obs_steps=n_obs_steps, horizon=horizon, n_action_steps=n_action_steps)
-        self._chunks = [dataset.get_batch(windows[i: i + batch_size])["action"] for i in range(0, len(windows), batch_size)]
+        self._chunks = [dataset.get_batch(windows[i: i + batch_size])["action"]
+                        for i in range(0, len(windows), batch_size)]
         self._disturb = disturb
         self._weight = torch.nn.Parameter(torch.zeros(1))
         self.training = False

@@ -33,6 +33,7 @@ def test_quickstart_collects_trains_evaluates_and_reuses_its_stages(tmp_path, ca
 
 def test_quickstart_arguments():
     args = build_parser().parse_args(["quickstart"])
-    assert args.task == "lift" and args.tilts == [0.0, 15.0, 30.0] and args.policy == "sdp" and args.preset == "cpu-small"
+    assert (args.task == "lift" and args.tilts == [0.0, 15.0, 30.0] and args.policy == "sdp"
+            and args.preset == "cpu-small")
     with pytest.raises(SystemExit):
         build_parser().parse_args(["quickstart", "--set", "novalue"])

@@ -1,4 +1,5 @@
-"""The training loop with the tiny test policy: loss falls, run folder, resume after a crash or a SIGKILL, evaluation."""
+"""The training loop with the tiny test policy: loss falls, run folder, resume after a crash or a SIGKILL,
+evaluation."""
 
 import json
 import math
