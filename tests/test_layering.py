@@ -6,9 +6,10 @@ Floors, bottom to top (a package may import its own floor's packages only where 
     layers      so3, data                                   (data: files and windows; no models)
     parts       encoders, denoisers, envs                   (envs: the benchmark; no models)
     policies    policies
-    training    training, serving                          (serving: sdp serve's server, protocol and client)
-    workflows   workflows                                   (evaluation, compare, quickstart, diagnose, speed, selfcheck)
-    interface   cli, __main__, client                       (client: the robot side of sdp serve)
+    training    training, serving                       (serving: the server, protocol and client of sdp serve)
+    workflows   workflows                               (evaluation, compare, quickstart, diagnose, speed, selfcheck,
+                                                         realtime)
+    interface   cli, __main__, client                   (client: the robot side of sdp serve)
 """
 
 import ast
@@ -140,6 +141,7 @@ def test_package_imports_without_heavy_modules():
     import subprocess
     import sys
 
-    code = "import sys, sdp, sdp.cli; sdp.cli.build_parser(); print(sorted(m for m in ('mujoco','diffusers','h5py') if m in sys.modules))"
+    code = ("import sys, sdp, sdp.cli; sdp.cli.build_parser(); "
+            "print(sorted(m for m in ('mujoco','diffusers','h5py') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]", f"`sdp --help` imports heavy modules: {out}"
