@@ -2,14 +2,14 @@
 
 Floors, bottom to top (a package may import its own floor's packages only where ``ALLOWED`` says so)::
 
-    base        _atomic, _plot, stats, geometry            (no other sdp import)
-    layers      so3, data                                   (data: files and windows; no models)
-    parts       encoders, denoisers, envs                   (envs: the benchmark; no models)
+    base        _atomic, _plot, stats, geometry     (no other sdp import)
+    layers      so3, data                            (data: files and windows; no models)
+    parts       encoders, denoisers, envs            (envs: the benchmark; no models)
     policies    policies
-    training    training, serving                       (serving: the server, protocol and client of sdp serve)
-    workflows   workflows                               (evaluation, compare, quickstart, diagnose, speed, selfcheck,
-                                                         realtime)
-    interface   cli, __main__, client                   (client: the robot side of sdp serve)
+    training    training, serving                    (serving: the server, protocol and client of sdp serve)
+    workflows   workflows                            (evaluation, compare, quickstart, diagnose, speed, selfcheck,
+                                                      realtime)
+    interface   cli, __main__, client                (client: the robot side of sdp serve)
 """
 
 import ast
