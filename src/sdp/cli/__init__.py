@@ -29,7 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser(
         prog="sdp",
-        description="Spherical Diffusion Policy: collect demonstrations, train, evaluate and benchmark SE(3)-equivariant policies.",
+        description="Spherical Diffusion Policy: collect demonstrations, train, evaluate and benchmark "
+                    "SE(3)-equivariant policies.",
     )
     parser.add_argument("--version", action="version", version=f"sdp {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

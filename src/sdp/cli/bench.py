@@ -18,14 +18,16 @@ def add_arguments(parser):
     parser.add_argument("--policy-set", nargs="*", default=[], metavar="POLICY:KEY=VALUE",
                         help="config overrides for one policy, e.g. diffpo:unet_dims=56,112,224")
     parser.add_argument("--match-params", action="store_true",
-                        help="scale every other policy's unet_dims so its parameter count is closest to the first policy's")
+                        help="scale every other policy's unet_dims so its parameter count is closest to the first "
+                             "policy's")
     parser.add_argument("--compile", default="no", metavar="BACKEND",
                         help="torch.compile backend of the training step's loss (inductor, aot_eager, ...; default no)")
     parser.add_argument("--mixed-precision", default="no", choices=("no", "bf16", "fp16"),
                         help="autocast dtype of the training step (default no)")
     parser.add_argument("--tf32", action="store_true", help="TF32 products and convolutions (NVIDIA GPUs)")
     parser.add_argument("--interleave", action="store_true",
-                        help="measure the chunk latencies again round-robin over all rows (fair ratios on a busy machine)")
+                        help="measure the chunk latencies again round-robin over all rows (fair ratios on a busy "
+                             "machine)")
     parser.add_argument("--json", default=None, help="write results to this JSON file")
 
 

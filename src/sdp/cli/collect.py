@@ -11,9 +11,11 @@ def add_arguments(parser):
     parser.add_argument("--task", required=True, help="task name (see `sdp tasks`)")
     parser.add_argument("--episodes", type=int, default=100, help="successful demos to collect (default 100)")
     parser.add_argument("--tilt", type=float, default=0.0,
-                        help="tilt level T in degrees: tables tilted uniformly in [-T, T] about a random axis (default 0)")
+                        help="tilt level T in degrees: tables tilted uniformly in [-T, T] about a random axis "
+                             "(default 0)")
     parser.add_argument("--out", required=True, help="output hdf5 file")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the first attempt; attempt j uses seed + j (default 0)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the first attempt; attempt j uses seed + j (default 0)")
     parser.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
     parser.add_argument("--n-points", type=int, default=1024, help="points per point cloud (default 1024)")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output file")

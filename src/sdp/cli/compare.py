@@ -1,4 +1,5 @@
-"""``sdp compare``: train and evaluate several policies on the same demos and seeds (a thin layer over :mod:`sdp.workflows.compare`).
+"""``sdp compare``: train and evaluate several policies on the same demos and seeds (a thin layer over
+:mod:`sdp.workflows.compare`).
 
 Writes ``OUT/results.md`` (a success-rate table per task and tilt level, like the paper's), ``OUT/results.png`` and
 ``OUT/results.json``. Policies are variant names (``sdp``, ``sdp-abs``, ``sdp-l1``, ``sdp-l3``, ``diffpo``, ``dp3``,
@@ -39,7 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--seeds", type=int, nargs="+", default=[0], help="training seeds (default 0)")
     a("--n-envs", type=int, default=10, help="environments stepped in lockstep during evaluation (default 10)")
     a("--workers", type=int, default=1, help="processes for collection and evaluation (default 1)")
-    a("--threads", type=int, default=1, help="torch CPU threads (default 1: on a shared CPU more threads can be slower)")
+    a("--threads", type=int, default=1,
+      help="torch CPU threads (default 1: on a shared CPU more threads can be slower)")
     a("--out", default="compare", help="output folder (default ./compare)")
     a("--from-results", metavar="JSON", help="only redraw the table and plot from a results.json")
     a("--no-progress", action="store_true", help="no progress bars")

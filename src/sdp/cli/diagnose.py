@@ -1,4 +1,5 @@
-"""``sdp diagnose``: tell an under-trained policy from a wrong pipeline (a thin layer over :mod:`sdp.workflows.diagnose`).
+"""``sdp diagnose``: tell an under-trained policy from a wrong pipeline (a thin layer over
+:mod:`sdp.workflows.diagnose`).
 
 For a finished run: the offline action metrics of its validation split (``--val-demos`` at training), the oracle
 check (the demonstrations' own chunks through the policy's action path must succeed like the expert) and the replay

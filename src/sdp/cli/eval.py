@@ -1,7 +1,9 @@
-"""``sdp eval``: success rate of trained runs per tilt level in the benchmark (a thin layer over :mod:`sdp.workflows.evaluation`).
+"""``sdp eval``: success rate of trained runs per tilt level in the benchmark (a thin layer over
+:mod:`sdp.workflows.evaluation`).
 
-Writes ``RUN_DIR/eval/{task}_tilt{deg}.json`` for every run and tilt level and ``RUN_DIR/eval/{task}_success_vs_tilt.png``
-(one line per run), and prints a table. Every run meets the same episode seeds.
+Writes ``RUN_DIR/eval/{task}_tilt{deg}.json`` for every run and tilt level and
+``RUN_DIR/eval/{task}_success_vs_tilt.png`` (one line per run), and prints a table. Every run meets the same episode
+seeds.
 """
 
 from __future__ import annotations

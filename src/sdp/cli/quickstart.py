@@ -22,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a = parser.add_argument
     a("--task", default=d.task, help=f"benchmark task (default {d.task}; see sdp tasks)")
     a("--demos", type=int, default=d.demos, help=f"expert demos to collect (default {d.demos})")
-    a("--collect-tilt", type=float, default=d.collect_tilt, help=f"tilt level of the demos (default {d.collect_tilt:g})")
+    a("--collect-tilt", type=float, default=d.collect_tilt,
+      help=f"tilt level of the demos (default {d.collect_tilt:g})")
     a("--steps", type=int, default=d.steps, help=f"training steps (default {d.steps})")
     a("--batch-size", type=int, default=d.batch_size, help="training batch (default: the preset's recipe)")
     a("--lr", type=float, default=d.lr, help="learning rate (default: the preset's recipe)")
@@ -31,7 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--set", dest="policy_set", type=key_value, action="append", metavar="KEY=VALUE",
       help="override a policy config field (repeatable)")
     a("--tilts", type=float, nargs="+", default=list(d.eval_tilts), help="evaluation tilt levels (default 0 15 30)")
-    a("--episodes", type=int, default=d.eval_episodes, help=f"evaluation episodes per tilt level (default {d.eval_episodes})")
+    a("--episodes", type=int, default=d.eval_episodes,
+      help=f"evaluation episodes per tilt level (default {d.eval_episodes})")
     a("--out", default=d.out, help=f"output folder (default {d.out}/)")
     a("--seed", type=int, default=d.seed, help="seed of collection and training (default 0)")
     a("--workers", type=int, default=d.workers, help=f"processes for collection and evaluation (default {d.workers})")
@@ -55,9 +57,9 @@ def run(args) -> int:
     label = f"{config.policy} ({config.preset or 'default'})"
     print()
     t = res.train
-    print(f"{config.task}: trained on {config.demos} demos at tilt <= {config.collect_tilt:g} deg, {config.steps} steps "
-          f"of batch {t.get('batch_size')}, lr {t.get('lr')}; {config.eval_episodes} evaluation episodes per tilt level "
-          f"(unseen placements), success rate [95 % interval]")
+    print(f"{config.task}: trained on {config.demos} demos at tilt <= {config.collect_tilt:g} deg, "
+          f"{config.steps} steps of batch {t.get('batch_size')}, lr {t.get('lr')}; {config.eval_episodes} evaluation "
+          f"episodes per tilt level (unseen placements), success rate [95 % interval]")
     print(format_table({label: res.records}, {config.task: chance_levels(config.task)}))
     s = res.seconds
     print(f"time: collect {s['collect']:.0f} s, train {s['train']:.0f} s, evaluate {s['evaluate']:.0f} s, "

@@ -12,8 +12,8 @@ def add_arguments(parser):
     parser.add_argument("--seed", type=int, default=1, help="episode seed of the pictures (default 1)")
     parser.add_argument("--json", action="store_true", help="print the task list as JSON")
     parser.add_argument("--check-experts", type=int, metavar="E", default=0,
-                        help="run the scripted experts for E episodes per task and tilt level (0, 15, 30; seeds 0..E-1) "
-                             "through the evaluation runner and print their success rates")
+                        help="run the scripted experts for E episodes per task and tilt level (0, 15, 30; seeds "
+                             "0..E-1) through the evaluation runner and print their success rates")
     parser.add_argument("--task", action="append", help="restrict --check-experts/--pictures to this task (repeatable)")
 
 
@@ -38,8 +38,8 @@ def run(args) -> int:
 
         rows = []
         for t in selected:
-            res = run_episodes(ExpertPolicy(task_info(t)["n_arms"]), t, tilts=(0.0, 15.0, 30.0), episodes=args.check_experts,
-                           seed=0, env_kwargs={"point_cloud": False}, progress=False)
+            res = run_episodes(ExpertPolicy(task_info(t)["n_arms"]), t, tilts=(0.0, 15.0, 30.0),
+                               episodes=args.check_experts, seed=0, env_kwargs={"point_cloud": False}, progress=False)
             rates = [r["success_rate"] for r in res["results"]]
             steps = [r["mean_steps"] for r in res["results"]]
             rows.append((t, rates, steps))

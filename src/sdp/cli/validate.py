@@ -18,7 +18,8 @@ DESCRIPTION = ("Check demonstration files (missing keys, shapes, frame counts, N
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("files", nargs="+", metavar="FILE", help="hdf5 demonstration files")
-    parser.add_argument("--n-arms", type=int, choices=[1, 2], help="arms every demo must have (default: the first demo's)")
+    parser.add_argument("--n-arms", type=int, choices=[1, 2],
+                        help="arms every demo must have (default: the first demo's)")
     parser.add_argument("--json", action="store_true", help="print one JSON object per file instead of text")
     parser.add_argument("--max-messages", type=int, default=20, metavar="K",
                         help="problems and warnings listed per file (default 20; the rest are counted)")
@@ -51,13 +52,14 @@ def format_report(report, max_messages: int = 20) -> str:
         done = {None: "", True: ", collection complete", False: ", collection NOT complete"}[s["complete"]]
         lines += [
             f"  {'demos':<12} {s['demos']}{done}",
-            f"  {'steps':<12} {st['total']} in all; per demo {st['min']} / {st['mean']} / {st['max']} (min / mean / max)",
+            f"  {'steps':<12} {st['total']} in all; per demo {st['min']} / {st['mean']} / {st['max']} "
+            f"(min / mean / max)",
             f"  {'arms':<12} {s['arms']}",
             f"  {'points':<12} {', '.join(map(str, s['points'])) or '-'} per frame; xyz {_span(rng['xyz'])} m; "
             f"rgb {_span(rng['rgb'])}",
             f"  {'ee_pos':<12} {_span(rng['ee_pos'])} m; finger opening {_span(rng['gripper_opening'])} m",
-            f"  {'actions':<12} position {_span(rng['action_pos'])} m; axis-angle norm {_span(rng['action_angle_deg'])} deg; "
-            f"gripper {_span(rng['gripper_command'])}",
+            f"  {'actions':<12} position {_span(rng['action_pos'])} m; axis-angle norm "
+            f"{_span(rng['action_angle_deg'])} deg; gripper {_span(rng['gripper_command'])}",
             f"  {'quaternions':<12} {q['convention']} (votes {q['votes']}, median angle to the actions' orientations "
             f"{q['median_deg_to_actions']} deg)",
         ]
@@ -66,8 +68,8 @@ def format_report(report, max_messages: int = 20) -> str:
         rw = s["rewards"]
         ends = f"; {rw['last_positive']} of {rw['demos']} demos end on a positive reward" if rw["demos"] else ""
         lines.append(f"  {'success':<12} " + (", ".join(f"{k}: {n}" for k, n in s["success"].items()) if s["success"]
-                                              else "no per-demo success attribute (robomimic files keep successful demos "
-                                                   "only)") + ends)
+                                              else "no per-demo success attribute (robomimic files keep successful "
+                                                   "demos only)") + ends)
         lines.append(f"  {'env_args':<12} {json.dumps(s['env_args']) if s['env_args'] is not None else '-'}")
     lines += _messages("problems", report.problems, max_messages)
     lines += _messages("warnings", report.warnings, max_messages)

@@ -1,7 +1,7 @@
 """Demonstration collection: run the scripted expert, keep the successful episodes, write them to hdf5 as they finish.
 
-Attempt ``j`` of a collection with seed ``S`` resets the environment with seed ``S + j``; only successful attempts become
-demos, each written and flushed as soon as it completes (:class:`sdp.data.demos.DemoWriter`), so an interrupted
+Attempt ``j`` of a collection with seed ``S`` resets the environment with seed ``S + j``; only successful attempts
+become demos, each written and flushed as soon as it completes (:class:`sdp.data.demos.DemoWriter`), so an interrupted
 collection keeps every finished demo in a readable file, and ``resume=True`` continues it from the next seed. With
 ``workers > 1`` the attempts run in worker processes (spawned; each holds its own environment) and the parent writes;
 the file holds the same demos in the same order as with one worker.
@@ -53,8 +53,8 @@ def env_args_for(task: str, tilt_deg: float, seed: int, n_points: int) -> dict:
 def rollout_expert(env, seed: int) -> tuple[bool, dict]:
     """One expert episode from ``env.reset(seed=seed)``; returns ``(success, record)``.
 
-    ``record``: ``obs`` (file keys, arrays with ``T`` rows), ``actions (T, 7 A)``, ``states (T, nq + nv)``, ``rewards (T,)``
-    and ``attrs`` (seed, drawn tilt, task facts).
+    ``record``: ``obs`` (file keys, arrays with ``T`` rows), ``actions (T, 7 A)``, ``states (T, nq + nv)``,
+    ``rewards (T,)`` and ``attrs`` (seed, drawn tilt, task facts).
     """
     from sdp.data.demos import env_to_actions
 
@@ -203,7 +203,8 @@ def _keep_successes(results, writer, need: int, bar) -> tuple[int, int]:
 
 def collect_demos(task: str, episodes: int, tilt_deg: float, out: str | Path, seed: int = 0, workers: int = 1,
                   n_points: int = 1024, overwrite: bool = False, resume: bool = False, max_attempts: int | None = None,
-                  compression: str | None = None, progress: bool = True, env_kwargs: dict | None = None) -> CollectResult:
+                  compression: str | None = None, progress: bool = True,
+                  env_kwargs: dict | None = None) -> CollectResult:
     """Collect ``episodes`` successful expert demos of ``task`` at tilt level ``tilt_deg`` into ``out``.
 
     Args:

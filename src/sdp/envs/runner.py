@@ -63,7 +63,8 @@ def run_episodes(policy, task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), 
         step_api: call ``policy.select_action`` once per control step (see the module docstring).
         n_envs: environments stepped in lockstep (the policy's batch ``B``; default ``min(episodes, 10)``).
         workers: worker processes stepping the envs (0 or 1: in this process).
-        video: record the first ``video`` episodes of each tilt level (overview camera) as GIF + PNG strip in ``video_dir``.
+        video: record the first ``video`` episodes of each tilt level (overview camera) as GIF + PNG strip in
+            ``video_dir``.
         n_points: points per cloud (default ``policy.config.n_points`` or 1024).
         device, dtype: of the observation tensors (default: the policy's device, float32).
         env_kwargs: more keyword arguments of the environments.

@@ -2,7 +2,8 @@
 
 Conventions:
 
-- Pixel coordinates follow OpenCV: ``u`` to the right (columns), ``v`` down (rows), pixel centres at ``(col + 0.5, row + 0.5)``.
+- Pixel coordinates follow OpenCV: ``u`` to the right (columns), ``v`` down (rows), pixel centres at
+  ``(col + 0.5, row + 0.5)``.
 - Camera frame follows OpenCV: ``x`` right, ``y`` down, ``z`` forward (along the optical axis). ``depth`` is the ``z``
   coordinate in that frame (metres), not the range along the ray.
 - ``K`` is the 3x3 intrinsics matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` in pixels.
@@ -56,8 +57,8 @@ def depth_to_points(depth: np.ndarray, K: np.ndarray, cam_to_world: np.ndarray |
         max_depth: optional far limit (metres), for example the renderer's far clipping plane.
 
     Returns:
-        ``points (M, 3)`` in the world frame (float64) and ``index (M,)``, the flat pixel indices (``row * W + col``) they came
-        from, so that colours can be gathered with ``rgb.reshape(-1, 3)[index]``.
+        ``points (M, 3)`` in the world frame (float64) and ``index (M,)``, the flat pixel indices (``row * W + col``)
+        they came from, so that colours can be gathered with ``rgb.reshape(-1, 3)[index]``.
     """
     depth = np.asarray(depth)
     if depth.ndim != 2:
@@ -159,7 +160,8 @@ def crop_box(points: np.ndarray, lo, hi, frame: np.ndarray | None = None) -> np.
 
 
 def plane_distance(points: np.ndarray, normal, point_on_plane) -> np.ndarray:
-    """Signed distance ``(N,)`` in metres of ``points (N, >=3)`` to the plane through ``point_on_plane`` with unit ``normal``."""
+    """Signed distance ``(N,)`` in metres of ``points (N, >=3)`` to the plane through ``point_on_plane`` with unit
+    ``normal``."""
     n = np.asarray(normal, dtype=np.float64)
     n = n / np.linalg.norm(n)
     return (np.asarray(points)[:, :3] - np.asarray(point_on_plane, dtype=np.float64)) @ n
@@ -199,7 +201,8 @@ def farthest_point_sampling_reference(points: np.ndarray, n: int, start: int | N
 
 
 def farthest_point_sampling(points: np.ndarray, n: int, start: int | None = None) -> np.ndarray:
-    """Exact farthest point sampling with ``fpsample``: indices ``(n,)`` into ``points (N, >=3)``, xyz only, in FPS order.
+    """Exact farthest point sampling with ``fpsample``: indices ``(n,)`` into ``points (N, >=3)``, xyz only, in FPS
+    order.
 
     The start is deterministic and rotation invariant (``start`` or :func:`fps_start_index`), so the same cloud always
     gives the same samples and a rotated cloud gives the same indices (up to exact ties). Equals

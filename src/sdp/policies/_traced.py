@@ -54,8 +54,8 @@ class TraceCache:
     """Traced, frozen versions of ``fn`` for the last ``max_entries`` input signatures of one module.
 
     ``cache(name, owner, fn, *tensors)`` returns ``fn(*tensors)``: from the trace of that signature when it is still
-    valid for ``owner``'s weights, otherwise after tracing ``fn`` again (on clones of ``tensors``, outside inference mode,
-    with autograd off). Call it with autograd off (``no_grad`` or ``inference_mode``): a trace has no backward.
+    valid for ``owner``'s weights, otherwise after tracing ``fn`` again (on clones of ``tensors``, outside inference
+    mode, with autograd off). Call it with autograd off (``no_grad`` or ``inference_mode``): a trace has no backward.
     """
 
     def __init__(self, max_entries: int = 4):
@@ -91,7 +91,8 @@ class TraceCache:
             self._traces.popitem(last=False)
         return fn if traced is None else traced
 
-    def __call__(self, name: str, owner: nn.Module, fn: Callable[..., torch.Tensor], *tensors: torch.Tensor) -> torch.Tensor:
+    def __call__(self, name: str, owner: nn.Module, fn: Callable[..., torch.Tensor],
+                 *tensors: torch.Tensor) -> torch.Tensor:
         return self.get(name, owner, fn, tensors)(*tensors)
 
     @staticmethod
@@ -111,7 +112,8 @@ class TraceCache:
                 traced = torch.jit.trace(call.eval(), inputs, check_trace=False)
                 return torch.jit.freeze(traced)
         except Exception as err:  # noqa: BLE001 - any tracing failure falls back to the (reference) eager function
-            _log.warning("tracing %s failed (%s: %s); running it eagerly", type(owner).__name__, type(err).__name__, err)
+            _log.warning("tracing %s failed (%s: %s); running it eagerly", type(owner).__name__, type(err).__name__,
+                         err)
             return None
         finally:  # .eval() above reached the owner's modules: give them their own modes back
             for m, mode in zip(owner.modules(), modes):

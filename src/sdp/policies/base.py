@@ -2,7 +2,7 @@
 
 Timeline of :meth:`Policy.select_action` (``To`` observations in, ``n_action_steps`` actions out per prediction)::
 
-    observations:  o[t-To+1] ... o[t]                 (the queue holds the last To steps; the first is repeated at start)
+    observations:  o[t-To+1] ... o[t]                (the queue holds the last To steps; the first is repeated at start)
     prediction:    a[t-To+1] ... a[t] a[t+1] ... a[t+H-To]   (H actions; index To-1 is the action for step t)
     executed:                    a[t] ... a[t+n_action_steps-1]   then predict again
 """
@@ -28,7 +28,8 @@ __all__ = ["Policy", "OBS_KEYS", "ACTION_KEY", "INFERENCE_FIELDS"]
 
 OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")
 ACTION_KEY = "action"
-INFERENCE_FIELDS = ("num_inference_steps", "sampler", "clip_sample", "n_action_steps", "jit_inference", "binary_gripper")
+INFERENCE_FIELDS = ("num_inference_steps", "sampler", "clip_sample", "n_action_steps", "jit_inference",
+                    "binary_gripper")
 """Config fields that only change how a trained policy samples or executes (no weight depends on them)."""
 
 
@@ -79,7 +80,8 @@ class Policy(nn.Module):
 
     @torch.no_grad()
     def select_action(self, obs_step: dict[str, torch.Tensor]) -> torch.Tensor:
-        """One control step: push ``obs_step`` (keys of :data:`OBS_KEYS` without the ``To`` axis), return ``(B, A, 13)``.
+        """One control step: push ``obs_step`` (keys of :data:`OBS_KEYS` without the ``To`` axis), return
+        ``(B, A, 13)``.
 
         Predicts a new chunk when the action queue is empty, then pops one action per call.
         """

@@ -19,7 +19,8 @@ __all__ = ["reference_positions", "canonicalize_obs", "actions_to_relative", "ac
 
 
 def reference_positions(ee_pos: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Current gripper positions ``(B, A, 3)`` and the scene origin ``(B, 3)`` (their mean) from ``ee_pos (B, To, A, 3)``."""
+    """Current gripper positions ``(B, A, 3)`` and the scene origin ``(B, 3)`` (their mean) from
+    ``ee_pos (B, To, A, 3)``."""
     current = ee_pos[:, -1]
     return current, current.mean(dim=1)
 
@@ -47,7 +48,8 @@ def canonicalize_obs(obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
 
 
 def actions_to_relative(action: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
-    """World-frame actions ``(B, H, A, 13)`` -> positions relative to each arm's current gripper ``current (B, A, 3)``."""
+    """World-frame actions ``(B, H, A, 13)`` -> positions relative to each arm's current gripper
+    ``current (B, A, 3)``."""
     return torch.cat([action[..., :3] - current[:, None], action[..., 3:]], dim=-1)
 
 

@@ -1,4 +1,5 @@
-"""Base configuration dataclass shared by every policy: validated, presets by name, JSON round trip, string overrides."""
+"""Base configuration dataclass shared by every policy: validated, presets by name, JSON round trip, string
+overrides."""
 
 from __future__ import annotations
 
@@ -74,7 +75,8 @@ class PolicyConfig:
             raise ValueError(f"horizon and n_action_steps must be >= 1, got {self.horizon}, {self.n_action_steps}")
         if self.n_action_steps > self.horizon - self.n_obs_steps + 1:
             raise ValueError(
-                f"n_action_steps={self.n_action_steps} exceeds horizon - n_obs_steps + 1 = {self.horizon - self.n_obs_steps + 1}"
+                f"n_action_steps={self.n_action_steps} exceeds horizon - n_obs_steps + 1 = "
+                f"{self.horizon - self.n_obs_steps + 1}"
             )
         if self.n_points < 4:
             raise ValueError(f"n_points must be >= 4, got {self.n_points}")
@@ -87,7 +89,8 @@ class PolicyConfig:
         return cls(**{**cls.PRESETS[name], **overrides})
 
     def to_dict(self) -> dict[str, Any]:
-        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in dataclasses.fields(self)}
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
+                for f in dataclasses.fields(self)}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]):
@@ -96,7 +99,8 @@ class PolicyConfig:
         unknown = sorted(set(d) - set(fields))
         if unknown:
             raise ValueError(f"unknown {cls.__name__} keys: {unknown}")
-        return cls(**{k: tuple(v) if isinstance(v, list) and "tuple" in str(fields[k].type) else v for k, v in d.items()})
+        return cls(**{k: tuple(v) if isinstance(v, list) and "tuple" in str(fields[k].type) else v
+                      for k, v in d.items()})
 
     def with_overrides(self, overrides: dict[str, Any]):
         """A copy with fields replaced; string values (from ``--set key=value``) are parsed by the field's type."""

@@ -1,4 +1,5 @@
-"""Diffusion Policy with the 1-D conditional U-net (DiffPo-C, Chi et al. 2023) on point clouds: a non-equivariant baseline.
+"""Diffusion Policy with the 1-D conditional U-net (DiffPo-C, Chi et al. 2023) on point clouds: a non-equivariant
+baseline.
 
 Pipeline of one prediction (frames in brackets):
 
@@ -126,7 +127,8 @@ class DiffusionPolicyC(Policy):
 
     # ---- frames -----------------------------------------------------------------------------------------------------
     def _frame(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        """The policy's frame in world coordinates: origin ``(B, 3)`` and axes ``(B, 3, 3)`` (columns); here the world."""
+        """The policy's frame in world coordinates: origin ``(B, 3)`` and axes ``(B, 3, 3)`` (columns); here the
+        world."""
         ee = obs["ee_pos"]
         eye = torch.eye(3, dtype=ee.dtype, device=ee.device).expand(ee.shape[0], 3, 3)
         return torch.zeros_like(ee[:, 0, 0]), eye
@@ -156,7 +158,8 @@ class DiffusionPolicyC(Policy):
         })
 
     def _pose10(self, p: torch.Tensor, R: torch.Tensor, g: torch.Tensor, kind: str) -> torch.Tensor:
-        """``p (B, T, A, 3)``, ``R (B, T, A, 3, 3)``, ``g (B, T, A, 1)`` in the frame -> normalised ``(B, T, A, 10)``."""
+        """``p (B, T, A, 3)``, ``R (B, T, A, 3, 3)``, ``g (B, T, A, 1)`` in the frame -> normalised
+        ``(B, T, A, 10)``."""
         pn = self.normalizer.normalize(f"{kind}_position", p.flatten(-2)).unflatten(-1, (-1, 3))
         gn = self.normalizer.normalize(f"{kind}_gripper", g[..., 0])[..., None]
         return torch.cat([pn, R[..., :, 0], R[..., :, 1], gn], dim=-1)
@@ -178,7 +181,8 @@ class DiffusionPolicyC(Policy):
         return pose13_join(p_world, R_world, g)
 
     def roundtrip_actions(self, obs: dict[str, torch.Tensor], action: torch.Tensor) -> torch.Tensor:
-        """World actions -> internal layout in the policy's frame -> world actions (:meth:`Policy.roundtrip_actions`)."""
+        """World actions -> internal layout in the policy's frame -> world actions
+        (:meth:`Policy.roundtrip_actions`)."""
         origin, axes = self._frame(validate_batch(obs, self.config, with_action=False))
         return self._to_world(self._to_internal(action, origin, axes), origin, axes)
 
@@ -243,5 +247,6 @@ class DiffusionPolicyC(Policy):
         x = self.scheduler.sample(denoise, x0, c.num_inference_steps, c.sampler, generator=generator)
         action = self._to_world(x.unflatten(2, (c.n_arms, INTERNAL_PER_ARM)), origin, axes)
         if not torch.isfinite(action).all():
-            raise FloatingPointError(f"{self.name} produced NaN/inf actions; refusing to return them (check the checkpoint)")
+            raise FloatingPointError(f"{self.name} produced NaN/inf actions; refusing to return them "
+                                     f"(check the checkpoint)")
         return {"action": action}

@@ -1,8 +1,8 @@
 """DDPM training and DDIM / DDPM sampling through ``diffusers`` schedulers, shared by every diffusion policy.
 
-The schedulers' own per-coordinate ``clip_sample`` is always off (docs/design.md rule 2: it breaks rotation equivariance),
-and so is thresholding. Sampling is a plain loop ``x <- step(denoise(x, t), t, x)`` over the scheduler's timesteps;
-clipping of the clean-sample estimate is done here instead, by a function the policy chooses
+The schedulers' own per-coordinate ``clip_sample`` is always off (docs/design.md rule 2: it breaks rotation
+equivariance), and so is thresholding. Sampling is a plain loop ``x <- step(denoise(x, t), t, x)`` over the scheduler's
+timesteps; clipping of the clean-sample estimate is done here instead, by a function the policy chooses
 (:meth:`NoiseScheduler.clip_prediction`): per coordinate for the non-equivariant baselines, by vector norm
 (:func:`clip_pose13`) for the equivariant policies.
 
@@ -26,10 +26,10 @@ LOSS_WEIGHTINGS = ("none", "min_snr")
 
 
 def clip_pose13(x: torch.Tensor, max_norm: float = 1.0, position_max_norm: float | None = None) -> torch.Tensor:
-    """Equivariant clip of the ``(..., 13)`` layout ``[p, r0, r1, r2, g]``: every 3-vector scaled to norm ``<= max_norm``
-    (the position to ``position_max_norm`` if given: the largest normalised position norm of the data when positions
-    are not scaled into the unit ball), the gripper clamped to ``[-max_norm, max_norm]``. Commutes with rotations (norms
-    are invariant)."""
+    """Equivariant clip of the ``(..., 13)`` layout ``[p, r0, r1, r2, g]``: every 3-vector scaled to norm
+    ``<= max_norm`` (the position to ``position_max_norm`` if given: the largest normalised position norm of the data
+    when positions are not scaled into the unit ball), the gripper clamped to ``[-max_norm, max_norm]``. Commutes with
+    rotations (norms are invariant)."""
     v = x[..., :12].unflatten(-1, (4, 3))
     limit = torch.full((4, 1), float(max_norm), dtype=x.dtype, device=x.device)
     if position_max_norm is not None:
@@ -76,7 +76,8 @@ class NoiseScheduler:
             self._timesteps[key] = tuple(int(t) for t in sched.timesteps)
         return self._timesteps[key]
 
-    def sample_timesteps(self, batch: int, device: torch.device, generator: torch.Generator | None = None) -> torch.Tensor:
+    def sample_timesteps(self, batch: int, device: torch.device,
+                         generator: torch.Generator | None = None) -> torch.Tensor:
         """Uniform training timesteps ``(B,)`` in ``[0, num_train_timesteps)``."""
         return torch.randint(0, self.num_train_timesteps, (batch,), device=device, generator=generator)
 

@@ -57,7 +57,8 @@ class DP3Policy(DiffusionPolicyC):
     config_class = DP3Config
 
     def _frame(self, obs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        """World (DP3) or the first arm's current gripper pose (DP3-canonical): origin ``(B, 3)``, axes ``(B, 3, 3)``."""
+        """World (DP3) or the first arm's current gripper pose (DP3-canonical): origin ``(B, 3)``, axes
+        ``(B, 3, 3)``."""
         if not self.config.canonical:
             return super()._frame(obs)
         return obs["ee_pos"][:, -1, 0], obs["ee_rot"][:, -1, 0]

@@ -59,5 +59,6 @@ def assert_policy_equivariant(policy, obs: dict[str, torch.Tensor], noise: torch
     """Raise ``AssertionError`` when :func:`policy_equivariance_error` exceeds ``tol``; return the error."""
     err = policy_equivariance_error(policy, obs, noise, **kw)
     if not err <= tol:
-        raise AssertionError(f"policy {getattr(policy, 'name', '?')!r} not equivariant: relative error {err:.3e} > {tol:.1e}")
+        raise AssertionError(f"policy {getattr(policy, 'name', '?')!r} not equivariant: relative error {err:.3e} "
+                             f"> {tol:.1e}")
     return err

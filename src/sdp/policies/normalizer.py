@@ -2,10 +2,10 @@
 
 Kinds (chosen per field by the policy):
 
-- ``"isotropic"``: one scale for a whole vector field, no offset: ``x / s``. Commutes with rotations (docs/design.md rule 1);
-  use it for every 3-vector of an equivariant policy. ``s`` is a rotation-invariant statistic of the vector norms
-  (the field's third entry): ``"max"`` (the largest norm: normalised vectors lie in the unit ball) or ``"rms"`` (the
-  root mean square norm: normalised vectors have unit mean square norm, like unit-variance data in every direction
+- ``"isotropic"``: one scale for a whole vector field, no offset: ``x / s``. Commutes with rotations (docs/design.md
+  rule 1); use it for every 3-vector of an equivariant policy. ``s`` is a rotation-invariant statistic of the vector
+  norms (the field's third entry): ``"max"`` (the largest norm: normalised vectors lie in the unit ball) or ``"rms"``
+  (the root mean square norm: normalised vectors have unit mean square norm, like unit-variance data in every direction
   at once, which is the scale the diffusion noise is drawn at).
 - ``"minmax"``: per-coordinate affine map of ``[min, max]`` to ``[-1, 1]`` (Diffusion Policy's normaliser); breaks
   rotation equivariance when applied to vectors, so only non-equivariant baselines and invariant scalars use it.
@@ -32,8 +32,8 @@ class Normalizer(nn.Module):
     clip to the range of the data (:meth:`bound`).
 
     Args:
-        fields: ``{name: (kind, dim[, statistic])}``; data for ``name`` has shape ``(..., dim)``; ``statistic`` (isotropic
-            fields only, default ``"max"``) is one of :data:`STATISTICS`.
+        fields: ``{name: (kind, dim[, statistic])}``; data for ``name`` has shape ``(..., dim)``; ``statistic``
+            (isotropic fields only, default ``"max"``) is one of :data:`STATISTICS`.
         eps: floor for scales, so constant data does not divide by zero.
     """
 
@@ -48,8 +48,8 @@ class Normalizer(nn.Module):
                 raise ValueError(f"normaliser field {name!r}: unknown kind {kind!r}; choose one of {KINDS}")
             statistic = rest[0] if rest else "max"
             if statistic not in STATISTICS or (rest and kind != "isotropic") or len(rest) > 1:
-                raise ValueError(f"normaliser field {name!r}: {spec!r}; a statistic ({STATISTICS}) is only for isotropic "
-                                 f"fields, as their third entry")
+                raise ValueError(f"normaliser field {name!r}: {spec!r}; a statistic ({STATISTICS}) is only for "
+                                 f"isotropic fields, as their third entry")
             self.kinds[name] = (kind, dim)
             self.statistics[name] = statistic
             n = 1 if kind == "isotropic" else dim
@@ -81,7 +81,8 @@ class Normalizer(nn.Module):
                 raise KeyError(f"normaliser.fit: no data for field {name!r}")
             x = data[name].detach().to(torch.float64).reshape(-1, data[name].shape[-1])
             if x.shape[-1] != dim:
-                raise ValueError(f"normaliser.fit: {name!r} expects last axis {dim}, got shape {tuple(data[name].shape)}")
+                raise ValueError(f"normaliser.fit: {name!r} expects last axis {dim}, "
+                                 f"got shape {tuple(data[name].shape)}")
             if not torch.isfinite(x).all():
                 raise ValueError(f"normaliser.fit: {name!r} contains NaN or inf")
             scale, offset = self._params(name)

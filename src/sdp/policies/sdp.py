@@ -10,10 +10,10 @@ Pipeline of one prediction (frames in brackets):
    part of every SFiLM projected once per chunk, the timestep part of all steps in one batched call);
 5. un-normalise, project each predicted rotation onto SO(3) (SVD, equivariant), add back the gripper positions [world].
 
-Several environments' observations run as one batch (``B`` > 1): every step above is batched over samples. ``reference=True``
-(:meth:`SphericalDiffusionPolicy.predict_action`, :meth:`~SphericalDiffusionPolicy.compute_loss`) routes the encoder
-and the SDTU through their plain reference paths and projects the whole condition at every step: the unoptimised
-function, which the fast path equals to float precision (``tests/test_performance_equivalence.py``).
+Several environments' observations run as one batch (``B`` > 1): every step above is batched over samples.
+``reference=True`` (:meth:`SphericalDiffusionPolicy.predict_action`, :meth:`~SphericalDiffusionPolicy.compute_loss`)
+routes the encoder and the SDTU through their plain reference paths and projects the whole condition at every step: the
+unoptimised function, which the fast path equals to float precision (``tests/test_performance_equivalence.py``).
 """
 
 from __future__ import annotations
@@ -83,7 +83,8 @@ class SDPConfig(DiffusionConfig):
         unet_activation: ``s2`` (full grid activation, geometry reaches the gripper output) / ``gate`` (exact) /
             ``separable``.
         unet_s2_res: S2 grid of the SDTU activations.
-        relative_actions: gripper-relative (translation-invariant) positions; ``False`` is the paper's absolute ablation.
+        relative_actions: gripper-relative (translation-invariant) positions; ``False`` is the paper's absolute
+            ablation.
         position_scale: the isotropic position scale (one number, so equivariant): ``max`` (the largest relative
             position norm of the training data: normalised positions in the unit ball) or ``rms`` (the root mean
             square norm: normalised positions as spread as the unit-variance diffusion noise). The clip of
@@ -171,8 +172,8 @@ class SphericalDiffusionPolicy(Policy):
         self.scene_channels = a * (c.n_cloud_steps * c.encoder_out_channels + CHANNELS_PER_ARM * c.n_obs_steps)
         self.denoiser = SDTU(
             CHANNELS_PER_ARM * a, CHANNELS_PER_ARM * a, self.scene_channels, lmax=c.lmax, dims=c.unet_dims,
-            kernel_size=c.kernel_size, time_channels=c.time_channels, activation=c.unet_activation, s2_res=c.unet_s2_res,
-            time_gain=c.time_gain,
+            kernel_size=c.kernel_size, time_channels=c.time_channels, activation=c.unet_activation,
+            s2_res=c.unet_s2_res, time_gain=c.time_gain,
         )
         self.normalizer = Normalizer({"position": ("isotropic", 3, c.position_scale), "gripper_action": ("minmax", 1),
                                       "gripper_state": ("minmax", 1)})
@@ -200,7 +201,8 @@ class SphericalDiffusionPolicy(Policy):
         })
 
     def _scene_condition(self, can: dict[str, torch.Tensor], reference: bool = False) -> torch.Tensor:
-        """Scene condition ``(B, C_s, K)``: encoder features per arm and cloud step, then end-effector state channels."""
+        """Scene condition ``(B, C_s, K)``: encoder features per arm and cloud step, then end-effector state
+        channels."""
         c = self.config
         s = c.n_cloud_steps
         xyz, rgb = can["xyz"][:, -s:], can["rgb"][:, -s:]  # (B, s, N, 3)
@@ -253,7 +255,8 @@ class SphericalDiffusionPolicy(Policy):
         return tuple(self.denoiser.project_condition(scene))
 
     def _denoise_projected(self, x: torch.Tensor, *parts: torch.Tensor) -> torch.Tensor:
-        """:meth:`_denoise` on the projected condition, ``parts = (*scene parts, *timestep parts)`` (the traced step)."""
+        """:meth:`_denoise` on the projected condition, ``parts = (*scene parts, *timestep parts)`` (the traced
+        step)."""
         n = len(parts) // 2
         return self._denoise(x, None, list(parts[:n]), list(parts[n:]))
 
@@ -347,7 +350,8 @@ class SphericalDiffusionPolicy(Policy):
             def denoise(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
                 key = int(t[0])
                 tp = times.get(key) if bool((t == key).all()) else None
-                if traced is not None and tp is not None and x.shape == initial_noise.shape and x.dtype == initial_noise.dtype:
+                if (traced is not None and tp is not None and x.shape == initial_noise.shape
+                        and x.dtype == initial_noise.dtype):
                     return traced(x, *projected, *tp)
                 return self._denoise(x, t, projected, tp)
 

@@ -28,7 +28,8 @@ def pose_to_features(x: torch.Tensor, lmax: int) -> torch.Tensor:
 
 
 def features_to_pose(f: torch.Tensor, arms: int) -> torch.Tensor:
-    """Inverse layout of :func:`pose_to_features`: ``(..., 5 A, K)`` -> ``(..., A, 13)`` (reads degree 1 and degree 0)."""
+    """Inverse layout of :func:`pose_to_features`: ``(..., 5 A, K)`` -> ``(..., A, 13)`` (reads degree 1 and
+    degree 0)."""
     if f.shape[-2] != CHANNELS_PER_ARM * arms:
         raise ValueError(f"expected {CHANNELS_PER_ARM * arms} channels for {arms} arm(s), got shape {tuple(f.shape)}")
     vecs = f[..., : 4 * arms, 1:4].unflatten(-2, (arms, 4)).flatten(-2)  # (..., A, 12)

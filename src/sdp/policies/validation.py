@@ -99,7 +99,8 @@ def validate_batch(batch: dict[str, torch.Tensor], config: PolicyConfig, with_ac
     out = dict(batch)
     n = batch["point_cloud"].shape[2]
     if n < MIN_POINTS:
-        raise ValueError(f"'point_cloud' has {n} points; at least {MIN_POINTS} are needed (configured: {config.n_points})")
+        raise ValueError(f"'point_cloud' has {n} points; at least {MIN_POINTS} are needed "
+                         f"(configured: {config.n_points})")
     if n > config.n_points:
         warnings.warn(f"'point_cloud' has {n} points, the policy expects {config.n_points}: resampling by farthest "
                       "point sampling", stacklevel=2)

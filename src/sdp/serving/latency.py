@@ -23,7 +23,8 @@ def synthetic_observation(config: dict[str, Any], batch: int = 1, seed: int = 0)
     to, a, n = int(config["n_obs_steps"]), int(config["n_arms"]), int(config["n_points"])
     cloud = np.concatenate([rng.uniform(-0.3, 0.3, (batch, to, n, 3)), rng.uniform(0, 1, (batch, to, n, 3))], -1)
     rot = np.broadcast_to(np.diag([1.0, -1.0, -1.0]), (batch, to, a, 3, 3))
-    return {"point_cloud": cloud.astype(np.float32), "ee_pos": rng.uniform(-0.1, 0.1, (batch, to, a, 3)).astype(np.float32),
+    return {"point_cloud": cloud.astype(np.float32),
+            "ee_pos": rng.uniform(-0.1, 0.1, (batch, to, a, 3)).astype(np.float32),
             "ee_rot": np.ascontiguousarray(rot, dtype=np.float32), "gripper": np.zeros((batch, to, a, 1), np.float32)}
 
 

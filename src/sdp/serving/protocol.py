@@ -24,8 +24,8 @@ from typing import Any
 import msgpack
 import numpy as np
 
-__all__ = ["VERSION", "OPS", "OBS_KEYS", "DTYPES", "MAX_NDIM", "DEFAULT_MAX_MESSAGE_BYTES", "ProtocolError", "RemoteError",
-           "encode_array", "decode_array", "pack", "unpack", "error_reply"]
+__all__ = ["VERSION", "OPS", "OBS_KEYS", "DTYPES", "MAX_NDIM", "DEFAULT_MAX_MESSAGE_BYTES", "ProtocolError",
+           "RemoteError", "encode_array", "decode_array", "pack", "unpack", "error_reply"]
 
 VERSION = 1
 OPS = ("info", "ping", "predict")

@@ -59,7 +59,8 @@ def plot_learning_curves(run_dir: str | Path, path: str | Path | None = None) ->
         x = [s for s, _, _ in rows]
         y = [100.0 * k / n for _, k, n in rows]
         ci = [wilson_interval(k, n) for _, k, n in rows]
-        ax.errorbar(x, y, yerr=[[v - 100 * lo for v, (lo, _) in zip(y, ci)], [100 * hi - v for v, (_, hi) in zip(y, ci)]],
+        ax.errorbar(x, y, yerr=[[v - 100 * lo for v, (lo, _) in zip(y, ci)],
+                                [100 * hi - v for v, (_, hi) in zip(y, ci)]],
                     marker="o", capsize=3, label=f"tilt {tilt:g}")
     ax.set_ylim(-2, 102)
     ax.set_title("closed-loop success (%)")

@@ -134,7 +134,8 @@ def _prepare_run_dir(config: TrainConfig, main: bool) -> tuple[dict[str, Any] | 
         if bad:
             raise ValueError(f"cannot resume {out}: settings differ from the run being continued: " + "; ".join(bad))
         if saved.steps != config.steps:
-            log.warning("resuming with steps=%d instead of %d: the learning-rate schedule changes", config.steps, saved.steps)
+            log.warning("resuming with steps=%d instead of %d: the learning-rate schedule changes", config.steps,
+                        saved.steps)
     elif config.resume:
         log.warning("resume asked for but %s holds no checkpoint: starting from step 0", ckpt_dir)
     if main:
@@ -285,8 +286,8 @@ def _policy_and_data(config: TrainConfig, state: dict[str, Any] | None, policy: 
     and, for a fresh run, the policy's normaliser fitted to the training split; returns ``(policy, train, val)``."""
     policy = _build_policy(config, state, policy)
     if dataset is None:
-        dataset = DemoDataset.for_policy(config.data, policy.config, resample=config.resample, max_demos=config.max_demos,
-                                         seed=config.seed)
+        dataset = DemoDataset.for_policy(config.data, policy.config, resample=config.resample,
+                                         max_demos=config.max_demos, seed=config.seed)
     dataset, val_set = dataset.split(config.val_demos)
     if state is None:
         policy.fit_normalizer(dataset.normalizer_batch())

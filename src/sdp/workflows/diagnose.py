@@ -77,7 +77,8 @@ class DemoOracle(Policy):
         return np.stack(out)  # (B, H, A, 13)
 
     @torch.no_grad()
-    def predict_action(self, obs: dict[str, torch.Tensor], initial_noise=None, generator=None) -> dict[str, torch.Tensor]:
+    def predict_action(self, obs: dict[str, torch.Tensor], initial_noise=None,
+                       generator=None) -> dict[str, torch.Tensor]:
         if not self._envs:
             raise RuntimeError("DemoOracle needs the runner's environments (attach_envs) before predict_action")
         ref = obs["ee_pos"]
@@ -135,7 +136,8 @@ def replay_check(policy, data: str | Path, tilts: Sequence[float] = (0.0, 30.0),
 
     task, _ = _task_and_tilt(data)
     seeds = [s for s, _ in training_demos(data, val_demos, max_demos)[:episodes]]
-    records = evaluate_policy(policy, task, tilts, len(seeds), seeds[0], seeds=seeds, progress=progress, **runner_kwargs)
+    records = evaluate_policy(policy, task, tilts, len(seeds), seeds[0], seeds=seeds, progress=progress,
+                              **runner_kwargs)
     return [{"check": "replay", **r} for r in records]
 
 

@@ -25,7 +25,8 @@ __all__ = ["realtime_episodes", "hold_action"]
 
 
 def hold_action(obs: dict[str, np.ndarray]) -> np.ndarray:
-    """The action ``(A, 13)`` that keeps every gripper where it is, fingers open (the command before the first chunk)."""
+    """The action ``(A, 13)`` that keeps every gripper where it is, fingers open (the command before the first
+    chunk)."""
     pos, rot = obs["ee_pos"], obs["ee_rot"]
     cols = np.swapaxes(rot, -1, -2).reshape(pos.shape[0], 9)  # R[:, 0], R[:, 1], R[:, 2]
     return np.concatenate([pos, cols, -np.ones((pos.shape[0], 1))], axis=-1)

@@ -127,7 +127,8 @@ def synthetic_batch(config, batch: int, device: torch.device, dtype: torch.dtype
     q, _ = torch.linalg.qr(torch.randn(batch, 1, a, 3, 3, generator=g))
     ee_rot = (q * torch.linalg.det(q)[..., None, None].sign()).expand(batch, to, a, 3, 3)
     grip = 0.08 * torch.rand(batch, to, a, 1, generator=g)
-    pos = ee_pos[:, -1:] + torch.linspace(0, 1, h)[None, :, None, None] * 0.05 * torch.randn(batch, 1, a, 3, generator=g)
+    pos = ee_pos[:, -1:] + (torch.linspace(0, 1, h)[None, :, None, None] * 0.05
+                            * torch.randn(batch, 1, a, 3, generator=g))
     rot = ee_rot[:, -1:].expand(batch, h, a, 3, 3).transpose(-1, -2).flatten(-2)
     g_cmd = torch.ones(batch, h, a, 1)
     out = {"point_cloud": pc, "ee_pos": ee_pos, "ee_rot": ee_rot.contiguous(), "gripper": grip,
@@ -167,9 +168,11 @@ def count_parameters(module: torch.nn.Module) -> int:
     return sum(p.numel() for p in module.parameters())
 
 
-def match_parameters(make, target: int, widths: tuple[int, ...], multiple: int = 8, limit: int = 4096) -> tuple[int, ...]:
-    """Widths ``w * widths / widths[0]`` (``w`` a multiple of ``multiple``) whose model ``make(widths)`` has the parameter
-    count closest to ``target``; used to compare a baseline with SDP at matched size. ``make`` builds the model."""
+def match_parameters(make, target: int, widths: tuple[int, ...], multiple: int = 8,
+                     limit: int = 4096) -> tuple[int, ...]:
+    """Widths ``w * widths / widths[0]`` (``w`` a multiple of ``multiple``) whose model ``make(widths)`` has the
+    parameter count closest to ``target``; used to compare a baseline with SDP at matched size. ``make`` builds the
+    model."""
     ratios = [d / widths[0] for d in widths]
     best, best_err = tuple(widths), None
     for w in range(multiple, limit + 1, multiple):
@@ -220,9 +223,9 @@ def _observation(cfg, batch: int, device: torch.device) -> dict[str, torch.Tenso
 
 def interleaved_latency(runs: list[tuple[Any, int]], repeats: int = 5, latency_batch: int = 1, warmup: int = 2,
                         device: str | torch.device = "cpu") -> list[tuple[float, float]]:
-    """Median chunk latency ``(wall s, CPU s)`` of every ``(policy, ddim_steps)`` in ``runs``, measured round-robin: each
-    round times one chunk of every run in turn, so a slow phase of a shared machine slows all runs alike and the ratios
-    between them stay fair (timed one after the other, the same chunk drifted with the machine's load within
+    """Median chunk latency ``(wall s, CPU s)`` of every ``(policy, ddim_steps)`` in ``runs``, measured round-robin:
+    each round times one chunk of every run in turn, so a slow phase of a shared machine slows all runs alike and the
+    ratios between them stay fair (timed one after the other, the same chunk drifted with the machine's load within
     minutes; docs/performance.md).
     The policies must have fitted normalisers (as :func:`benchmark_policy` leaves them)."""
     device = torch.device(device)
@@ -292,7 +295,8 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
         if train_batch:
             batch = synthetic_batch(cfg, train_batch, device, seed=2)
             policy.train()
-            opt = make_optimizer(policy.parameters(), lr=1e-4, betas=(0.9, 0.999), weight_decay=1e-2)  # what training uses
+            opt = make_optimizer(policy.parameters(), lr=1e-4, betas=(0.9, 0.999),
+                                 weight_decay=1e-2)  # what training uses
             loss_fn = policy.compute_loss if train_compile == "no" else compile_loss(policy.compute_loss, batch,
                                                                                       train_compile)
             low = AUTOCAST_DTYPES[mixed_precision]
@@ -322,8 +326,8 @@ def format_results(results: list[BenchResult], reference: str | None = "diffpo")
     Columns: ``chunk ms`` (wall) and ``cpu`` (process CPU time) per action chunk; ``train s`` and ``cpu`` per training
     step at the training batch; ``load`` the 1-minute load average when the policy's measurement started.
     """
-    head = f"{'policy':<10} {'preset':<10} {'B':>3} {'K':>3} {'chunk ms':>9} {'cpu ms':>8} {'train s':>8} {'cpu s':>7} " \
-           f"{'peak MB':>8} {'params':>11} {'GFLOP':>7} {'ratio':>13} {'load':>5}"
+    head = f"{'policy':<10} {'preset':<10} {'B':>3} {'K':>3} {'chunk ms':>9} {'cpu ms':>8} {'train s':>8} " \
+           f"{'cpu s':>7} {'peak MB':>8} {'params':>11} {'GFLOP':>7} {'ratio':>13} {'load':>5}"
     lines = [head, "-" * len(head)]
     ref = {r.ddim_steps: r for r in results if r.policy == reference}
 
@@ -337,9 +341,9 @@ def format_results(results: list[BenchResult], reference: str | None = "diffpo")
             cpu = f"({r.chunk_cpu_s / q.chunk_cpu_s:.2f})" if r.chunk_cpu_s and q.chunk_cpu_s else ""
             ratio = f"{r.chunk_latency_s / q.chunk_latency_s:6.2f} {cpu:>6}"
         lines.append(f"{r.policy:<10} {r.preset:<10} {r.batch:>3} {r.ddim_steps:>3} {r.chunk_latency_s * 1e3:9.1f} "
-                     f"{num(r.chunk_cpu_s, '.1f', 8, 1e3)} {num(r.train_step_s, '.3f', 8)} {num(r.train_step_cpu_s, '.3f', 7)} "
-                     f"{r.peak_mem_mb:8.1f} {r.params:>11,} {num(r.gflop_per_chunk, '.2f', 7)} {ratio} "
-                     f"{num(r.load_avg, '.2f', 5)}")
+                     f"{num(r.chunk_cpu_s, '.1f', 8, 1e3)} {num(r.train_step_s, '.3f', 8)} "
+                     f"{num(r.train_step_cpu_s, '.3f', 7)} {r.peak_mem_mb:8.1f} {r.params:>11,} "
+                     f"{num(r.gflop_per_chunk, '.2f', 7)} {ratio} {num(r.load_avg, '.2f', 5)}")
     notes = {f"{r.policy} overrides: " + " ".join(f"{k}={v}" for k, v in r.overrides.items()): None
              for r in results if r.overrides}
     modes = {r.policy: "traced" if r.jit_inference else "eager" for r in results}

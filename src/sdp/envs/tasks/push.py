@@ -56,7 +56,8 @@ def support(R_table: np.ndarray, u: np.ndarray, half=ERASER) -> float:
 
 
 def ray_exit(R_table: np.ndarray, u: np.ndarray, half=ERASER) -> tuple[float, int]:
-    """Distance (metres) from a box's centre along unit ``u`` (3,) to its surface, and the axis (0-2) of the face it leaves by."""
+    """Distance (metres) from a box's centre along unit ``u`` (3,) to its surface, and the axis (0-2) of the face it
+    leaves by."""
     c = np.abs(np.asarray(R_table).T @ u)
     t = np.asarray(half) / np.maximum(c, 1e-12)
     k = int(np.argmin(t))
@@ -74,7 +75,8 @@ class PushTask(Task):
 
     def xml(self) -> TaskXML:
         posts = "".join(f'<geom name="mat_post{k}" type="cylinder" size="{POST_R} {POST_H / 2}" '
-                        f'pos="{POST_XY[0]} {s * POST_XY[1]} {POST_H / 2}" rgba="{RED}"/>' for k, s in enumerate((1, -1)))
+                        f'pos="{POST_XY[0]} {s * POST_XY[1]} {POST_H / 2}" rgba="{RED}"/>'
+                        for k, s in enumerate((1, -1)))
         mat = (f'<body name="mat"><geom name="mat" type="box" size="{MAT_HALF} {MAT_HALF} {MAT_THICK / 2}" '
                f'pos="0 0 {MAT_THICK / 2}" rgba="0.2 0.35 0.75 1" friction="0.8 0.005 0.0001"/>'
                f'<geom name="mat_band" class="visual" type="box" size="{BAND / 2} {MAT_HALF} 0.0005" '
@@ -101,7 +103,8 @@ class PushTask(Task):
         yaw = rng.uniform(-np.pi, np.pi)
         xy = mat_xy + self.mat_R[:2, :2] @ local
         self.place_free(sim, "eraser_free", xy, yaw, MAT_THICK + ERASER[2] + 0.001)
-        return {"mat_xy": mat_xy.tolist(), "mat_yaw": float(mat_yaw), "object_xy": xy.tolist(), "object_yaw": float(yaw)}
+        return {"mat_xy": mat_xy.tolist(), "mat_yaw": float(mat_yaw),
+                "object_xy": xy.tolist(), "object_yaw": float(yaw)}
 
     # ---- geometry ----------------------------------------------------------------------------------------------------
     def eraser_table(self, sim) -> tuple[np.ndarray, np.ndarray]:
@@ -131,7 +134,8 @@ class PushTask(Task):
         v = sim.data.qvel[self.eraser_vadr:self.eraser_vadr + 3]  # free joint: linear velocity, world frame
         if p[2] > MAX_HEIGHT or float(np.linalg.norm(v)) > MAX_SPEED:
             return False
-        return sim.touching(self.eraser_geoms, self.table_geoms) and not sim.touching(self.eraser_geoms, self.gripper_geoms)
+        return (sim.touching(self.eraser_geoms, self.table_geoms)
+                and not sim.touching(self.eraser_geoms, self.gripper_geoms))
 
     def metrics(self, sim) -> dict:
         return {"outside": self.outside(sim), "past_edge": self.past_edge(sim)}

@@ -1,6 +1,7 @@
 """EquiBot-style baseline: vector-neuron (degree 1) encoder and temporal U-net, SO(3) equivariant.
 
-:class:`EquiBotPolicy` and :class:`EquiBotConfig` (``policy.py``); its denoiser :class:`~sdp.denoisers.vn_unet.VNUnet1D`.
+:class:`EquiBotPolicy` and :class:`EquiBotConfig` (``policy.py``); its denoiser
+:class:`~sdp.denoisers.vn_unet.VNUnet1D`.
 """
 
 from sdp.denoisers.vn_unet import VNUnet1D

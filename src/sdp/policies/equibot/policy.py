@@ -1,11 +1,13 @@
-"""EquiBot-style policy (after Yang et al., 2024): vector-neuron encoder and denoiser, SO(3) equivariant with degree 1 only.
+"""EquiBot-style policy (after Yang et al., 2024): vector-neuron encoder and denoiser, SO(3) equivariant with degree 1
+only.
 
 It follows SDP's pipeline (:mod:`sdp.policies.sdp`) with every spherical feature of degree <= 2 replaced by
 vector-neuron features (3-vectors plus invariant scalars), which is what the SDP paper's "EquiBot Rel." and
 "EquiBot Abs." ablations measure:
 
 1. canonicalise [world -> gripper-relative] (:mod:`sdp.policies.canonical`); with ``relative_actions=False`` the world
-   origin is the reference instead (EquiBot Abs.: rotation equivariant about the world origin, not translation invariant);
+   origin is the reference instead (EquiBot Abs.: rotation equivariant about the world origin, not translation
+   invariant);
 2. encode the latest ``n_cloud_steps`` point clouds with :class:`~sdp.encoders.vn_pointnet.VNPointNetEncoder`
    (xyz divided by the isotropic position scale) -> condition vectors, plus the state vectors ``[p, r0, r1, r2]`` of
    every history step and arm; the gripper openings are invariant condition scalars;
@@ -144,10 +146,12 @@ class EquiBotPolicy(Policy):
 
     def _canonical_low_dim(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         current = batch["ee_pos"][:, -1] if self.config.relative_actions else torch.zeros_like(batch["ee_pos"][:, -1])
-        return {"action": actions_to_relative(batch["action"], current), "ee_pos_rel": batch["ee_pos"] - current[:, None]}
+        return {"action": actions_to_relative(batch["action"], current),
+                "ee_pos_rel": batch["ee_pos"] - current[:, None]}
 
     def _condition(self, can: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        """Condition vectors ``(B, G_v, 3)`` (scene, then state ``[p, r0, r1, r2]`` per step and arm) and scalars ``(B, To A)``."""
+        """Condition vectors ``(B, G_v, 3)`` (scene, then state ``[p, r0, r1, r2]`` per step and arm) and scalars
+        ``(B, To A)``."""
         c = self.config
         s = c.n_cloud_steps
         xyz = self.normalizer.normalize("position", can["xyz"][:, -s:])  # (B, s, N, 3), isotropic: equivariant
@@ -189,7 +193,8 @@ class EquiBotPolicy(Policy):
 
     # ---- the interface ----------------------------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Denoising MSE (noise or clean sample) on a training batch (keys of docs/interfaces.md, ``action (B, H, A, 13)``)."""
+        """Denoising MSE (noise or clean sample) on a training batch (keys of docs/interfaces.md,
+        ``action (B, H, A, 13)``)."""
         # all in full precision, also under autocast (--mixed-precision): the vector-neuron layers work on point
         # coordinates and their differences, and in bf16 their gradients lose all precision (default config: relative
         # error 1.0 against float32 for the direction weights and the edge layer); see sdp.so3._autocast

@@ -16,4 +16,5 @@ from .report import aggregate, plot_results, results_table
 from .run import CompareResult, compare
 
 __all__ = ["VARIANTS", "PolicySpec", "parse_policy_spec", "CompareConfig", "CompareResult", "Plan", "plan_budget",
-           "compare", "results_table", "plot_results", "aggregate", "equal_time_steps", "measure_policy", "measure_env_step"]
+           "compare", "results_table", "plot_results", "aggregate", "equal_time_steps", "measure_policy",
+           "measure_env_step"]

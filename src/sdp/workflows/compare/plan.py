@@ -58,7 +58,8 @@ def parse_policy_spec(text: str) -> PolicySpec:
     parts = re.split(r",(?=\s*[A-Za-z_][A-Za-z0-9_]*\s*=)", text)  # commas inside tuple values stay: unet_dims=16,32
     if "=" not in parts[0]:
         if text not in VARIANTS:
-            raise ValueError(f"unknown policy variant {text!r}; known: {sorted(VARIANTS)} (or write LABEL=NAME,key=value)")
+            raise ValueError(f"unknown policy variant {text!r}; known: {sorted(VARIANTS)} "
+                             f"(or write LABEL=NAME,key=value)")
         name, overrides = VARIANTS[text]
         return PolicySpec(text, name, dict(overrides))
     head, *pairs = parts
@@ -66,7 +67,8 @@ def parse_policy_spec(text: str) -> PolicySpec:
     base = VARIANTS.get(name)
     policy, overrides = (base[0], dict(base[1])) if base else (name, {})
     if policy not in POLICIES:
-        raise ValueError(f"{text!r}: unknown policy {name!r}; registered: {sorted(POLICIES)}, variants: {sorted(VARIANTS)}")
+        raise ValueError(f"{text!r}: unknown policy {name!r}; registered: {sorted(POLICIES)}, "
+                         f"variants: {sorted(VARIANTS)}")
     for pair in pairs:
         if "=" not in pair:
             raise ValueError(f"{text!r}: expected key=value after the policy name, got {pair!r}")
@@ -130,7 +132,8 @@ class CompareConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        self.policies, self.tasks, self.seeds = tuple(self.policies), tuple(self.tasks), tuple(int(s) for s in self.seeds)
+        self.policies, self.tasks, self.seeds = (tuple(self.policies), tuple(self.tasks),
+                                                 tuple(int(s) for s in self.seeds))
         self.tilts = tuple(float(t) for t in self.tilts)
         for name in ("policies", "tasks", "tilts", "seeds"):
             if not getattr(self, name):

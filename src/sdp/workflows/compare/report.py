@@ -121,17 +121,18 @@ def steps_text(config: CompareConfig, plan: Plan) -> str:
     return f"about {config.train_minutes:g} min per run (steps: {each})"
 
 
-def report_markdown(config: CompareConfig, records: list[dict[str, Any]], plan: Plan, costs: dict[str, dict[str, float]],
-            seconds: float, table: str) -> str:
+def report_markdown(config: CompareConfig, records: list[dict[str, Any]], plan: Plan,
+                    costs: dict[str, dict[str, float]], seconds: float, table: str) -> str:
     lines = ["# Policy comparison", ""]
     if config.command:
         lines += ["Command:", "", "```", config.command, "```", ""]
     lines += [f"Wall time: {seconds / 60:.1f} min (collection, measuring, training and evaluation). "
               f"Demos: {config.demos} per task at tilt level {config.demo_tilt:g} (tables tilted within "
               f"±{config.demo_tilt:g}°), the same files for every policy. Training: {steps_text(config, plan)}, batch "
-              f"{config.batch_size}, lr {config.lr:g}, seeds {list(config.seeds)}, preset {config.preset or 'defaults'}. "
-              f"Evaluation: {plan.episodes} episodes per task and tilt level from seed {config.eval_seed} "
-              f"(the same scenes for every policy). Torch threads: {config.threads or 'default'}.", "",
+              f"{config.batch_size}, lr {config.lr:g}, seeds {list(config.seeds)}, "
+              f"preset {config.preset or 'defaults'}. Evaluation: {plan.episodes} episodes per task and tilt level "
+              f"from seed {config.eval_seed} (the same scenes for every policy). Torch threads: "
+              f"{config.threads or 'default'}.", "",
               "Success rate (%), mean over training seeds; best of each column in bold:", "", table, ""]
     info = ["| policy | parameters | train step (ms) | chunk, batch 1 (ms) | steps | train time per run (min) |",
             "|---|---:|---:|---:|---:|---:|"]

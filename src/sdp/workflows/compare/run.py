@@ -5,7 +5,8 @@
     1. collect  out/demos/{task}_tilt{T}.hdf5          one demo file per task, shared by every policy
     2. plan     out/plan.json                          training steps and episodes that fit --budget (see plan_budget)
     3. train    out/runs/{task}/{label}/seed{s}/        sdp.training.train, the same loop, data, seed and steps for all
-    4. eval     out/runs/.../eval/                     sdp.workflows.evaluation.evaluate_run: the same episode seeds for all
+    4. eval     out/runs/.../eval/                     sdp.workflows.evaluation.evaluate_run: the same episode seeds
+                                                       for all
     5. report   out/results.json, out/results.md, out/results.png
 
 Policies are named by a variant (:data:`VARIANTS`: the baselines and the paper's ablations) or written
@@ -69,7 +70,8 @@ def _collect(config: CompareConfig, task: str, n_points: int, path: Path) -> Non
     res = collect_demos(task, config.demos, config.demo_tilt, path, seed=0, workers=config.workers, n_points=n_points,
                         resume=have > 0, overwrite=path.exists() and have == 0, progress=config.progress)
     if res.demos < config.demos:
-        raise RuntimeError(f"the expert produced only {res.demos} of {config.demos} demos of {task} ({res.attempts} attempts)")
+        raise RuntimeError(f"the expert produced only {res.demos} of {config.demos} demos of {task} "
+                           f"({res.attempts} attempts)")
 
 
 def _train_and_evaluate(config: CompareConfig, spec: PolicySpec, task: str, seed: int, data: Path, plan: Plan,
@@ -101,7 +103,8 @@ def _train_and_evaluate(config: CompareConfig, spec: PolicySpec, task: str, seed
         records = saved_eval["records"]
     else:
         records = evaluate_fn(run_dir, task, config.tilts, plan.episodes, seed=config.eval_seed,
-                              n_envs=min(config.n_envs, plan.episodes), workers=config.workers, progress=config.progress)
+                              n_envs=min(config.n_envs, plan.episodes), workers=config.workers,
+                              progress=config.progress)
         atomic_write_bytes(cache, json.dumps({**want, "records": records}, indent=2).encode())
     return [{**r, "label": spec.label, "policy": spec.policy, "train_seed": seed, "train_steps": steps,
              "train_s": round(train_s, 1)} for r in records]
@@ -112,8 +115,9 @@ def compare(config: CompareConfig, train_fn: Callable | None = None, evaluate_fn
     """Collect, plan, train, evaluate and report (see the module docstring).
 
     ``train_fn(TrainConfig)``, ``evaluate_fn(run_dir, task, tilts, episodes, seed=..., **kw) -> records`` and
-    ``collect_fn(config, task, n_points, path)`` default to :func:`sdp.training.train`, :func:`sdp.workflows.evaluation.evaluate_run`
-    and the benchmark's expert collection; ``plan`` skips the measuring (tests and fixed-size runs).
+    ``collect_fn(config, task, n_points, path)`` default to :func:`sdp.training.train`,
+    :func:`sdp.workflows.evaluation.evaluate_run` and the benchmark's expert collection; ``plan`` skips the measuring
+    (tests and fixed-size runs).
     """
     t_start = time.perf_counter()
     if config.threads is not None:
@@ -150,12 +154,13 @@ def compare(config: CompareConfig, train_fn: Callable | None = None, evaluate_fn
         for spec in specs:
             for seed in config.seeds:
                 run_dir = out / "runs" / task / spec.label / f"seed{seed}"
-                records += _train_and_evaluate(config, spec, task, seed, data[task], plan, run_dir, train_fn, evaluate_fn)
+                records += _train_and_evaluate(config, spec, task, seed, data[task], plan, run_dir, train_fn,
+                                               evaluate_fn)
                 atomic_write_bytes(out / "results.json", json.dumps(records, indent=2).encode())
     seconds = time.perf_counter() - t_start
     table = results_table(records, [s.label for s in specs], config.tasks, config.tilts, intervals=True)
-    title = (f"{config.demos} demos at tilt <= {config.demo_tilt:g}, {steps_text(config, plan)}, {plan.episodes} episodes "
-             f"per setting")
+    title = (f"{config.demos} demos at tilt <= {config.demo_tilt:g}, {steps_text(config, plan)}, "
+             f"{plan.episodes} episodes per setting")
     plot = plot_results(records, out / "results.png", title=title)
     md = out / "results.md"
     atomic_write_bytes(md, report_markdown(config, records, plan, costs, seconds, table).encode())
