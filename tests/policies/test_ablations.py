@@ -1,4 +1,5 @@
-"""The paper's ablations are config fields and presets: every variant builds, trains and predicts; the docs' table is runnable."""
+"""The paper's ablations are config fields and presets: every variant builds, trains and predicts; the docs' table is
+runnable."""
 
 import re
 from pathlib import Path
@@ -51,7 +52,8 @@ def test_sdp_degree_ablation_builds_with_the_default_s2_activation(lmax, tiny_sd
 @pytest.mark.parametrize("lmax", [1, 3])
 def test_sdp_degree_ablation_is_exactly_equivariant_with_the_gate(lmax, tiny_sdp_kwargs):
     torch.manual_seed(0)
-    policy = make_policy("sdp", lmax=lmax, encoder_activation="gate", unet_activation="gate", **tiny_sdp_kwargs).double()
+    policy = make_policy("sdp", lmax=lmax, encoder_activation="gate", unet_activation="gate",
+                         **tiny_sdp_kwargs).double()
     policy.fit_normalizer(make_batch(b=8, horizon=8))
     assert_policy_equivariant(policy.eval(), make_obs(), torch.randn(2, 8, 1, 13, dtype=D64), tol=1e-9)
 

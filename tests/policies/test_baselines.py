@@ -1,4 +1,5 @@
-"""Contracts every baseline policy (diffpo, dp3, dp3-canonical, equibot, equibot-abs) meets through the shared Policy API."""
+"""Contracts every baseline policy (diffpo, dp3, dp3-canonical, equibot, equibot-abs) meets through the shared Policy
+API."""
 
 import copy
 import json

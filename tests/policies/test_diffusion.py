@@ -36,7 +36,8 @@ def test_norm_clip_is_equivariant_and_bounds_every_vector():
 
 
 def test_clipping_keeps_a_biased_denoiser_in_range():
-    """A small constant error in the predicted noise explodes through the first step (abar ~ 2.4e-7) without clipping."""
+    """A small constant error in the predicted noise explodes through the first step (abar ~ 2.4e-7) without
+    clipping."""
     s = NoiseScheduler()
     noise = torch.randn(2, 16, 1, 13, dtype=D64)
 
@@ -44,7 +45,8 @@ def test_clipping_keeps_a_biased_denoiser_in_range():
         return torch.full_like(x, 0.05)  # the true noise is unknown to it: any bias is amplified
 
     for sampler in ["ddim", "ddpm"]:
-        free = s.sample(biased, noise, 8 if sampler == "ddim" else 100, sampler, generator=torch.Generator().manual_seed(0))
+        free = s.sample(biased, noise, 8 if sampler == "ddim" else 100, sampler,
+                        generator=torch.Generator().manual_seed(0))
         clipped = s.sample(biased, noise, 8 if sampler == "ddim" else 100, sampler, clip=clip_pose13,
                            generator=torch.Generator().manual_seed(0))
         assert free.abs().max() > 10, sampler

@@ -41,7 +41,8 @@ def predictor(policy):
 def test_published_defaults():
     c = DP3Config()
     assert (c.sampler, c.num_inference_steps, c.num_train_timesteps, c.prediction_type) == ("ddim", 10, 100, "sample")
-    assert (c.use_rgb, c.encoder_layer_norm, c.encoder_channels, c.encoder_out_channels) == (False, True, (64, 128, 256), 64)
+    assert ((c.use_rgb, c.encoder_layer_norm, c.encoder_channels, c.encoder_out_channels)
+            == (False, True, (64, 128, 256), 64))
     assert c.state_mlp == (64, 64) and c.unet_dims == (512, 1024, 2048) and c.canonical is False
     assert DP3Config.preset("cpu-small").num_inference_steps == 10
 

@@ -1,4 +1,5 @@
-"""EquiBot-style policy: vector-neuron layers, VN-PointNet, VN U-net and the whole policy are SO(3) equivariant (float64)."""
+"""EquiBot-style policy: vector-neuron layers, VN-PointNet, VN U-net and the whole policy are SO(3) equivariant
+(float64)."""
 
 import pytest
 import torch

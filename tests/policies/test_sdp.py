@@ -179,9 +179,11 @@ def test_training_after_a_first_prediction_in_a_fresh_process(tiny_sdp_kwargs):
 
 @pytest.mark.parametrize("arms", [1, 2])
 @pytest.mark.parametrize("options", [dict(position_scale="rms"), dict(prediction_type="sample"),
-                                     dict(time_gain=True), dict(prediction_type="v_prediction", loss_weighting="min_snr"),
+                                     dict(time_gain=True),
+                                     dict(prediction_type="v_prediction", loss_weighting="min_snr"),
                                      dict(position_scale="rms", prediction_type="sample", binary_gripper=True),
-                                     dict(position_scale="rms", prediction_type="v_prediction")])  # the cpu-small recipe
+                                     # the cpu-small recipe
+                                     dict(position_scale="rms", prediction_type="v_prediction")])
 def test_recipe_options_keep_exact_se3_equivariance(tiny_sdp_kwargs, arms, options):
     policy = train_briefly(build(tiny_sdp_kwargs, arms, **options))
     err = assert_policy_equivariant(policy, make_obs(arms=arms), noise_for(policy), tol=1e-6)

@@ -1,5 +1,5 @@
-"""Traced inference (``jit_inference``, :mod:`sdp.policies._traced`) computes the eager function, and its cache follows the
-weights: after a weight change, a ``load_state_dict`` or a new batch size the next call traces again."""
+"""Traced inference (``jit_inference``, :mod:`sdp.policies._traced`) computes the eager function, and its cache follows
+the weights: after a weight change, a ``load_state_dict`` or a new batch size the next call traces again."""
 
 import copy
 import logging
