@@ -32,7 +32,7 @@ OPS = ("info", "ping", "predict")
 OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")  # the policies' observation keys (sdp.policies.base)
 DTYPES = ("float16", "float32", "float64", "int32", "int64", "uint8", "bool")
 MAX_NDIM = 8
-DEFAULT_MAX_MESSAGE_BYTES = 64 * 2**20  # a batch of 32 histories of 2 clouds of 1024 points is under 2 MiB
+DEFAULT_MAX_MESSAGE_BYTES = 64 * 2**20  # far above a batch of 32 histories of two 1024-point clouds
 
 
 class ProtocolError(ValueError):
