@@ -1,7 +1,8 @@
-"""Run a trained policy on a robot: cameras -> coloured point cloud -> ``policy.select_action`` -> robot, at a fixed
-rate.
+"""Run a trained policy on a robot: cameras -> coloured point cloud -> ``select_action`` -> robot, at a fixed rate.
 
-    python examples/real_robot_loop.py --policy runs/lift/policy --steps 100 --rate 10
+    python examples/real_robot_loop.py --policy runs/lift/policy --steps 100 --rate 10        # policy in this process
+    sdp serve --run runs/lift &                                                               # or on a GPU machine:
+    python examples/real_robot_loop.py --server 127.0.0.1:5555 --asynchronous --rate 10       # the robot-side client
 
 The camera and the robot below are STUBS (synthetic images, a robot that moves where it is told) so the script runs
 anywhere; replace the two classes marked ``STUB`` with your drivers. Everything else is what a real loop needs:
@@ -9,10 +10,11 @@ anywhere; replace the two classes marked ``STUB`` with your drivers. Everything 
 - Observations in the world frame (the frame the policy was trained in: metres, the robot base frame for most setups):
   a point cloud ``(N, 6)`` (xyz + rgb in [0, 1]) and, per arm, the gripper position ``(3,)``, rotation matrix
   ``(3, 3)`` (columns = gripper axes) and finger opening ``(1,)`` in metres.
-- ``policy.reset()`` at the start of every episode, then one ``policy.select_action(obs)`` per control step. It keeps
-  the last ``n_obs_steps`` observations and returns the next action of the current chunk; every ``n_action_steps``
-  calls it predicts a new chunk, so those calls take longer (the chunk latency printed by ``sdp bench``). Pick a
-  control rate whose period covers that latency, or run inference in a separate thread if it does not.
+- ``reset()`` at the start of every episode, then one ``select_action(obs)`` per control step. It keeps the last
+  ``n_obs_steps`` observations and returns the next action of the current chunk. Synchronously, every
+  ``n_action_steps`` calls predict a new chunk, so those calls take longer (the latency printed by
+  ``sdp serve --bench``); with ``--server ... --asynchronous`` the next chunk is computed on the server while the
+  robot executes the current one (``sdp.client.PolicyClient``, docs/deployment.md).
 - Each action is ``(A, 13)``: absolute gripper position, the three columns of the target rotation, and a gripper
   command in [-1 (open), +1 (closed)].
 """
@@ -92,24 +94,40 @@ def point_cloud(cameras, n_points: int, workspace: tuple[tuple[float, ...], tupl
     return sample_points(pts, n_points).astype(np.float32)
 
 
-def observation(cameras, robot, n_points: int, workspace, device="cpu") -> dict[str, torch.Tensor]:
-    """One step's observation with a batch axis of 1, the layout ``select_action`` expects."""
+def observation(cameras, robot, n_points: int, workspace) -> dict[str, np.ndarray]:
+    """One step's observation with a batch axis of 1, the layout ``select_action`` expects (float32 NumPy)."""
     obs = {"point_cloud": point_cloud(cameras, n_points, workspace), **robot.state()}
-    return {k: torch.as_tensor(np.asarray(v, dtype=np.float32), device=device)[None] for k, v in obs.items()}
+    return {k: np.asarray(v, dtype=np.float32)[None] for k, v in obs.items()}
 
 
-def control_loop(policy, cameras, robot, steps: int, rate_hz: float, workspace, device: str = "cpu") -> dict:
-    """Run ``steps`` control steps at ``rate_hz``; returns timing statistics (seconds)."""
-    policy.reset()  # new episode: empty observation and action queues
+class LocalPolicy:
+    """A policy loaded in this process, behind the client's NumPy interface (``reset``, ``select_action``)."""
+
+    def __init__(self, policy, device: str = "cpu"):
+        self.policy, self.device = policy.eval(), device
+        self.n_points = policy.config.n_points
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def select_action(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        with torch.no_grad():
+            action = self.policy.select_action({k: torch.as_tensor(v, device=self.device) for k, v in obs.items()})
+        return action.cpu().numpy()
+
+
+def control_loop(actor, cameras, robot, steps: int, rate_hz: float, workspace, n_points: int) -> dict:
+    """Run ``steps`` control steps at ``rate_hz`` with ``actor`` (a :class:`LocalPolicy` or an
+    ``sdp.client.PolicyClient``); returns timing statistics (seconds)."""
+    actor.reset()  # new episode: empty observation and action queues
     period = 1.0 / rate_hz
     latencies, overruns = [], 0
     next_tick = time.monotonic()
     for _ in range(steps):
         t0 = time.monotonic()
-        obs = observation(cameras, robot, policy.config.n_points, workspace, device)
-        with torch.no_grad():
-            action = policy.select_action(obs)[0]  # (A, 13), world frame
-        robot.command(action.cpu().numpy().astype(np.float64))
+        obs = observation(cameras, robot, n_points, workspace)
+        action = actor.select_action(obs)[0]  # (A, 13), world frame
+        robot.command(np.asarray(action, dtype=np.float64))
         latencies.append(time.monotonic() - t0)
         next_tick += period
         delay = next_tick - time.monotonic()
@@ -123,19 +141,30 @@ def control_loop(policy, cameras, robot, steps: int, rate_hz: float, workspace, 
 
 
 def main() -> None:
-    from sdp.policies import load_policy
-
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--policy", required=True, help="a saved policy folder (RUN_DIR/policy)")
+    where = parser.add_mutually_exclusive_group(required=True)
+    where.add_argument("--policy", help="a saved policy folder (RUN_DIR/policy), run in this process")
+    where.add_argument("--server", metavar="HOST:PORT", help="an `sdp serve` server")
+    parser.add_argument("--asynchronous", action="store_true", help="with --server: compute the next chunk while the "
+                        "robot executes the current one")
+    parser.add_argument("--token", help="with --server: the server's token")
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--rate", type=float, default=10.0, help="control rate in Hz")
     parser.add_argument("--device", default="cpu")
     args = parser.parse_args()
-    policy = load_policy(args.policy, map_location=args.device).eval()
+    if args.server:
+        from sdp.client import PolicyClient
+
+        host, port = args.server.rsplit(":", 1)
+        actor = PolicyClient(host, int(port), token=args.token, asynchronous=args.asynchronous)
+        n_points, n_arms = int(actor.config["n_points"]), int(actor.config["n_arms"])
+    else:
+        from sdp.policies import load_policy
+
+        policy = load_policy(args.policy, map_location=args.device)
+        actor, n_points, n_arms = LocalPolicy(policy, args.device), policy.config.n_points, policy.config.n_arms
     workspace = ((0.2, -0.4, -0.05), (0.9, 0.4, 0.6))  # world-frame box around the table, metres
-    stats = control_loop(policy, [StubCamera()], StubRobot(policy.config.n_arms), args.steps, args.rate, workspace,
-                         args.device)
-    print(stats)
+    print(control_loop(actor, [StubCamera()], StubRobot(n_arms), args.steps, args.rate, workspace, n_points))
 
 
 if __name__ == "__main__":
