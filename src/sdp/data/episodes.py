@@ -23,7 +23,8 @@ import numpy as np
 
 from sdp.geometry.rotations import axis_angle_to_matrix, quat_to_matrix
 
-__all__ = ["Episode", "load_episodes", "actions_to_layout", "gripper_opening", "demo_names", "file_arms"]
+__all__ = ["Episode", "load_episodes", "load_demo", "actions_to_layout", "gripper_opening", "demo_names",
+           "file_arms"]
 
 
 @dataclasses.dataclass
@@ -194,3 +195,27 @@ def load_episodes(path: str | Path, n_arms: int | None = None, with_point_cloud:
                                  f"but {n_arms} were expected")
             episodes.append(_load_demo(demo, where, n_arms, with_point_cloud, resample))
     return episodes
+
+
+def load_demo(path: str | Path, demo: int | str, with_point_cloud: bool = True) -> tuple[Episode, dict]:
+    """One demonstration of an hdf5 file (``demo``: its number K of ``data/demo_K`` or its name) in the training
+    layout, and the demo's attributes (seed, drawn tilt, task facts; as stored). Reads only that demo.
+
+    Raises ``KeyError`` naming the demos the file has when ``demo`` is not among them.
+    """
+    import h5py
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"demonstration file {path} not found")
+    name = f"demo_{int(demo)}" if not isinstance(demo, str) or demo.isdigit() else demo
+    with h5py.File(path, "r") as f:
+        names = demo_names(f["data"]) if "data" in f else []
+        if name not in names:
+            shown = ", ".join(names[:5]) + (f", ... ({len(names)} in all)" if len(names) > 5 else "")
+            raise KeyError(f"{path}: no demonstration {name!r} under 'data/' (the file has: {shown or 'none'})")
+        group = f["data"][name]
+        where = f"{path}:data/{name}"
+        episode = _load_demo(group, where, _file_arms(group, where), with_point_cloud, None)
+        attrs = {k: (v.item() if hasattr(v, "item") else v) for k, v in group.attrs.items()}
+    return episode, attrs

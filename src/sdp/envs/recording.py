@@ -1,4 +1,5 @@
-"""Pictures and rollout recordings: task pictures for the docs, GIFs and PNG strips of episodes (Pillow)."""
+"""Pictures and rollout recordings: task pictures for the docs, GIFs, PNG strips and captioned MP4s of episodes
+(Pillow; MP4 through imageio and its ffmpeg backend, imageio-ffmpeg)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["save_gif", "save_strip", "task_picture"]
+__all__ = ["save_gif", "save_strip", "save_mp4", "caption_frames", "video_caption", "CAPTION_BAND", "task_picture"]
+
+CAPTION_BAND = 24  # pixels: the least height of the caption band under each frame
+MACRO_BLOCK = 16  # pixels: MP4 frames are padded to multiples of this (the codec's block size)
 
 
 def save_gif(frames: Sequence[np.ndarray], path: str | Path, fps: float = 10.0) -> Path:
@@ -35,6 +39,69 @@ def save_strip(frames: Sequence[np.ndarray], path: str | Path, n: int = 6) -> Pa
     path.parent.mkdir(parents=True, exist_ok=True)
     Image.fromarray(strip).save(path)
     return path
+
+
+def caption_frames(frames: Sequence[np.ndarray], text: str, colour: tuple[int, int, int] = (255, 255, 255),
+                   background: tuple[int, int, int] = (24, 24, 24)) -> list[np.ndarray]:
+    """``frames`` (each ``(H, W, 3)`` uint8) with a caption band below: ``text`` in ``colour`` (Pillow's default font)
+    on ``background``. The band is at least :data:`CAPTION_BAND` pixels high and makes the height a multiple of 16;
+    the width is padded with ``background`` to a multiple of 16 (the MP4 codec's block size). Returns new arrays
+    ``(H', W', 3)``, every frame the same size."""
+    from PIL import Image, ImageDraw
+
+    if not frames:
+        raise ValueError("no frames to caption")
+    h, w = np.asarray(frames[0]).shape[:2]
+    H = -(-(h + CAPTION_BAND) // MACRO_BLOCK) * MACRO_BLOCK
+    W = -(-w // MACRO_BLOCK) * MACRO_BLOCK
+    band = Image.new("RGB", (W, H - h), background)
+    ImageDraw.Draw(band).text((6, (H - h) // 2), text, fill=tuple(colour), anchor="lm")
+    band = np.asarray(band)
+    out = []
+    for f in frames:
+        f = np.asarray(f, dtype=np.uint8)
+        if f.shape[:2] != (h, w):
+            raise ValueError(f"frames differ in size: {f.shape[:2]} and {(h, w)}")
+        canvas = np.empty((H, W, 3), dtype=np.uint8)
+        canvas[:] = background
+        canvas[:h, :w] = f[..., :3]
+        canvas[h:] = band
+        out.append(canvas)
+    return out
+
+
+def save_mp4(frames: Sequence[np.ndarray], path: str | Path, fps: float = 10.0) -> Path:
+    """Write ``frames`` (each ``(H, W, 3)`` uint8, one size; H and W multiples of 16, as :func:`caption_frames`
+    makes them) as an H.264 MP4 at ``fps`` frames per second (imageio with imageio-ffmpeg). Written to a temporary
+    file first and renamed, so a kill never leaves half a video."""
+    import os
+
+    import imageio.v2 as imageio
+
+    if not frames:
+        raise ValueError("no frames to write")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    try:
+        with imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264", macro_block_size=MACRO_BLOCK,
+                                pixelformat="yuv420p", ffmpeg_log_level="error") as writer:
+            for f in frames:
+                writer.append_data(np.asarray(f, dtype=np.uint8))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def video_caption(task: str, tilt_level: float, tilt_deg: float | None, success: bool, episode: int | None = None
+                  ) -> str:
+    """The caption of an episode video: task, episode, tilt level and the episode's drawn table tilt (degrees, when
+    known), and ``SUCCESS`` or ``FAILURE``."""
+    parts = [task] + ([f"ep {episode}"] if episode is not None else []) + [f"tilt level {float(tilt_level):g} deg"]
+    if tilt_deg is not None:
+        parts.append(f"table {float(tilt_deg):+.1f} deg")
+    return "  |  ".join(parts + ["SUCCESS" if success else "FAILURE"])
 
 
 def task_picture(task: str, out_dir: str | Path, tilt_deg: float = 30.0, seed: int = 1) -> Path:

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from .recording import save_gif, save_strip
+from .recording import caption_frames, save_gif, save_mp4, save_strip, video_caption
 from .scene import OVERVIEW_CAMERA
 from .tasks import TASK_CLASSES
 
@@ -63,7 +63,8 @@ def run_episodes(policy, task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), 
         step_api: call ``policy.select_action`` once per control step (see the module docstring).
         n_envs: environments stepped in lockstep (the policy's batch ``B``; default ``min(episodes, 10)``).
         workers: worker processes stepping the envs (0 or 1: in this process).
-        video: record the first ``video`` episodes of each tilt level (overview camera) as GIF + PNG strip in ``video_dir``.
+        video: record the first ``video`` episodes of each tilt level (overview camera) as GIF, PNG strip and
+            captioned MP4 in ``video_dir``.
         n_points: points per cloud (default ``policy.config.n_points`` or 1024).
         device, dtype: of the observation tensors (default: the policy's device, float32).
         env_kwargs: more keyword arguments of the environments.
@@ -232,14 +233,21 @@ def _run_wave(policy, s: _Settings, pool, ids: list[int], video: int) -> _Wave:
 
 
 def _save_videos(wave: _Wave, task: str, tilt: float, video_dir: str | Path | None) -> list[str]:
-    """Write the wave's recorded episodes as GIF and PNG strip into ``video_dir`` (default ``videos``); returns the
-    GIF paths."""
+    """Write the wave's recorded episodes as GIF, PNG strip and MP4 (with :func:`video_caption` in a band under the
+    frames) into ``video_dir`` (default ``videos``); returns the GIF paths. Without imageio-ffmpeg the MP4s are left
+    out, with a warning."""
     paths = []
     for b, fr in wave.frames.items():
         d = Path(video_dir or "videos")
         stem = f"{task}_tilt{float(tilt):g}_ep{wave.ids[b]}_{'success' if wave.success[b] else 'fail'}"
         paths.append(str(save_gif(fr, d / f"{stem}.gif", fps=10.0)))
         save_strip(fr, d / f"{stem}.png")
+        text = video_caption(task, tilt, wave.infos[b].get("tilt_deg"), wave.success[b], wave.ids[b])
+        try:
+            save_mp4(caption_frames(fr, text, (90, 220, 90) if wave.success[b] else (235, 80, 70)),
+                     d / f"{stem}.mp4", fps=10.0)
+        except ImportError as e:
+            log.warning("no MP4 written (%s): pip install imageio imageio-ffmpeg", e)
     return paths
 
 
