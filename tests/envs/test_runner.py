@@ -30,7 +30,7 @@ def test_expert_policy_succeeds_with_point_clouds(tmp_path):
     assert all(e["success"] and 0 < e["steps"] < 200 for e in eps)
     assert all(abs(e["tilt_deg"]) > 0 for e in eps[3:]) and all(e["tilt_deg"] == 0 for e in eps[:3])
     assert len(res["videos"]) == 2 and all((tmp_path / p.split("/")[-1]).is_file() for p in res["videos"])
-    assert list(tmp_path.glob("*.png"))
+    assert list(tmp_path.glob("*.png")) and len(list(tmp_path.glob("*.mp4"))) == 2  # captioned MP4s beside the GIFs
 
 
 def test_hold_policy_fails_and_sees_the_documented_batch():

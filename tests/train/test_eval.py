@@ -129,7 +129,8 @@ def test_sdp_eval_with_the_benchmark_runner(runs, capsys):
         assert r["episodes"] == 2 and r["seed"] == 100_000 and r["policy"] == "tiny" and "mean_steps" in r
         assert [e["seed"] for e in r["per_episode"]] == [100_000, 100_001]
         assert r["successes"] == sum(e["success"] for e in r["per_episode"])
-    assert sorted(p.suffix for p in (run / "eval" / "videos").glob("lift_*")) == [".gif", ".gif", ".png", ".png"]
+    assert sorted(p.suffix for p in (run / "eval" / "videos").glob("lift_*")) == [".gif", ".gif", ".mp4", ".mp4",
+                                                                                    ".png", ".png"]
     assert (run / "eval" / "lift_success_vs_tilt.png").is_file()
 
 

@@ -30,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     a("--episodes", type=int, default=1, help="--run: episodes (default 1)")
     a("--samples", type=int, default=4, help="--run: noise draws per prediction (default 4; draw 0 is executed)")
     a("--seed", type=int, help="--run: seed of episode 0 (default: sdp eval's, 100000)")
-    a("--step", type=int, help="the step the snapshot shows (default: the middle; for runs the prediction nearest it)")
+    a("--step", type=int, help="the step the snapshot shows (default: the middle; for runs the step of the prediction "
+      "that moves the gripper farthest)")
     a("--policy-dir", default="policy", help="--run: sub-folder of the run with the policy (policy or policy_best)")
     a("--device", default="cpu", help="--run: torch device for the policy (default cpu)")
     a("--threads", type=int, help="--run: torch CPU threads (default: torch's choice)")

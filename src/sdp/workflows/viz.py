@@ -118,12 +118,15 @@ class Trace:
         return best
 
     def default_step(self) -> int:
-        """The step a snapshot shows unless told: for a rollout the prediction step nearest the middle, else the
+        """The step a snapshot shows unless told: for a rollout the step of the prediction whose draws move the
+        gripper farthest (mean path length of the draws, summed over the arms; the earliest of equals), else the
         middle step."""
-        mid = len(self) // 2
         if self.predictions:
-            return min((p.step for p in self.predictions), key=lambda s: (abs(s - mid), s))
-        return mid
+            def reach(p: Prediction) -> float:
+                return float(np.linalg.norm(np.diff(p.positions, axis=1), axis=-1).sum(axis=(1, 2)).mean())
+
+            return max(self.predictions, key=lambda p: (round(reach(p), 6), -p.step)).step
+        return len(self) // 2
 
     def outcome(self) -> str:
         return "" if self.success is None else ("SUCCESS" if self.success else "FAILURE")
@@ -400,11 +403,12 @@ def _panel(ax, tr: Trace, step: int) -> None:
         _draw_frame(ax, tr.ee_pos[step, i], tr.ee_rot[step, i], AXIS_LENGTH, 1.0, 2.5)
     p = tr.prediction_at(step)
     if p is not None:
-        for s in range(p.positions.shape[0]):
+        S = p.positions.shape[0]
+        for s in range(S):
             for i in range(tr.n_arms):
                 q = p.positions[s, :, i]
                 ax.plot(q[:, 0], q[:, 1], q[:, 2], color=SAMPLE_COLOURS[s % len(SAMPLE_COLOURS)] / 255, lw=1.0,
-                        alpha=0.85, zorder=5, label=f"{p.positions.shape[0]} draws of the prediction" if s == i == 0 else None)
+                        alpha=0.85, zorder=5, label=f"{S} draws of the prediction" if s == i == 0 else None)
         for i in range(tr.n_arms):
             e = p.executed[:, i]
             ax.plot(e[:, 0], e[:, 1], e[:, 2], color=EXECUTED_COLOUR / 255, lw=3.0, zorder=6,
