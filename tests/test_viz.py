@@ -64,6 +64,16 @@ def test_demo_trace_reads_the_file_layout(demo_file):
         viz.demo_trace(demo_file, 7)
 
 
+def test_two_arms_get_a_frame_and_trajectories_each(tmp_path):
+    pytest.importorskip("rerun")
+    path = write_demo_file(tmp_path / "bi.hdf5", lengths=(4,), n_points=16, n_arms=2)
+    res = viz.visualise_demo(path, "demo_0", tmp_path)
+    paths = entity_paths(res["recording"])
+    for i in (0, 1):
+        assert paths[f"world/gripper/arm{i}"] == 4 and f"world/trajectory/demonstrated/arm{i}" in paths
+    assert Path(res["snapshot"]).name == "bi_demo0.png"
+
+
 def test_snapshot_changes_with_the_demo(demo_file, tmp_path):
     a = viz.visualise_demo(demo_file, 0, tmp_path / "a", recording=False)
     b = viz.visualise_demo(demo_file, 1, tmp_path / "b", recording=False)

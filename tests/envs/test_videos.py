@@ -62,3 +62,15 @@ def test_runner_writes_captioned_mp4s_beside_the_gifs(tmp_path):
     band_diff = np.abs(ok[2][60:].astype(float) - bad[2][60:]).mean()
     image_diff = np.abs(ok[2][:60, :90].astype(float) - bad[2][:60, :90]).mean()
     assert band_diff > 5 * max(image_diff, 0.2), (band_diff, image_diff)  # the caption differs, the picture not
+
+
+def test_without_imageio_ffmpeg_the_gifs_are_still_written(tmp_path, monkeypatch, caplog):
+    def no_ffmpeg(*a, **k):
+        raise ImportError("The `FFMPEG` plugin is not installed.")
+
+    monkeypatch.setattr(runner, "save_mp4", no_ffmpeg)
+    wave = runner._Wave(ids=[0], hist=[deque()], infos=[{}], active=[False], steps=[3], success=[False],
+                        frames={0: frames(n=3)})
+    with caplog.at_level("WARNING"):
+        gifs = runner._save_videos(wave, "push", 0.0, tmp_path)
+    assert len(gifs) == 1 and not list(tmp_path.glob("*.mp4")) and "imageio-ffmpeg" in caplog.text

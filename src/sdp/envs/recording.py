@@ -47,15 +47,19 @@ def caption_frames(frames: Sequence[np.ndarray], text: str, colour: tuple[int, i
     on ``background``. The band is at least :data:`CAPTION_BAND` pixels high and makes the height a multiple of 16;
     the width is padded with ``background`` to a multiple of 16 (the MP4 codec's block size). Returns new arrays
     ``(H', W', 3)``, every frame the same size."""
-    from PIL import Image, ImageDraw
+    from PIL import Image, ImageDraw, ImageFont
 
     if not frames:
         raise ValueError("no frames to caption")
+    try:
+        font = ImageFont.load_default(size=14)  # Pillow >= 10.1: the default font, scalable
+    except (TypeError, OSError):
+        font = ImageFont.load_default()
     h, w = np.asarray(frames[0]).shape[:2]
     H = -(-(h + CAPTION_BAND) // MACRO_BLOCK) * MACRO_BLOCK
     W = -(-w // MACRO_BLOCK) * MACRO_BLOCK
     band = Image.new("RGB", (W, H - h), background)
-    ImageDraw.Draw(band).text((6, (H - h) // 2), text, fill=tuple(colour), anchor="lm")
+    ImageDraw.Draw(band).text((6, (H - h) // 2), text, fill=tuple(colour), font=font, anchor="lm")
     band = np.asarray(band)
     out = []
     for f in frames:

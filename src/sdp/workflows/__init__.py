@@ -6,6 +6,7 @@
 - :mod:`.diagnose`: oracle and replay checks and offline metrics of a run.
 - :mod:`.speed`: latency, training-step time, memory, parameters and FLOPs of policies (``sdp bench``).
 - :mod:`.selfcheck`: equivariance error of every spherical layer.
+- :mod:`.viz`: a demonstration or policy rollouts in 3-D, a rerun recording and a PNG snapshot (``sdp viz``).
 
 Workflows import the library (policies, training, envs, data); the library never imports them.
 """

@@ -441,7 +441,7 @@ def save_snapshot(traces: Sequence[Trace], path: str | Path, step: int | None = 
     if title:
         more = f" (first {MAX_PANELS} of {len(traces)} shown)" if len(traces) > MAX_PANELS else ""
         fig.suptitle(title + more, fontsize=11)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.95) if title else None)
     return save_figure(fig, path)
 
 
@@ -466,7 +466,7 @@ def visualise_demo(path: str | Path, demo: int | str, out_dir: str | Path, step:
     Returns ``{"snapshot": path, "recording": path or None, "recording_missing": None or what to install, "traces"}``;
     without rerun-sdk only the snapshot is written."""
     tr = demo_trace(path, demo)
-    name = tr.label.split(" (")[0].split()[-1]  # demo_K
+    name = f"demo_{int(demo)}" if str(demo).isdigit() else str(demo)
     stem = f"{Path(path).stem}_{name.replace('_', '')}"
     result = _write([tr], Path(out_dir), stem, step, f"{Path(path).name}: {name}", recording)
     result["traces"] = [tr]
