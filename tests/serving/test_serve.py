@@ -162,6 +162,11 @@ def test_malformed_requests_get_error_replies_and_the_server_keeps_serving(serve
     for raw in (b"GET / HTTP/1.1\r\n\r\n" * 10, b"\xff\x00\x00\x00\x00\x00\x00\x00\x01\x7f\x03"):
         with socket.create_connection(("127.0.0.1", served), timeout=5) as s:
             s.sendall(raw)
+    gone = ctx.socket(zmq.DEALER)  # a client that leaves before its reply is sent
+    gone.setsockopt(zmq.LINGER, 1000)
+    gone.connect(f"tcp://127.0.0.1:{served}")
+    gone.send(pack({"id": 1, "op": "predict", "obs": _good_obs(), "seed": 0}))
+    gone.close()
     with PolicyClient(port=served, timeout_s=TIMEOUT_S) as client:
         with pytest.raises(RemoteError, match="point_cloud"):
             client.predict_action({**_numpy(make_obs(b=1, n=64, dtype=torch.float32)),
