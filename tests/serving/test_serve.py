@@ -301,7 +301,7 @@ def test_synchronous_select_action_executes_chunks_in_order():
 def test_asynchronous_select_action_switches_to_the_fresh_chunk():
     server, close = _serve_in_thread(ScriptedPolicy(delay_s=0.15))
     try:
-        with PolicyClient(port=server.port, timeout_s=TIMEOUT_S, asynchronous=True, threshold=8) as client:
+        with PolicyClient(port=server.port, timeout_s=TIMEOUT_S, asynchronous=True, threshold=4) as client:
             got = []
             for s in range(24):
                 got.append(client.select_action(_step_obs(s))[0, 0, :2].tolist())
@@ -310,7 +310,7 @@ def test_asynchronous_select_action_switches_to_the_fresh_chunk():
         close()
     for s, (obs_step, index) in enumerate(got):
         assert index == 1 + s - obs_step, (s, obs_step, index)  # the action of step s in the chunk of obs_step
-        assert 1 <= index <= 11  # within the chunk's horizon (H = 12)
+        assert 1 <= index <= 8  # within the executed part of a chunk
     sources = sorted({int(o) for o, _ in got})
-    assert sources[0] == 0 and len(sources) >= 5  # switched to fresher chunks every few steps
+    assert sources[0] == 0 and len(sources) >= 5  # switched to a fresher chunk every few steps, not every 8
     assert client.stats["waits"] == 1  # only the first chunk was waited for

@@ -6,16 +6,19 @@ policy (:meth:`sdp.policies.base.Policy.select_action`: the client keeps the obs
 of two modes:
 
 - synchronous: when the action queue is empty, send the history and wait for the next chunk (the robot waits);
-- asynchronous (``asynchronous=True``): the queue holds a chunk's actions up to the end of its horizon (indices
-  ``To-1 .. H-1``) as a buffer; when ``threshold`` actions or fewer are left, send the current history and go on
-  executing the queue; when the chunk arrives, the actions the robot executed since that observation are skipped
-  and the rest replaces the queue. The robot waits only if the queue runs dry first. The default threshold asks for
-  the next chunk after ``n_action_steps // 2`` actions of the current one.
+- asynchronous (``asynchronous=True``): when ``threshold`` actions or fewer are left, send the current history and
+  go on executing the queue; when the chunk arrives, the actions the robot executed since that observation are
+  skipped and the rest of the chunk's executed part (indices ``To-1 .. To-1+n_action_steps-1``, as in synchronous
+  mode) replaces the queue. The robot waits only if the queue runs dry first; a chunk that arrives after its
+  executed part has passed is not used (a fresh one is requested and waited for).
 
-Timeline of an asynchronous switch (``To = 2``, ``H = 16``: 15 actions per chunk, ``threshold = 11``)::
+Why only the executed part: the later actions of a chunk are predictions further from their observation, and
+executing them measurably lowers success (docs/deployment.md).
 
-    step s:    11 actions left -> request with observations o[s-1], o[s]; execute the old a[s]
-    step s+3:  the chunk c arrives (c[To-1] is the action for step s) -> the queue becomes c[To-1+3 : H]
+Timeline of an asynchronous switch (``To = 2``, ``n_action_steps = 8``, ``threshold = 4``)::
+
+    step s:    4 actions left -> request with observations o[s-1], o[s]; execute the old a[s]
+    step s+3:  the chunk c arrives (c[To-1] is the action for step s) -> the queue becomes c[To-1+3 : To-1+8]
 
 Errors: a refused request raises :class:`~sdp.serving.protocol.RemoteError` with the server's message (the same
 message the local API raises); no reply within ``timeout_s`` raises ``TimeoutError``.
@@ -55,7 +58,7 @@ class PolicyClient:
         max_message_bytes: the largest request sent and reply accepted.
         asynchronous: how :meth:`select_action` fetches chunks (see the module docstring).
         threshold: asynchronous mode: request the next chunk when this many actions or fewer are left in the
-            queue (default: ``H - To + 1 - n_action_steps // 2``).
+            queue (default: ``n_action_steps // 2``; about the inference latency in control steps is best).
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 5555, token: str | None = None, timeout_s: float = 30.0,
@@ -143,9 +146,8 @@ class PolicyClient:
 
     @property
     def threshold(self) -> int:
-        c = self.config
-        chunk = int(c["horizon"]) - int(c["n_obs_steps"]) + 1
-        return chunk - int(c["n_action_steps"]) // 2 if self._threshold is None else int(self._threshold)
+        n = int(self.config["n_action_steps"])
+        return n // 2 if self._threshold is None else int(self._threshold)
 
     @staticmethod
     def _predict_message(obs: dict[str, Any], initial_noise: Any = None, seed: int | None = None) -> dict[str, Any]:
@@ -198,8 +200,7 @@ class PolicyClient:
         chunk = decode_array(result["action"], "action")  # (B, H, A, 13)
         self.stats["chunks"] += 1
         start = int(self.config["n_obs_steps"]) - 1
-        first = start + (self._step - requested_at)
-        end = int(self.config["horizon"]) if self.asynchronous else start + int(self.config["n_action_steps"])
+        first, end = start + (self._step - requested_at), start + int(self.config["n_action_steps"])
         if first >= end:
             self.stats["stale"] += 1
             return False
