@@ -76,6 +76,16 @@ def _absolute_actions(data):
         data[name]["actions"][...] = a
 
 
+def _delta_actions(data):
+    """Robomimic's delta actions (normalised controller inputs in [-1, 1]) with env_args saying delta control."""
+    data.attrs["env_args"] = json.dumps({"env_name": "Lift", "type": 1, "env_kwargs": {
+        "controller_configs": {"type": "OSC_POSE", "control_delta": True}}})
+    for name in data:
+        a = data[name]["actions"][()]
+        a[:, :6] = np.clip(0.1 * a[:, :6], -1, 1)
+        data[name]["actions"][...] = a
+
+
 def _scalar_first(data):
     for name in data:
         q = data[name]["obs/robot0_eef_quat"]
@@ -174,6 +184,8 @@ CASES = [
      ValueError, ["demo_1", "1 arm(s)", "2 were expected"], {}),
     ("two arms of actions, one arm of obs", _edit(_replace("actions", lambda a: np.concatenate([a, a], 1))), ValueError,
      ["demo_1", "actions", "(T, 7)", "(7, 14)"], {}),
+    ("robomimic delta actions", _edit(_delta_actions), ValueError,
+     ["demo_0", "actions", "found delta actions", "robomimic_dataset_conversion.py", "control_delta = true"], {}),
 ]
 
 
@@ -256,13 +268,19 @@ def test_summary_ranges_and_warnings(tmp_path):
 
 
 def test_validation_problems_beyond_the_loader(tmp_path):
-    """What loads but is certainly wrong: 0-255 colours, too few points."""
+    """What loads but is certainly wrong: colours outside [0, 1] that are not 0-255 ones, too few points; 0-255
+    colours are a warning (the loader divides them by 255)."""
     path = write_demo_file(tmp_path / "d.hdf5", lengths=(5, 7), n_points=8)
+    assert "data/demo_0/obs/point_cloud: expected at least 16 points per frame, found 8" in validate_file(path).problems
+    path = write_demo_file(tmp_path / "c.hdf5", lengths=(5, 7), n_points=32)
     with h5py.File(path, "a") as f:
         f["data/demo_1/obs/point_cloud"][..., 3:] = 200.0
-    problems = "\n".join(validate_file(path).problems)
-    assert "data/demo_0/obs/point_cloud: expected at least 16 points per frame, found 8" in problems
-    assert "data/demo_1/obs/point_cloud" in problems
+        f["data/demo_0/obs/point_cloud"][..., 3] = -0.5
+    report = validate_file(path)
+    problems = "\n".join(report.problems)
+    assert "data/demo_0/obs/point_cloud: expected rgb in [0, 1], found [-0.5, 0.5]" in problems
+    assert "data/demo_1/obs/point_cloud" not in problems
+    assert any("data/demo_1/obs/point_cloud" in w and "0-255 colours" in w for w in report.warnings), report.warnings
 
 
 def test_cli_exit_status_and_output(tmp_path, capsys):
@@ -345,7 +363,8 @@ def _random_rotation(rng) -> np.ndarray:
        delta=st.booleans())
 def test_valid_random_files_never_raise_and_validate_clean(seed, n_demos, arms, upright, delta):
     """Files as a collector writes them (random start orientations or upright ones, a random walk, absolute actions
-    near the current pose or delta actions, quaternion signs flipped at random): no error, no problem, no NaN."""
+    near the current pose, quaternion signs flipped at random): no error, no problem, no NaN; with robomimic's delta
+    actions instead, refused by both."""
     rng = np.random.default_rng(seed)
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "random.hdf5"
@@ -383,6 +402,11 @@ def test_valid_random_files_never_raise_and_validate_clean(seed, n_demos, arms, 
                 pc = np.concatenate([rng.uniform(-0.5, 0.5, (T, 32, 3)), rng.uniform(0, 1, (T, 32, 3))], -1)
                 g.create_dataset("obs/point_cloud", data=pc.astype(np.float32))
         report = validate_file(path)
+        if delta:  # robomimic's normalised deltas: refused, naming the conversion to absolute actions
+            assert not report.ok and all("delta actions" in p for p in report.problems), report.problems
+            with pytest.raises(ValueError, match=r"found delta actions.*robomimic_dataset_conversion"):
+                _load(path)
+            return
         assert report.ok, report.problems
         assert report.summary["quaternions"]["votes"]["wxyz"] == 0
         with warnings.catch_warnings():

@@ -13,20 +13,36 @@ second)::
 Converted per frame (float32, world frame): ``point_cloud (T, N, 6)``, ``ee_pos (T, A, 3)``, ``ee_rot (T, A, 3, 3)``
 (columns are the gripper axes), ``gripper (T, A, 1)`` and ``action (T, A, 13)`` = ``[p, R[:,0], R[:,1], R[:,2], g]``.
 ``actions[t]`` is the command issued at observation ``t`` (robomimic's convention).
+
+The published EquiDiff / SDP point-cloud files (``*_pc_abs.hdf5``: MimicGen tasks with ``obs/point_cloud (T, 1024, 6)``
+float64, rgb in [0, 1], robomimic's keys and attributes, absolute actions) are this schema; the other keys they hold
+(images, voxels, joint states, ``states``) are not read. Colours stored in 0-255 are divided by 255; a file with
+robomimic's delta actions (the downloads before EquiDiff's conversion) is refused with the conversion it needs.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
 from sdp.geometry.rotations import axis_angle_to_matrix, quat_to_matrix
 
-__all__ = ["Episode", "load_episodes", "load_demo", "actions_to_layout", "gripper_opening", "demo_names",
-           "file_arms"]
+__all__ = ["Episode", "load_episodes", "iter_episodes", "load_demo", "actions_to_layout", "gripper_opening",
+           "demo_names", "file_arms", "delta_action_distance", "delta_action_message", "control_delta",
+           "ABSOLUTE_ACTION_M", "DELTA_ACTION_LIMIT", "RGB_255_MIN"]
+
+ABSOLUTE_ACTION_M = 0.1  # absolute action positions stay this close to the gripper (median over a demo; ours: 1 cm)
+DELTA_ACTION_LIMIT = 1.0  # robomimic's delta actions are normalised controller inputs in [-1, 1]
+RGB_255_MIN = 1.5  # a colour channel above this (and within [0, 255]) is read as 0-255 and divided by 255
+CONVERSION = ("robomimic's delta-to-absolute action conversion, as EquiDiff and SDP publish it "
+              "(equi_diffpo/scripts/robomimic_dataset_conversion.py -i FILE.hdf5 -o FILE_abs.hdf5: it replays every "
+              "demo's simulator states through the controller and stores the goal poses as absolute actions)")
 
 
 @dataclasses.dataclass
@@ -66,6 +82,58 @@ def gripper_opening(qpos: np.ndarray) -> np.ndarray:
     """Finger joint positions ``(T, 2)`` -> opening ``(T, 1)`` = ``q0 - q1`` (metres)."""
     qpos = np.asarray(qpos, dtype=np.float64)
     return qpos[:, :1] - qpos[:, 1:2]
+
+
+def delta_action_distance(actions: np.ndarray, eef_pos: np.ndarray) -> float | None:
+    """How far (median, metres) one arm's action positions lie from its gripper when its actions ``(T, 7)`` look like
+    robomimic's delta actions, else ``None``.
+
+    Delta actions are normalised controller inputs: position and axis-angle components within
+    :data:`DELTA_ACTION_LIMIT` (99th percentile of their magnitudes), the positions off the gripper (median distance
+    from ``eef_pos (T, 3)`` over :data:`ABSOLUTE_ACTION_M`). Absolute actions fail the second test (they are on the
+    gripper) and, for a gripper that points down, the first one too (a rotation near pi).
+    """
+    a = np.asarray(actions, dtype=np.float64)
+    p = np.asarray(eef_pos, dtype=np.float64)
+    if not len(a) or a.shape[0] != p.shape[0]:
+        return None
+    dist = float(np.median(np.linalg.norm(a[:, :3] - p, axis=-1)))
+    if dist <= ABSOLUTE_ACTION_M or np.quantile(np.abs(a[:, :6]), 0.99) > DELTA_ACTION_LIMIT + 1e-6:
+        return None
+    return dist
+
+
+def control_delta(env_args) -> bool | None:
+    """What a robomimic ``env_args`` (parsed JSON) says of its controller: ``True`` for delta control
+    (``env_kwargs.controller_configs.control_delta``, or an ``input_type`` of ``"delta"``), ``False`` for absolute,
+    ``None`` when it does not say. EquiDiff's conversion to absolute actions rewrites only the actions, so its
+    ``*_abs.hdf5`` files still say ``True``: the actions decide, this only explains."""
+    cfg = (env_args.get("env_kwargs") or {}).get("controller_configs") if isinstance(env_args, dict) else None
+    if not isinstance(cfg, dict):
+        return None
+    if "control_delta" in cfg:
+        return bool(cfg["control_delta"])
+    types = [part.get("input_type") for part in (cfg.get("body_parts") or {}).values() if isinstance(part, dict)]
+    return (types[0] == "delta") if types and types[0] in ("delta", "absolute") else None
+
+
+def delta_action_message(where: str, arm: int, dist: float, says_delta: bool | None) -> str:
+    """Why a demo with delta actions is refused, and the conversion that makes it usable."""
+    told = {True: "; env_args says so too (controller_configs control_delta = true)",
+            False: "; env_args says control_delta = false, but the actions are deltas", None: ""}[says_delta]
+    return (f"{where}/actions: arm {arm}: expected absolute actions (target position in the world frame, axis-angle, "
+            f"gripper), found delta actions: position and rotation components all in [-1, 1] (robomimic's normalised "
+            f"controller deltas) and on median {dist:.3g} m from obs/robot{arm}_eef_pos{told}. Convert the file to "
+            f"absolute actions first with {CONVERSION}; the published *_abs.hdf5 and *_pc_abs.hdf5 files are "
+            f"converted already")
+
+
+def _read_env_args(data_group):
+    raw = data_group.attrs.get("env_args")
+    try:
+        return json.loads(raw) if raw is not None else None
+    except (TypeError, ValueError):
+        return None
 
 
 def demo_names(data_group) -> list[str]:
@@ -112,7 +180,10 @@ def file_arms(path: str | Path) -> int:
         return _file_arms(f["data"][name], f"{path}:data/{name}")
 
 
-def _load_demo(demo, where: str, n_arms: int, with_point_cloud: bool, resample) -> Episode:
+def _load_demo(demo, where: str, n_arms: int, with_point_cloud: bool, resample, says_delta: bool | None = None,
+               scaled: list[str] | None = None) -> Episode:
+    """One demo group in the training layout; ``says_delta``: what ``env_args`` says of delta control (for the
+    message); ``scaled`` collects the demos whose 0-255 colours were divided by 255."""
     if "obs" not in demo:
         raise KeyError(f"{where}: missing group 'obs'")
     obs = demo["obs"]
@@ -132,6 +203,9 @@ def _load_demo(demo, where: str, n_arms: int, with_point_cloud: bool, resample) 
                 raise ValueError(f"{where}: obs/{key} has {arr.shape[0]} frames but 'actions' has {T}")
         if np.any(np.linalg.norm(q, axis=-1) < 1e-8):
             raise ValueError(f"{where}/obs/robot{i}_eef_quat: contains a zero quaternion")
+        dist = delta_action_distance(actions[:, 7 * i: 7 * i + 7], p)
+        if dist is not None:
+            raise ValueError(delta_action_message(where, i, dist, says_delta))
         pos.append(p)
         rot.append(quat_to_matrix(q))
         grip.append(gripper_opening(g))
@@ -139,10 +213,20 @@ def _load_demo(demo, where: str, n_arms: int, with_point_cloud: bool, resample) 
     if with_point_cloud:
         pc = _read(obs, "point_cloud", where + "/obs", "(T, N, 6) xyz + rgb")
         if pc.ndim != 3 or pc.shape[2] != 6:
-            raise ValueError(f"{where}/obs/point_cloud: expected shape (T, N, 6) xyz + rgb, got {pc.shape}")
+            extra = ("; xyz without rgb: the policies take xyz + rgb in [0, 1], so store colours (a constant 0.5 "
+                     "where there are none)") if pc.ndim == 3 and pc.shape[2] == 3 else ""
+            raise ValueError(f"{where}/obs/point_cloud: expected shape (T, N, 6) xyz + rgb, got {pc.shape}{extra}")
         if pc.shape[0] != T:
             raise ValueError(f"{where}: obs/point_cloud has {pc.shape[0]} frames but 'actions' has {T}")
-        pc = resample(pc.astype(np.float32, copy=False)) if resample is not None else pc.astype(np.float32, copy=False)
+        pc = pc.astype(np.float32, copy=False)
+        if pc.size:
+            lo, hi = float(pc[..., 3:].min()), float(pc[..., 3:].max())
+            if RGB_255_MIN < hi <= 255.0 + 1e-3 and lo >= 0.0:
+                pc = pc.copy() if not pc.flags.writeable else pc
+                pc[..., 3:] *= np.float32(1.0 / 255.0)
+                if scaled is not None:
+                    scaled.append(where)
+        pc = resample(pc) if resample is not None else pc
     num = demo.attrs.get("num_samples")
     if num is not None and int(num) != T:
         raise ValueError(f"{where}: attribute num_samples = {int(num)} but 'actions' has {T} frames")
@@ -159,6 +243,40 @@ def _load_demo(demo, where: str, n_arms: int, with_point_cloud: bool, resample) 
     )
 
 
+def iter_episodes(path: str | Path, n_arms: int | None = None, with_point_cloud: bool = True,
+                  max_demos: int | None = None, resample=None) -> Iterator[Episode]:
+    """The demonstrations of one hdf5 file one at a time, in demo-number order, converted to the training layout
+    (arguments and errors as :func:`load_episodes`); only one demo's arrays are read at a time."""
+    import h5py
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"demonstration file {path} not found")
+    scaled: list[str] = []
+    with h5py.File(path, "r") as f:
+        if "data" not in f:
+            raise KeyError(f"{path}: missing group 'data' (expected robomimic layout data/demo_K/...)")
+        names = demo_names(f["data"])
+        if not names:
+            raise ValueError(f"{path}: no demonstrations under 'data/'")
+        if max_demos is not None:
+            names = names[:max_demos]
+        says_delta = control_delta(_read_env_args(f["data"]))
+        for name in names:
+            where = f"{path}:data/{name}"
+            demo = f["data"][name]
+            arms = _file_arms(demo, where)
+            if n_arms is None:
+                n_arms = arms
+            elif arms != n_arms:
+                raise ValueError(f"{where}: has {arms} arm(s) (robot1_* keys {'present' if arms == 2 else 'absent'}) "
+                                 f"but {n_arms} were expected")
+            yield _load_demo(demo, where, n_arms, with_point_cloud, resample, says_delta, scaled)
+    if scaled:
+        warnings.warn(f"{scaled[0]}/obs/point_cloud: rgb stored in 0-255 (in {len(scaled)} of {len(names)} demos): "
+                      f"divided by 255 on loading", stacklevel=2)
+
+
 def load_episodes(path: str | Path, n_arms: int | None = None, with_point_cloud: bool = True,
                   max_demos: int | None = None, resample=None) -> list[Episode]:
     """All demonstrations of one hdf5 file, in demo-number order, converted to the training layout.
@@ -170,34 +288,14 @@ def load_episodes(path: str | Path, n_arms: int | None = None, with_point_cloud:
         max_demos: keep only the first ``max_demos`` demos.
         resample: optional callable ``(T, M, 6) -> (T, N, 6)`` applied to each demo's point clouds.
 
-    Raises ``KeyError`` / ``ValueError`` naming the file, demo and key for missing keys, wrong shapes, frame counts that
-    disagree, NaNs, or a file whose arm count differs from ``n_arms``.
-    """
-    import h5py
+    Colours stored in 0-255 are divided by 255 (with a warning).
 
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"demonstration file {path} not found")
-    episodes = []
-    with h5py.File(path, "r") as f:
-        if "data" not in f:
-            raise KeyError(f"{path}: missing group 'data' (expected robomimic layout data/demo_K/...)")
-        names = demo_names(f["data"])
-        if not names:
-            raise ValueError(f"{path}: no demonstrations under 'data/'")
-        if max_demos is not None:
-            names = names[:max_demos]
-        for name in names:
-            where = f"{path}:data/{name}"
-            demo = f["data"][name]
-            arms = _file_arms(demo, where)
-            if n_arms is None:
-                n_arms = arms
-            elif arms != n_arms:
-                raise ValueError(f"{where}: has {arms} arm(s) (robot1_* keys {'present' if arms == 2 else 'absent'}) "
-                                 f"but {n_arms} were expected")
-            episodes.append(_load_demo(demo, where, n_arms, with_point_cloud, resample))
-    return episodes
+    Raises ``KeyError`` / ``ValueError`` naming the file, demo and key for missing keys, wrong shapes, frame counts that
+    disagree, NaNs, a file whose arm count differs from ``n_arms``, or delta actions (robomimic's normalised
+    controller deltas; the message names the conversion to absolute actions).
+    """
+    return list(iter_episodes(path, n_arms=n_arms, with_point_cloud=with_point_cloud, max_demos=max_demos,
+                              resample=resample))
 
 
 def load_demo(path: str | Path, demo: int | str, with_point_cloud: bool = True) -> tuple[Episode, dict]:

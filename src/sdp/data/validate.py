@@ -5,11 +5,13 @@
 - ``problems``: what makes the file unusable or certainly wrong (the dataset loader refuses it, or would train on
   garbage): a file that is not hdf5 or is truncated, a missing key, a shape, dtype or frame count that disagrees,
   NaN/inf, an empty demo, a ``num_samples`` attribute that disagrees, a zero quaternion, quaternions stored
-  ``(w, x, y, z)``, an arm count that differs between demos or from the expected one, colours outside ``[0, 1]``,
-  fewer than :data:`MIN_POINTS` points;
-- ``warnings``: what loads but deserves a look: actions that do not look absolute, non-unit quaternions, a negative
-  finger opening, gripper commands outside ``[-1, 1]``, positions in the wrong unit, degenerate point clouds,
-  a ``total`` attribute that disagrees, an unfinished collection, missing ``env_args``;
+  ``(w, x, y, z)``, an arm count that differs between demos or from the expected one, robomimic's delta actions
+  (:func:`sdp.data.episodes.delta_action_distance`; the message names the conversion to absolute actions), colours
+  outside ``[0, 1]`` that are not 0-255 ones, fewer than :data:`MIN_POINTS` points;
+- ``warnings``: what loads but deserves a look: other actions that do not look absolute, non-unit quaternions, a
+  negative finger opening, gripper commands outside ``[-1, 1]``, positions in the wrong unit, 0-255 colours (divided
+  by 255 on loading), degenerate point clouds, a ``total`` attribute that disagrees, an unfinished collection, missing
+  ``env_args``;
 - ``summary``: demos, steps, arms, point counts, value ranges, demo attributes, ``env_args``.
 
 Every message says where (``data/demo_K/obs/KEY``), what was expected and what was found. The same conventions as
@@ -38,14 +40,14 @@ import numpy as np
 
 from sdp.geometry.rotations import axis_angle_to_matrix, quat_to_matrix
 
-from .episodes import demo_names
+from . import episodes as _episodes
+from .episodes import ABSOLUTE_ACTION_M, RGB_255_MIN, demo_names
 
 __all__ = ["FileReport", "QuaternionCheck", "validate_file", "open_demo_file", "describe_open_error",
            "quaternion_convention", "episode_quaternion_problems", "MIN_POINTS", "ABSOLUTE_ACTION_M", "AGREE_DEG",
            "DISAGREE_DEG", "UPRIGHT_DEG"]
 
 MIN_POINTS = 16  # the policies' minimum (sdp.policies.validation.MIN_POINTS; data must not import policies)
-ABSOLUTE_ACTION_M = 0.1  # absolute action positions stay this close to the gripper (median over a demo; ours: 1 cm)
 AGREE_DEG = 20.0  # median angle under which a quaternion reading agrees with the actions / with upright
 DISAGREE_DEG = 45.0  # ... and over which it disagrees
 UPRIGHT_DEG = 5.0  # a start within this of upright counts as upright (tight: this vote has no actions to back it)
@@ -326,7 +328,11 @@ class _DemoChecker:
                 self.warn(f"obs/robot{i}_eef_pos", f"expected metres, found positions on median "
                                                     f"{np.median(np.linalg.norm(p, axis=-1)):.3g} from the origin "
                                                     "(millimetres?)")
-            if act is not None and len(p):
+            delta = _episodes.delta_action_distance(act, p) if act is not None else None
+            if delta is not None:
+                says = self.stats.get("control_delta")
+                self.r.problems.append(_episodes.delta_action_message(self.where, i, delta, says))
+            elif act is not None and len(p):
                 dist = float(np.median(np.linalg.norm(act[:, :3] - p, axis=-1)))
                 if dist > ABSOLUTE_ACTION_M:
                     self.warn("actions", f"arm {i}: expected absolute positions near the gripper, found them on median "
@@ -370,9 +376,11 @@ class _DemoChecker:
         st["xyz"].add(pc[..., :3])
         st["rgb"].add(pc[..., 3:].reshape(-1, 1))
         rgb_lo, rgb_hi = float(pc[..., 3:].min(initial=0)), float(pc[..., 3:].max(initial=0))
-        if rgb_lo < -1e-6 or rgb_hi > 1 + 1e-6:
-            self.problem("obs/point_cloud", f"expected rgb in [0, 1], found [{rgb_lo:.3g}, {rgb_hi:.3g}]"
-                                            f"{' (0-255 colours? divide by 255)' if rgb_hi > 1.5 else ''}")
+        if rgb_lo >= 0.0 and RGB_255_MIN < rgb_hi <= 255.0 + 1e-3:
+            self.warn("obs/point_cloud", f"expected rgb in [0, 1], found [{rgb_lo:.3g}, {rgb_hi:.3g}]: 0-255 colours, "
+                                         f"divided by 255 on loading")
+        elif rgb_lo < -1e-6 or rgb_hi > 1 + 1e-6:
+            self.problem("obs/point_cloud", f"expected rgb in [0, 1], found [{rgb_lo:.3g}, {rgb_hi:.3g}]")
         spread = np.ptp(pc[..., :3], axis=1).max(-1)  # (T,) largest extent of each frame, metres
         flat = np.nonzero(spread < 1e-6)[0]
         if len(flat):
@@ -469,6 +477,7 @@ def validate_file(path: str | Path, n_arms: int | None = None) -> FileReport:
                 env_args = json.loads(env_args)
             except (TypeError, ValueError):
                 report.warnings.append(f"data: attribute env_args is not JSON, found {str(env_args)[:80]!r}")
+        stats["control_delta"] = _episodes.control_delta(env_args) if isinstance(env_args, dict) else None
         names = demo_names(data)
         if not names:
             report.problems.append(f"data: expected demos data/demo_K, found none (keys {sorted(data.keys())[:10]})")
@@ -501,6 +510,6 @@ def validate_file(path: str | Path, n_arms: int | None = None) -> FileReport:
         "ranges": {k: stats[k].value() for k in ("ee_pos", "action_pos", "action_angle_deg", "gripper_command",
                                                   "gripper_opening", "xyz", "rgb")},
         "attributes": stats["attrs"], "success": stats["success"] or None, "rewards": stats["rewards"],
-        "quaternions": quats,
+        "quaternions": quats, "control_delta": stats["control_delta"],
     }
     return report
