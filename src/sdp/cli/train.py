@@ -25,7 +25,8 @@ EXCLUDED = ("betas", "weight_decay", "adam_eps", "lr_schedule", "grad_clip_norm"
 RENAMED = {"augment_rotation_deg": "--augment-deg", "policy_overrides": "--set"}
 # More argparse settings of some options.
 _ARGPARSE = {"data": {"metavar": "FILE"}, "out": {"metavar": "RUN_DIR", "required": True},
-             "policy_overrides": {"metavar": "KEY=VALUE"}, "compile": {"metavar": "BACKEND"}}
+             "policy_overrides": {"metavar": "KEY=VALUE"}, "compile": {"metavar": "BACKEND"},
+             "data_cache": {"metavar": "off|auto|DIR"}}
 
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> list:

@@ -55,6 +55,10 @@ class TrainConfig:
         seed: seeds the policy initialisation, the batch order and every step's randomness.
         max_demos: use only the first ``max_demos`` demos of each file; resample: ``"fps"`` or ``"random"``
             resampling of point clouds whose count differs from the policy's ``n_points``.
+        data_cache: where the dataset's arrays live (``DemoDataset(cache=...)``, :mod:`sdp.data.cache`): ``"off"``,
+            each process reads the files into its memory; ``"auto"`` or a folder, they are converted once into a
+            cache on disk and memory-mapped, so the processes of one machine share one copy and a dataset larger than
+            the memory streams. The batches are the same either way.
         val_demos: hold out the last ``val_demos`` demos of the data (after ``max_demos``; in file order) as a
             validation split: never trained on, not used by the normaliser; offline action metrics of the (EMA)
             policy's sampled chunks on its windows (:mod:`sdp.training.offline`) every ``val_every`` steps and at the
@@ -107,6 +111,9 @@ class TrainConfig:
     seed: int = _field(0, "seed of initialisation, batch order and per-step randomness")
     max_demos: int | None = _field(None, "use only the first N demos of each file")
     resample: str = "fps"
+    data_cache: str = _field("off", "the data in its training layout on disk, memory-mapped and shared by the "
+                             "processes of a machine: off (each process reads it into memory), auto "
+                             "($SDP_DATA_CACHE, else .sdp_cache beside the first file) or a folder")
     val_demos: int = _field(0, "hold out the last N demos as a validation split with offline action metrics")
     val_every: int = _field(500, "steps between offline metrics on the validation split")
     val_windows: int = 64
@@ -176,6 +183,9 @@ class TrainConfig:
             raise ValueError(f"TrainConfig: seeds must be >= 0, got seed={self.seed}, eval_seed={self.eval_seed}")
         if self.max_demos is not None and self.max_demos < 1:
             raise ValueError(f"TrainConfig.max_demos must be >= 1 or None, got {self.max_demos}")
+        self.data_cache = str(self.data_cache).strip()
+        if not self.data_cache:
+            raise ValueError("TrainConfig.data_cache: give 'off', 'auto' or a folder")
         if self.resample not in _RESAMPLE:
             raise ValueError(f"TrainConfig.resample must be one of {_RESAMPLE}, got {self.resample!r}")
         if self.mixed_precision not in _PRECISIONS:

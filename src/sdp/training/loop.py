@@ -6,8 +6,9 @@ It only uses the :class:`~sdp.policies.base.Policy` interface: ``fit_normalizer`
     seed_step(seed, step, rank) -> batch = dataset windows of BatchStream(step) -> [SO(3) augmentation]
     -> loss = policy.compute_loss(batch) -> backward (DDP all-reduce) -> clip -> AdamW -> LR schedule -> EMA
 
-Data parallel (HF Accelerate): every process holds the whole dataset in memory and takes its own part of the global
-batch; gradients are averaged by DDP. The EMA, checkpoints, evaluation, TensorBoard and the progress bar live on the
+Data parallel (HF Accelerate): every process holds the whole dataset (in its memory, or with ``data_cache`` mapped
+from one cache on disk that the processes of a machine share) and takes its own part of the global batch; gradients
+are averaged by DDP. The EMA, checkpoints, evaluation, TensorBoard and the progress bar live on the
 main process only; the others wait at barriers. A run folder::
 
     RUN_DIR/train_config.json   RUN_DIR/checkpoints/last.pt (+ last.json)   RUN_DIR/policy/ (EMA policy)
@@ -287,7 +288,7 @@ def _policy_and_data(config: TrainConfig, state: dict[str, Any] | None, policy: 
     policy = _build_policy(config, state, policy)
     if dataset is None:
         dataset = DemoDataset.for_policy(config.data, policy.config, resample=config.resample,
-                                         max_demos=config.max_demos, seed=config.seed)
+                                         max_demos=config.max_demos, seed=config.seed, cache=config.data_cache)
     dataset, val_set = dataset.split(config.val_demos)
     if state is None:
         policy.fit_normalizer(dataset.normalizer_batch())
