@@ -99,7 +99,8 @@ def test_resume_after_sigkill_in_a_subprocess(demos, tmp_path):
     cmd = [sys.executable, str(HERE / "_run_cli.py"), "train", "--data", str(demos), "--out", str(out),
            "--policy", "tiny", "--steps", "60", "--batch-size", "8", "--lr", "1e-3", "--checkpoint-every", "10",
            "--log-every", "5", "--seed", "3", "--no-progress"]
-    env = {**os.environ, "PYTHONPATH": str(HERE), "TINY_POLICY_SLEEP": "0.05"}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), str(HERE.parents[1] / "src")]),
+           "TINY_POLICY_SLEEP": "0.05"}
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     info = out / "checkpoints" / "last.json"
     deadline = time.time() + 120
