@@ -215,8 +215,14 @@ def _locked(lock_path: Path) -> Iterator[None]:
     except ImportError:  # pragma: no cover - not POSIX
         yield
         return
-    lock_path.parent.mkdir(parents=True, exist_ok=True)
-    with open(lock_path, "a+b") as f:
+    try:
+        lock_path.parent.mkdir(parents=True, exist_ok=True)
+        f = open(lock_path, "a+b")
+    except OSError as e:  # a read-only cache folder (entries built elsewhere): nothing will be written
+        log.info("no lock file %s (%s); going on without one", lock_path, e)
+        yield
+        return
+    with f:
         try:
             try:
                 fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
