@@ -12,8 +12,8 @@ import json
 COMMAND = "validate"
 HELP = "check robomimic-style hdf5 demonstration files: problems, warnings and a summary"
 DESCRIPTION = ("Check demonstration files (missing keys, shapes, frame counts, NaN/inf, arm counts, quaternion order, "
-               "units, truncated or non-hdf5 files) and print a summary of each: demos, steps, arms, point counts, "
-               "value ranges, demo attributes and env_args. Exit status 1 if any file has problems.")
+               "delta actions, units, truncated or non-hdf5 files) and print a summary of each: demos, steps, arms, "
+               "point counts, value ranges, demo attributes and env_args. Exit status 1 if any file has problems.")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
