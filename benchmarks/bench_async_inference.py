@@ -39,6 +39,8 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=30)
     ap.add_argument("--steps", type=int, nargs="+", default=[8, 48], help="DDIM steps of the served policy")
     ap.add_argument("--threshold", type=int, help="asynchronous client's threshold (default: the client's)")
+    ap.add_argument("--same-noise", action="store_true", help="every chunk of an episode from the same initial noise")
+    ap.add_argument("--seed", type=int, default=100_000, help="seed of episode 0 (default: the evaluation seeds)")
     ap.add_argument("--out", default="async_inference")
     args = ap.parse_args()
 
@@ -65,8 +67,9 @@ def main() -> None:
                 t0 = time.perf_counter()
                 with PolicyClient(port=port, timeout_s=600, asynchronous=mode == "async",
                                   threshold=args.threshold) as client:
-                    res = realtime_episodes(client, args.task, args.tilt, args.episodes)
-                row = {"ddim_steps": steps, "mode": mode, "round_trip_ms": latency_ms,
+                    res = realtime_episodes(client, args.task, args.tilt, args.episodes, seed=args.seed,
+                                            same_noise=args.same_noise)
+                row = {"ddim_steps": steps, "mode": mode, "same_noise": args.same_noise, "round_trip_ms": latency_ms,
                        **{k: v for k, v in res.items() if k != "episodes"}, "wall_s": time.perf_counter() - t0,
                        "per_episode": res["episodes"]}
                 rows.append(row)

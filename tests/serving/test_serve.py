@@ -314,3 +314,15 @@ def test_asynchronous_select_action_switches_to_the_fresh_chunk():
     sources = sorted({int(o) for o, _ in got})
     assert sources[0] == 0 and len(sources) >= 5  # switched to a fresher chunk every few steps, not every 8
     assert client.stats["waits"] == 1  # only the first chunk was waited for
+
+
+def test_noise_seed_of_an_episode_fixes_every_chunk(served):
+    obs = _numpy({k: v.float() for k, v in make_obs(b=1, n=64).items()})
+    with PolicyClient(port=served, timeout_s=TIMEOUT_S) as client:
+        expected = client.predict_action(obs, seed=5)["action"][:, 1]  # To = 2: index To - 1 is this step's action
+        client.reset(noise_seed=5)
+        history_start = {k: v[:, 0] for k, v in obs.items()}  # the first step repeated fills the history
+        first = client.select_action(history_start)
+        repeated = client.predict_action({k: np.stack([v, v], axis=1) for k, v in history_start.items()}, seed=5)
+        np.testing.assert_array_equal(first, repeated["action"][:, 1])
+        assert expected.shape == first.shape

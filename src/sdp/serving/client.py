@@ -83,6 +83,7 @@ class PolicyClient:
         self._pending: concurrent.futures.Future | None = None
         self._pending_step = 0
         self._step = 0
+        self._noise_seed: int | None = None
 
     # ---- transport (runs in the worker thread) ----------------------------------------------------------------------
     def _socket(self):
@@ -165,8 +166,11 @@ class PolicyClient:
         result = self.request(self._predict_message(obs, initial_noise, seed))
         return {"action": decode_array(result["action"], "action")}
 
-    def reset(self) -> None:
-        """Clear the observation and action queues (call at the start of every episode)."""
+    def reset(self, noise_seed: int | None = None) -> None:
+        """Clear the observation and action queues (call at the start of every episode). ``noise_seed``: sample
+        every chunk of this episode from the same initial noise (the server seeds its generator with it), so that
+        consecutive chunks tend to agree on one mode of a multimodal policy."""
+        self._noise_seed = noise_seed
         self._obs.clear()
         self._queue.clear()
         self._pending = None  # a chunk still on its way belongs to the old episode: dropped when it arrives
@@ -193,7 +197,7 @@ class PolicyClient:
     # ---- the queues -------------------------------------------------------------------------------------------------
     def _request_chunk(self) -> tuple[concurrent.futures.Future, int]:
         history = {k: np.stack([o[k] for o in self._obs], axis=1) for k in OBS_KEYS}
-        return self._submit(self._predict_message(history)), self._step
+        return self._submit(self._predict_message(history, seed=self._noise_seed)), self._step
 
     def _use(self, result: dict[str, Any], requested_at: int) -> bool:
         """Replace the queue by the chunk's actions from this step on; False if the chunk is already used up."""

@@ -38,11 +38,13 @@ def _obs_step(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 
 def realtime_episodes(client, task: str, tilt_deg: float = 0.0, episodes: int = 10, seed: int = EVAL_SEED,
-                      control_hz: float | None = None, progress: bool = True) -> dict[str, Any]:
+                      control_hz: float | None = None, same_noise: bool = False,
+                      progress: bool = True) -> dict[str, Any]:
     """Run ``episodes`` episodes of ``task`` at tilt level ``tilt_deg`` in wall-clock time through ``client``.
 
     Episode ``e`` starts from ``reset(seed=seed + e)`` (the same scenes as :func:`sdp.envs.runner.run_episodes`).
-    ``control_hz``: the controller's rate (default: the benchmark's). Returns ``{"episodes": [...], "success_rate",
+    ``control_hz``: the controller's rate (default: the benchmark's); ``same_noise``: every chunk of episode ``e``
+    from the same initial noise (``client.reset(noise_seed=seed + e)``). Returns ``{"episodes": [...], "success_rate",
     "successes", "n", "interval", "control_hz", "policy_action_rate_hz", "held_fraction", "waits", "wait_s"}``.
     """
     from tqdm.auto import tqdm
@@ -57,7 +59,7 @@ def realtime_episodes(client, task: str, tilt_deg: float = 0.0, episodes: int = 
     try:
         for e in tqdm(range(episodes), desc=f"{task} tilt {tilt_deg:g} (real time)", disable=not progress):
             obs, info = env.reset(seed=seed + e)
-            client.reset()
+            client.reset(noise_seed=seed + e) if same_noise else client.reset()
             last, ticks, acted, held, success = hold_action(obs), 0, 0, 0, False
             t_start = time.perf_counter()
             while ticks < env.max_episode_steps and not success:
