@@ -284,15 +284,13 @@ def measure_policy(spec: PolicySpec, preset: str | None, data: Path, batch_size:
 
 def measure_env_step(task: str, tilt: float, n_points: int, steps: int = 20) -> float:
     """Seconds per control step of one environment (physics + point-cloud rendering), holding the start pose."""
-    import numpy as np
-
     from sdp.envs import make_env
+    from sdp.workflows.realtime import hold_action
 
     env = make_env(task, tilt, n_points)
     try:
         obs, _ = env.reset(seed=0)
-        a = np.concatenate([obs["ee_pos"], obs["ee_rot"].transpose(0, 2, 1).reshape(obs["ee_pos"].shape[0], 9),
-                            -np.ones((obs["ee_pos"].shape[0], 1))], axis=-1).astype(np.float32)
+        a = hold_action(obs)
         t0 = time.perf_counter()
         for _ in range(steps):
             env.step(a)
