@@ -5,7 +5,7 @@ import json
 import h5py
 
 from sdp.cli import main
-from sdp.envs import GYM_IDS, TASKS
+from sdp.envs import EMBEDDED_TASKS, GYM_IDS, TASKS
 
 
 def test_sdp_tasks_lists_every_task(capsys):
@@ -15,7 +15,7 @@ def test_sdp_tasks_lists_every_task(capsys):
         assert t in out
     assert main(["tasks", "--json"]) == 0
     infos = json.loads(capsys.readouterr().out.split("\n\n")[0])
-    assert [i["name"] for i in infos] == list(TASKS) and len(TASKS) == 6
+    assert [i["name"] for i in infos] == list(TASKS) and len(EMBEDDED_TASKS) == 6 and TASKS[:6] == EMBEDDED_TASKS
     assert {i["n_arms"] for i in infos} == {1, 2} and all(i["max_episode_steps"] >= 200 for i in infos)
     assert set(GYM_IDS.values()) == {i["gym_id"] for i in infos}
 

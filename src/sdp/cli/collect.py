@@ -27,10 +27,14 @@ def add_arguments(parser):
 def run(args) -> int:
     import logging
 
-    from sdp.envs import TASKS
+    from sdp.envs import TASKS, unavailable_tasks
     from sdp.envs.collect import collect_demos
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    missing = unavailable_tasks()
+    if args.task in missing:
+        print(f"task {args.task!r} {missing[args.task]}")
+        return 2
     if args.task not in TASKS:
         print(f"unknown task {args.task!r}; known tasks: {', '.join(TASKS)}")
         return 2

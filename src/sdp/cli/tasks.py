@@ -20,17 +20,24 @@ def add_arguments(parser):
 def run(args) -> int:
     import json
 
-    from sdp.envs import TASKS, task_info
+    from sdp.envs import TASKS, task_info, unavailable_tasks
 
     infos = [task_info(t) for t in TASKS]
+    missing = unavailable_tasks()
     if args.json:
         print(json.dumps(infos, indent=2))
     else:
-        w = max(len(t) for t in TASKS)
+        w = max(len(t) for t in (*TASKS, *missing))
         print(f"{'task':<{w}}  arms  steps  success check")
         for i in infos:
             print(f"{i['name']:<{w}}  {i['n_arms']:>4}  {i['max_episode_steps']:>5}  {i['success']}")
+        for name, why in missing.items():
+            print(f"{name:<{w}}  unavailable: {why}")
         print(f"\n{len(infos)} tasks; control at 20 Hz; gymnasium ids SDP/<Name>-v0; tilt levels 0, 15, 30 degrees")
+    for name in args.task or ():
+        if name in missing:
+            print(f"task {name!r} {missing[name]}")
+            return 2
     selected = args.task or list(TASKS)
     if args.check_experts:
         from sdp.envs.experts.policy import ExpertPolicy

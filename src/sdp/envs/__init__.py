@@ -1,22 +1,28 @@
 """The embedded SE(3) benchmark: tilted-table MuJoCo tasks with scripted experts and point-cloud observations.
 
-- :data:`TASKS`: task names (``lift``, ``stack``, ``push``, ``lever``, ``bi-lift``, ``bi-handover``).
+- :data:`TASKS`: the task names that can run here: the embedded ones (:data:`EMBEDDED_TASKS`: ``lift``, ``stack``,
+  ``push``, ``lever``, ``bi-lift``, ``bi-handover``), then the robosuite ones (``rs-lift``, :mod:`sdp.envs.robosuite`)
+  when robosuite is installed; :func:`unavailable_tasks` names the others and how to install what they need.
 - :func:`make_env` ``(task, tilt_deg=0, n_points=1024, ...)`` -> :class:`~sdp.envs.env.TiltedTableEnv` (a
-  ``gymnasium.Env``); the same envs are registered as ``SDP/<Name>-v0`` (:data:`~sdp.envs.registration.GYM_IDS`).
+  ``gymnasium.Env``; :class:`~sdp.envs.robosuite.env.RobosuiteTiltedEnv` for a robosuite task); the same envs are
+  registered as ``SDP/<Name>-v0`` (:data:`~sdp.envs.registration.GYM_IDS`).
 - :mod:`sdp.envs.runner`: the evaluation runner; :mod:`sdp.envs.collect`: demonstration collection.
 
 Observation and action layout: docs/interfaces.md; tasks, success checks and timings: docs/benchmark.md.
-MuJoCo is imported only when an environment is made.
+MuJoCo (and robosuite) are imported only when an environment is made.
 """
 
 from __future__ import annotations
 
+from . import robosuite as _robosuite
 from .registration import GYM_IDS, register_envs
 from .tasks import TASK_CLASSES
 
-__all__ = ["TASKS", "GYM_IDS", "make_env", "task_info", "TiltedTableEnv"]
+__all__ = ["TASKS", "EMBEDDED_TASKS", "GYM_IDS", "make_env", "task_info", "task_spec", "unavailable_tasks",
+           "TiltedTableEnv"]
 
-TASKS: tuple[str, ...] = tuple(TASK_CLASSES)
+EMBEDDED_TASKS: tuple[str, ...] = tuple(TASK_CLASSES)
+TASKS: tuple[str, ...] = EMBEDDED_TASKS + (tuple(_robosuite.ROBOSUITE_TASKS) if _robosuite.available() else ())
 
 register_envs()
 
@@ -28,18 +34,39 @@ def make_env(task: str, tilt_deg: float = 0.0, n_points: int = 1024, **kwargs):
     Other keyword arguments go to :class:`~sdp.envs.env.TiltedTableEnv` (``point_cloud``, ``cameras``, ``image_size``,
     ``render_mode``, ``terminate_on_success``). Close it with ``env.close()``.
     """
+    spec = task_spec(task)
+    if task in _robosuite.ROBOSUITE_TASKS:
+        return _robosuite.make_robosuite_env(spec.name, tilt_deg=tilt_deg, n_points=n_points, **kwargs)
     from .env import TiltedTableEnv
 
     return TiltedTableEnv(task, tilt_deg=tilt_deg, n_points=n_points, **kwargs)
 
 
+def unavailable_tasks() -> dict[str, str]:
+    """``{task: reason with the install line}`` of the known tasks that cannot run here (robosuite missing)."""
+    return _robosuite.unavailable()
+
+
+def task_spec(task: str):
+    """The class (embedded tasks) or :class:`~sdp.envs.robosuite.RobosuiteTaskSpec` of a task: ``name``,
+    ``n_arms``, ``max_episode_steps``, ``summary``, ``success_text``, ``chance_levels``. Raises ``ValueError`` for an
+    unknown task or one that cannot run here (with the install line)."""
+    if task in TASK_CLASSES:
+        return TASK_CLASSES[task]
+    missing = unavailable_tasks()
+    if task in missing:
+        raise ValueError(f"task {task!r} {missing[task]}")
+    if task in _robosuite.ROBOSUITE_TASKS:
+        return _robosuite.ROBOSUITE_TASKS[task]
+    raise ValueError(f"unknown task {task!r}; known tasks: {', '.join(TASKS)}")
+
+
 def task_info(task: str) -> dict:
     """Name, arms, step limit, summary and success check of a task (no MuJoCo needed)."""
-    if task not in TASK_CLASSES:
-        raise ValueError(f"unknown task {task!r}; known tasks: {', '.join(TASKS)}")
-    cls = TASK_CLASSES[task]
-    return {"name": cls.name, "n_arms": cls.n_arms, "max_episode_steps": cls.max_episode_steps, "summary": cls.summary,
-            "success": cls.success_text, "gym_id": GYM_IDS[task]}
+    spec = task_spec(task)
+    return {"name": spec.name, "n_arms": spec.n_arms, "max_episode_steps": spec.max_episode_steps,
+            "summary": spec.summary, "success": spec.success_text, "gym_id": GYM_IDS[task],
+            "suite": "robosuite" if task in _robosuite.ROBOSUITE_TASKS else "embedded"}
 
 
 def __getattr__(name: str):

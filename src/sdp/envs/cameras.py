@@ -57,9 +57,12 @@ class CameraRenderer:
 
     ``rgb``: ``(H, W, 3)`` uint8; ``depth``: ``(H, W)`` float32 metres along the optical axis, ``inf`` where nothing was
     hit (beyond the far plane). Row 0 is the top of the image. ``skybox`` draws the sky (for pictures, not for depth).
+    ``geom_groups``: the geom groups drawn (default: MuJoCo's, groups 0-2); ``sites``: draw the sites of the groups
+    MuJoCo shows by default (off for models whose sites are markers, such as robosuite's).
     """
 
-    def __init__(self, model: mujoco.MjModel, width: int = 320, height: int = 240, skybox: bool = False):
+    def __init__(self, model: mujoco.MjModel, width: int = 320, height: int = 240, skybox: bool = False,
+                 geom_groups=None, sites: bool = True):
         if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
             raise ValueError(f"{width}x{height} exceeds the model's offscreen buffer "
                              f"{model.vis.global_.offwidth}x{model.vis.global_.offheight}")
@@ -74,6 +77,10 @@ class CameraRenderer:
             self._scene.flags[getattr(mujoco.mjtRndFlag, flag)] = 0
         self._scene.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = int(skybox)  # pictures only; depth is never taken then
         self._option = mujoco.MjvOption()
+        if geom_groups is not None:
+            self._option.geomgroup[:] = [int(g in set(geom_groups)) for g in range(len(self._option.geomgroup))]
+        if not sites:
+            self._option.sitegroup[:] = 0
         self._camera = mujoco.MjvCamera()
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
         self._rect = mujoco.MjrRect(0, 0, self.width, self.height)

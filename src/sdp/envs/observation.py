@@ -58,20 +58,27 @@ class PointCloudObserver:
         width, height: image size in pixels of each camera.
         plane_threshold: metres above the table plane below which points count as table.
         fps_candidates: raw points kept (evenly, in pixel order) before farthest point sampling; ``None``: all.
+        workspace: the crop box ``(lo, hi)`` (world frame, metres; default ``WORKSPACE_LO``, ``WORKSPACE_HI``).
+        geom_groups, sites: what the cameras draw (:class:`~sdp.envs.cameras.CameraRenderer`).
+
+    ``sim`` may be any object with ``model``, ``data`` (MuJoCo's) and ``table`` (a :class:`~sdp.envs.tilt.TableTilt`),
+    such as the robosuite layer :class:`sdp.envs.robosuite.sim.SuiteSim`.
     """
 
     def __init__(self, sim: Sim, n_points: int = 1024, cameras=None, width: int = 256, height: int = 192,
-                 plane_threshold: float = 0.004, fps_candidates: int | None = 1536):
+                 plane_threshold: float = 0.004, fps_candidates: int | None = 1536, workspace=None,
+                 geom_groups=None, sites: bool = True):
         if n_points < 1:
             raise ValueError(f"n_points must be >= 1, got {n_points}")
         self.sim, self.n_points, self.plane_threshold = sim, int(n_points), float(plane_threshold)
         self.fps_candidates = fps_candidates
         names = tuple(cameras) if cameras is not None else tuple(c.name for c in DEFAULT_CAMERAS)
-        self.renderer = CameraRenderer(sim.model, width, height)
+        self.renderer = CameraRenderer(sim.model, width, height, geom_groups=geom_groups, sites=sites)
         self.camera_ids = [self.renderer.camera_id(n) for n in names]
         self.camera_names = names
         self._projectors = [RayBackProjector(self.renderer.intrinsics(c), width, height) for c in self.camera_ids]
-        self._lo, self._hi = np.asarray(WORKSPACE_LO, np.float32), np.asarray(WORKSPACE_HI, np.float32)
+        lo, hi = workspace if workspace is not None else (WORKSPACE_LO, WORKSPACE_HI)
+        self._lo, self._hi = np.asarray(lo, np.float32), np.asarray(hi, np.float32)
         self.timings: dict[str, float] = {}
         self.n_raw = 0  # points left after crop and table removal in the last call
 

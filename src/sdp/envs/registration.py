@@ -1,19 +1,28 @@
-"""Gymnasium ids of the tasks: ``gymnasium.make("SDP/Lift-v0", tilt_deg=30)`` and so on (see :data:`GYM_IDS`)."""
+"""Gymnasium ids of the tasks: ``gymnasium.make("SDP/Lift-v0", tilt_deg=30)`` and so on (see :data:`GYM_IDS`;
+``SDP/RsLift-v0`` for ``rs-lift`` when robosuite is installed)."""
 
 from __future__ import annotations
 
 import gymnasium as gym
 
+from . import robosuite as _robosuite
 from .tasks import TASK_CLASSES
 
 __all__ = ["GYM_IDS", "register_envs"]
+
+# name -> (entry point, step limit) of every task that can run here (robosuite's only when it is installed)
+_ENTRIES: dict[str, tuple[str, int]] = {name: ("sdp.envs.env:TiltedTableEnv", cls.max_episode_steps)
+                                        for name, cls in TASK_CLASSES.items()}
+if _robosuite.available():
+    _ENTRIES.update({name: ("sdp.envs.robosuite.env:RobosuiteTiltedEnv", spec.max_episode_steps)
+                     for name, spec in _robosuite.ROBOSUITE_TASKS.items()})
 
 
 def _camel(name: str) -> str:
     return "".join(part.capitalize() for part in name.split("-"))
 
 
-GYM_IDS: dict[str, str] = {name: f"SDP/{_camel(name)}-v0" for name in TASK_CLASSES}
+GYM_IDS: dict[str, str] = {name: f"SDP/{_camel(name)}-v0" for name in _ENTRIES}
 
 
 def register_envs() -> None:
@@ -21,5 +30,5 @@ def register_envs() -> None:
     for name, env_id in GYM_IDS.items():
         if env_id in gym.registry:
             continue
-        gym.register(id=env_id, entry_point="sdp.envs.env:TiltedTableEnv", kwargs={"task": name},
-                     max_episode_steps=TASK_CLASSES[name].max_episode_steps)
+        entry, steps = _ENTRIES[name]
+        gym.register(id=env_id, entry_point=entry, kwargs={"task": name}, max_episode_steps=steps)

@@ -32,7 +32,6 @@ import numpy as np
 
 from .recording import caption_frames, save_gif, save_mp4, save_strip, video_caption
 from .scene import OVERVIEW_CAMERA
-from .tasks import TASK_CLASSES
 
 __all__ = ["run_episodes", "OBS_KEYS", "EVAL_SEED"]
 
@@ -117,8 +116,9 @@ def _settings(policy, task: str, episodes: int, seed: int, seeds: Sequence[int] 
     ``ValueError`` with the reason) and return the settings the waves use."""
     import torch
 
-    if task not in TASK_CLASSES:
-        raise ValueError(f"unknown task {task!r}; known tasks: {', '.join(TASK_CLASSES)}")
+    from . import task_spec
+
+    spec = task_spec(task)  # raises for an unknown task, or one that cannot run here
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if seeds is not None:
@@ -128,7 +128,7 @@ def _settings(policy, task: str, episodes: int, seed: int, seeds: Sequence[int] 
     seed_of = (lambda e: seed + e) if seeds is None else seeds.__getitem__
     cfg = policy.config
     To, H, n_act = int(cfg.n_obs_steps), int(cfg.horizon), int(cfg.n_action_steps)
-    A = TASK_CLASSES[task].n_arms
+    A = spec.n_arms
     if int(getattr(cfg, "n_arms", A)) != A:
         raise ValueError(f"policy is for {cfg.n_arms} arm(s), task {task!r} has {A}")
     start = To - 1

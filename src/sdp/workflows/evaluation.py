@@ -170,7 +170,10 @@ def format_table(results: dict[str, list[dict[str, Any]]], chance: dict[str, dic
 def chance_levels(task: str) -> dict[float, float]:
     """The task's measured chance level per tilt level (the best scripted control that never looks at the objects;
     docs/benchmark.md), ``{}`` if it has none."""
-    from sdp.envs.tasks import TASK_CLASSES
+    from sdp.envs import task_spec
 
-    cls = TASK_CLASSES.get(task)
-    return dict(getattr(cls, "chance_levels", {}) or {})
+    try:
+        spec = task_spec(task)
+    except ValueError:
+        return {}
+    return dict(getattr(spec, "chance_levels", {}) or {})

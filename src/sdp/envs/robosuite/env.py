@@ -1,0 +1,228 @@
+"""The gymnasium environment of the robosuite tasks, with the observation, action and episode rules of
+:class:`sdp.envs.env.TiltedTableEnv` (docs/interfaces.md), so the runner, the collector, the controls and the
+policies use it unchanged.
+
+Observation (NumPy float32, robosuite's world frame: the flat table top at ``z`` = 0.8 m, the robot at ``-x``):
+``point_cloud (N, 6)`` (xyz + rgb in [0, 1], from robosuite's ``agentview`` and ``sideview`` cameras by default,
+:class:`~sdp.envs.observation.PointCloudObserver`), ``ee_pos (A, 3)``, ``ee_rot (A, 3, 3)`` (the TCP frame of
+:mod:`sdp.envs.robosuite.sim`), ``gripper (A, 1)`` (finger opening ``q_1 - q_2``, metres).
+
+Action ``(A, 13)``: absolute TCP targets ``[p, R[:, 0], R[:, 1], R[:, 2], g]`` per arm, the rotation block projected to
+the nearest rotation; ``g`` < 0 opens, > 0 closes (robosuite's gripper command). Control at 20 Hz.
+
+Episode: ``reset(seed=s)`` draws, from the episode's stream and in this order, the table tilt
+(:func:`sdp.envs.tilt.sample_tilt`), the arms' start offsets (within 1.5 cm of home), the task's placement and the
+expert's seed, exactly like the embedded env. The arm starts upright (``ee_rot`` = ``diag(1, -1, -1)``), joints solved
+for the start pose, fingers open; the objects settle for 0.3 s with the arm holding. ``info["success"]`` is the
+task's tilt-aware check, ``info["robosuite_success"]`` robosuite's own (flat-table) check, for comparison.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from sdp.geometry.rotations import project_to_rotation
+
+from ..env import SETTLE_SECONDS, START_JITTER
+from ..gripper import UPRIGHT
+from ..observation import PointCloudObserver
+from ..tilt import TableTilt, sample_tilt, tilt_matrix
+from .sim import OBSERVATION_GROUPS, PICTURE_GROUPS, SuiteSim
+from .tasks import get_robosuite_task
+
+__all__ = ["RobosuiteTiltedEnv", "DEFAULT_CAMERAS", "OVERVIEW", "CONTROL_HZ", "WORKSPACE"]
+
+CONTROL_HZ = 20
+DEFAULT_CAMERAS = ("agentview", "sideview")
+OVERVIEW = "frontview"  # pictures and videos (the runner asks for the embedded scene's "overview")
+WORKSPACE = ((-0.5, -0.5, -0.35), (0.5, 0.5, 0.7))  # point-cloud crop, metres, relative to the centre of the flat top
+
+
+def _controller_config(robot: str) -> dict:
+    """robosuite's default composite controller of ``robot`` with its arms' OSC_POSE in absolute world-frame mode."""
+    from robosuite.controllers import load_composite_controller_config
+
+    cfg = load_composite_controller_config(robot=robot)
+    for part in cfg["body_parts"].values():
+        if part.get("type") == "OSC_POSE":
+            part.update(input_type="absolute", input_ref_frame="world")
+    return cfg
+
+
+class RobosuiteTiltedEnv(gym.Env):
+    """A robosuite task on the tilted table (``task``: a name of :data:`sdp.envs.robosuite.ROBOSUITE_TASKS`).
+
+    Args: as :class:`~sdp.envs.env.TiltedTableEnv` (``tilt_deg``, ``n_points``, ``point_cloud``, ``cameras``,
+    ``image_size``, ``render_mode``, ``render_size``, ``terminate_on_success``), and ``robosuite_seed``: the seed of
+    robosuite's own generator, which draws the object sizes once when the environment is built (fixed, so every
+    process builds the same objects).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+
+    def __init__(self, task: str = "rs-lift", tilt_deg: float = 0.0, n_points: int = 1024, point_cloud: bool = True,
+                 cameras=None, image_size=(256, 192), render_mode: str | None = None, render_size=(480, 360),
+                 terminate_on_success: bool = True, robosuite_seed: int = 0):
+        super().__init__()
+        import robosuite
+
+        self.task = get_robosuite_task(task)
+        if not 0.0 <= float(tilt_deg) <= 90.0:
+            raise ValueError(f"tilt_deg must be in [0, 90], got {tilt_deg}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.tilt_deg = float(tilt_deg)
+        self.n_points = int(n_points)
+        self.render_mode = render_mode
+        self.terminate_on_success = terminate_on_success
+        self.max_episode_steps = self.task.max_episode_steps
+        self.n_arms = self.task.n_arms
+        kwargs = self.task.make_kwargs()
+        self.rs_env = robosuite.make(
+            **kwargs, controller_configs=_controller_config(kwargs["robots"]), initialization_noise=None,
+            has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False, use_object_obs=False,
+            control_freq=CONTROL_HZ, horizon=10**9, ignore_done=True, hard_reset=False, seed=int(robosuite_seed))
+        for name in self.rs_env.observation_names:  # robosuite's own observations: not read, not computed
+            self.rs_env.modify_observable(name, "enabled", False)
+        self.sim = SuiteSim(self.rs_env)
+        if self.sim.n_arms != self.n_arms:
+            raise RuntimeError(f"{task}: robosuite env has {self.sim.n_arms} arms, the task {self.n_arms}")
+        self.task.bind(self.sim)
+        m = self.sim.model
+        m.vis.global_.offwidth = max(m.vis.global_.offwidth, image_size[0], render_size[0])
+        m.vis.global_.offheight = max(m.vis.global_.offheight, image_size[1], render_size[1])
+        top = self.sim.table_top
+        samples, m.vis.quality.offsamples = m.vis.quality.offsamples, 0  # no multi-sampling: no mixed depth at edges
+        self.observer = (PointCloudObserver(self.sim, n_points, list(cameras or DEFAULT_CAMERAS), image_size[0],
+                                            image_size[1], workspace=(top + WORKSPACE[0], top + WORKSPACE[1]),
+                                            geom_groups=OBSERVATION_GROUPS, sites=False)
+                         if point_cloud else None)
+        m.vis.quality.offsamples = samples  # pictures keep robosuite's anti-aliasing
+        self._render_size = tuple(render_size)
+        self._overview = None
+        A, N = self.n_arms, self.n_points
+        self.observation_space = gym.spaces.Dict({
+            "point_cloud": gym.spaces.Box(-np.inf, np.inf, (N, 6), np.float32),
+            "ee_pos": gym.spaces.Box(-np.inf, np.inf, (A, 3), np.float32),
+            "ee_rot": gym.spaces.Box(-1.0, 1.0, (A, 3, 3), np.float32),
+            "gripper": gym.spaces.Box(-0.01, 0.09, (A, 1), np.float32),
+        })
+        low = np.tile(np.array([-2.0] * 3 + [-1.0] * 9 + [-1.0], dtype=np.float32), (A, 1))
+        self.action_space = gym.spaces.Box(low, -low, (A, 13), np.float32)
+        self._steps = 0
+        self._episode: dict = {}
+        self._expert_seed = 0
+
+    # ---- gym API -----------------------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode. ``options`` may hold ``"tilt": (t_deg, d_deg)`` (force the table pose) and
+        ``"placement"``: task facts to force (``{"object_xy": (x, y), "object_yaw": yaw}`` for ``rs-lift``; tests and
+        analysis); the random draws are made all the same."""
+        super().reset(seed=seed)
+        rng = self.np_random
+        options = options or {}
+        sim = self.sim
+        tilt = sample_tilt(rng, self.tilt_deg, origin=sim.table_top)
+        if "tilt" in options:
+            t, d = np.deg2rad(options["tilt"][0]), np.deg2rad(options["tilt"][1])
+            tilt = TableTilt(float(t), float(d), tilt_matrix(t, d), sim.table_top.copy())
+        sim.set_table(tilt)
+        starts = [np.asarray(h) + rng.uniform(-START_JITTER, START_JITTER, size=3) for h in self.task.homes(sim)]
+        for i, p in enumerate(starts):
+            sim.arms[i].robot.init_qpos = sim.solve_joints(i, p, UPRIGHT)
+        self.rs_env.reset()  # robots at init_qpos, controllers reset; robosuite's object placement is replaced below
+        for i in range(self.n_arms):
+            sim.open_fingers(i)
+        facts = self.task.place(sim, rng, options.get("placement"))
+        self._expert_seed = int(rng.integers(2**62))
+        sim.forward()
+        sim.set_command_to_current()
+        hold_pos, hold_rot = sim.command
+        for _ in range(int(round(SETTLE_SECONDS * CONTROL_HZ))):
+            sim.control(hold_pos, hold_rot, -np.ones(self.n_arms))
+        self._steps = 0
+        self._episode = {"seed": seed, "tilt_deg": float(np.rad2deg(tilt.t)),
+                         "tilt_axis_deg": float(np.rad2deg(tilt.d)), "tilt_level_deg": self.tilt_deg, **facts}
+        return self._observe(), self._info(False)
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (self.n_arms, 13):
+            raise ValueError(f"action must have shape ({self.n_arms}, 13) = [p, R[:,0], R[:,1], R[:,2], g] per arm, "
+                             f"got {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError("action contains NaN or inf")
+        rot = project_to_rotation(np.swapaxes(action[:, 3:12].reshape(self.n_arms, 3, 3), -1, -2))
+        self.sim.control(action[:, :3], rot, action[:, 12])
+        self._steps += 1
+        success = bool(self.task.success(self.sim))
+        terminated = success and self.terminate_on_success
+        truncated = self._steps >= self.max_episode_steps and not terminated
+        return self._observe(), float(success), terminated, truncated, self._info(success)
+
+    def render(self):
+        """Colour image ``(H, W, 3)`` uint8 of robosuite's ``frontview`` camera (``render_mode="rgb_array"``)."""
+        if self.render_mode != "rgb_array":
+            return None
+        return self.render_camera(OVERVIEW)
+
+    def render_camera(self, name: str) -> np.ndarray:
+        """Colour image of a camera of the model at ``render_size``; ``"overview"`` (the embedded scene's name) is
+        robosuite's ``frontview``."""
+        from ..cameras import CameraRenderer
+
+        if self._overview is None:
+            self._overview = CameraRenderer(self.sim.model, *self._render_size, skybox=True,
+                                            geom_groups=PICTURE_GROUPS, sites=False)
+        cam = OVERVIEW if name == "overview" else name
+        rgb, _ = self._overview.render(self.sim.data, self._overview.camera_id(cam), depth=False)
+        return rgb
+
+    def close(self):
+        """Free the renderers and robosuite's environment."""
+        if self.observer is not None:
+            self.observer.close()
+            self.observer = None
+        if self._overview is not None:
+            self._overview.close()
+            self._overview = None
+        if self.rs_env is not None:
+            self.rs_env.close()
+            self.rs_env = None
+
+    # ---- extras (as TiltedTableEnv) ----------------------------------------------------------------------------------
+    def make_expert(self, seed: int | None = None):
+        """The scripted expert of the current episode (seeded from the reset seed unless ``seed`` is given)."""
+        return self.task.expert(self.sim, np.random.default_rng(self._expert_seed if seed is None else seed))
+
+    @property
+    def table(self) -> TableTilt:
+        return self.sim.table
+
+    @property
+    def steps(self) -> int:
+        return self._steps
+
+    @property
+    def episode(self) -> dict:
+        return dict(self._episode)
+
+    def finger_qpos(self) -> np.ndarray:
+        """Finger joint positions ``(A, 2)`` (metres; opening = q0 - q1), as stored in the hdf5 demos."""
+        return np.stack([self.sim.finger_qpos(i) for i in range(self.n_arms)])
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        A = self.n_arms
+        pos, rot, grip = np.zeros((A, 3), np.float32), np.zeros((A, 3, 3), np.float32), np.zeros((A, 1), np.float32)
+        for i in range(A):
+            p, R = self.sim.ee_pose(i)
+            pos[i], rot[i], grip[i, 0] = p, R, self.sim.opening(i)
+        cloud = (self.observer.observe() if self.observer is not None
+                 else np.zeros((self.n_points, 6), dtype=np.float32))
+        return {"point_cloud": cloud, "ee_pos": pos, "ee_rot": rot, "gripper": grip}
+
+    def _info(self, success: bool) -> dict:
+        return {"success": success, "robosuite_success": self.task.robosuite_success(self.sim), "step": self._steps,
+                **self._episode, **self.task.metrics(self.sim), "physics_recoveries": self.sim.recoveries}
+

@@ -1,0 +1,201 @@
+"""The optional robosuite tasks (``rs-lift``): shapes, the tilt protocol, the tilt-aware success check, the frames of
+observations and actions, the replay of an expert's actions, collection -> validation, and the task listing with and
+without robosuite. tests/envs/test_tasks.py runs its generic checks on ``rs-lift`` too when robosuite is installed."""
+
+import json
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from sdp.envs import TASKS, make_env
+from sdp.envs.robosuite import INSTALL_HINT, available
+
+needs_robosuite = pytest.mark.skipif(not available(), reason=f"robosuite not installed ({INSTALL_HINT})")
+
+
+@pytest.fixture(scope="module")
+def env():
+    if not available():
+        pytest.skip(f"robosuite not installed ({INSTALL_HINT})")
+    e = make_env("rs-lift", 30.0, n_points=256)
+    yield e
+    e.close()
+
+
+def _hold(obs, g=-1.0):
+    return np.concatenate([obs["ee_pos"], np.swapaxes(obs["ee_rot"], -1, -2).reshape(-1, 9),
+                           np.full((len(obs["ee_pos"]), 1), g)], axis=1)
+
+
+def _run_expert(env, seed):
+    obs, info = env.reset(seed=seed)
+    expert = env.make_expert()
+    actions = []
+    for _ in range(env.max_episode_steps):
+        actions.append(expert.act())
+        obs, _, terminated, truncated, info = env.step(actions[-1])
+        if terminated or truncated:
+            break
+    return info, np.stack(actions)
+
+
+@needs_robosuite
+def test_reset_and_step_shapes(env):
+    obs, info = env.reset(seed=0)
+    assert set(obs) == {"point_cloud", "ee_pos", "ee_rot", "gripper"}
+    assert obs["point_cloud"].shape == (256, 6) and obs["ee_pos"].shape == (1, 3)
+    assert obs["ee_rot"].shape == (1, 3, 3) and obs["gripper"].shape == (1, 1)
+    assert all(v.dtype == np.float32 for v in obs.values()) and env.observation_space.contains(obs)
+    np.testing.assert_allclose(obs["ee_rot"][0], np.diag([1.0, -1.0, -1.0]), atol=2e-3)  # upright, as embedded
+    assert obs["gripper"][0, 0] == pytest.approx(0.08, abs=2e-3)
+    rgb = obs["point_cloud"][:, 3:]
+    assert rgb.min() >= 0.0 and rgb.max() <= 1.0
+    # the cloud: above the tilted table top (table removed), inside the crop box around it
+    height = (obs["point_cloud"][:, :3] - env.table.origin) @ env.table.normal
+    assert height.min() > 0.0 and np.abs(obs["point_cloud"][:, :2]).max() <= 0.5 + 1e-6
+    red = (rgb[:, 0] > 0.4) & (rgb[:, 1] < 0.25) & (rgb[:, 2] < 0.25)
+    assert red.sum() > 10  # the cube is seen
+    obs2, reward, terminated, truncated, info = env.step(_hold(obs))
+    assert obs2["ee_pos"].shape == (1, 3) and reward == 0.0 and not terminated and not truncated
+    assert info["step"] == 1 and "tilt_deg" in info and "lift_height" in info
+
+
+@needs_robosuite
+def test_tilt_protocol(env):
+    """Seed s: the same placement in the table frame at every tilt level; the table body really is rotated about the
+    centre of its top."""
+    poses = {}
+    for tilt in (0.0, 30.0):
+        env.tilt_deg = tilt
+        _, info = env.reset(seed=8)
+        tab = env.table
+        p, R = env.sim.body_pose(env.task.cube)
+        poses[tilt] = (info, tab.to_table(p), tab.R.T @ R)
+        b = env.sim.table_body
+        np.testing.assert_allclose(env.sim.data.xmat[b].reshape(3, 3)[:, 2], tab.normal, atol=1e-9)
+        top = env.sim.data.xpos[b] + tab.normal * env.sim.table_half_thickness
+        np.testing.assert_allclose(top, tab.origin, atol=1e-9)
+    (a, pa, Ra), (b, pb, Rb) = poses[0.0], poses[30.0]
+    assert a["tilt_deg"] == 0.0 and abs(b["tilt_deg"]) > 1.0
+    np.testing.assert_allclose(a["object_xy"], b["object_xy"])
+    assert a["object_yaw"] == b["object_yaw"]
+    np.testing.assert_allclose(pa, pb, atol=3e-3)  # after settling, on its face, at the same table-frame spot
+    np.testing.assert_allclose(pa[2], env.task.half, atol=2e-3)
+    assert np.degrees(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1, 1))) < 2.0
+
+
+@needs_robosuite
+def test_uphill_cube_is_no_success(env):
+    """robosuite's own check (world height) calls a cube resting uphill on a 30 degree table lifted; ours does not."""
+    env.tilt_deg = 30.0
+    obs, info = env.reset(seed=1, options={"tilt": (30.0, 0.0), "placement": {"object_xy": (0.0, 0.1)}})
+    assert info["robosuite_success"] and not info["success"]  # 5 cm uphill: centre 7 cm above the flat top height
+    for _ in range(5):
+        obs, reward, terminated, _, info = env.step(_hold(obs))
+        assert not info["success"] and reward == 0.0 and not terminated
+    assert info["lift_height"] == pytest.approx(0.0, abs=3e-3)
+
+
+@needs_robosuite
+def test_action_frame_is_the_observation_frame(env):
+    """An absolute target (3 cm up, turned 30 degrees about the approach axis) is reached in the observed frame."""
+    from sdp.geometry.rotations import rot_z
+
+    env.tilt_deg = 0.0
+    obs, _ = env.reset(seed=2)
+    p = obs["ee_pos"][0] + np.array([0.0, 0.02, 0.03])
+    R = obs["ee_rot"][0].astype(np.float64) @ rot_z(np.radians(30.0))  # about the gripper's own z (approach)
+    a = np.concatenate([p, R.T.reshape(9), [-1.0]])[None]
+    for _ in range(25):
+        obs, *_ = env.step(a)
+    np.testing.assert_allclose(obs["ee_pos"][0], p, atol=4e-3)
+    err = np.degrees(np.arccos(np.clip((np.trace(R.T @ obs["ee_rot"][0]) - 1) / 2, -1, 1)))
+    assert err < 2.0
+
+
+@needs_robosuite
+def test_expert_actions_replay_to_the_same_success(env):
+    env.tilt_deg = 30.0
+    info, actions = _run_expert(env, seed=3)
+    assert info["success"] and info["step"] == len(actions) < env.max_episode_steps
+    env.reset(seed=3)
+    for t, a in enumerate(actions):
+        _, _, terminated, _, replay = env.step(a)
+        assert replay["success"] == (t == len(actions) - 1)
+    assert replay["lift_height"] == pytest.approx(info["lift_height"], abs=1e-9)  # the same episode, exactly
+
+
+@needs_robosuite
+def test_collect_then_validate(tmp_path):
+    from sdp.data.demos import actions_to_env, read_demo
+    from sdp.data.validate import validate_file
+    from sdp.envs.collect import collect_demos
+
+    out = tmp_path / "rs_lift.hdf5"
+    res = collect_demos("rs-lift", 2, 15.0, out, seed=0, n_points=64, progress=False)
+    assert res.demos == 2
+    report = validate_file(out, n_arms=1)
+    assert not report.problems, report.problems
+    with h5py.File(out, "r") as f:
+        env_args = json.loads(f["data"].attrs["env_args"])
+        assert env_args["task"] == "rs-lift" and "agentview" in json.loads(f["data"].attrs["cameras"])
+        g = f["data/demo_0"]
+        assert g["obs/point_cloud"].shape[1:] == (64, 6) and g["actions"].shape[1] == 7
+        assert {"robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos"} <= set(g["obs"])
+    d = read_demo(out, "demo_1")  # the file's actions (position, axis-angle, gripper) replay to success
+    env = make_env("rs-lift", 15.0, point_cloud=False)
+    try:
+        obs, _ = env.reset(seed=int(d["attrs"]["seed"]))
+        for t, a in enumerate(actions_to_env(d["actions"], 1)):
+            np.testing.assert_allclose(obs["ee_pos"][0], d["obs"]["robot0_eef_pos"][t], atol=1e-3)
+            obs, _, _, _, info = env.step(a)
+        assert info["success"]
+    finally:
+        env.close()
+
+
+def test_listing_with_robosuite(capsys):
+    from sdp.cli import main
+
+    assert main(["tasks"]) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if ln.startswith("rs-lift"))
+    if available():
+        assert "rs-lift" in TASKS and "unavailable" not in line
+    else:
+        assert "rs-lift" not in TASKS and INSTALL_HINT in line
+
+
+def test_without_robosuite_nothing_else_changes(tmp_path):
+    """robosuite hidden (``sys.modules["robosuite"] = None``): the robosuite names are listed as unavailable with the
+    install line, refused with it by make_env and sdp collect, and the embedded tasks are the same."""
+    code = f"""
+import sys
+sys.modules["robosuite"] = None
+from sdp.cli import main
+from sdp.envs import EMBEDDED_TASKS, GYM_IDS, TASKS, make_env
+assert TASKS == EMBEDDED_TASKS and len(TASKS) == 6 and "rs-lift" not in GYM_IDS, TASKS
+try:
+    make_env("rs-lift")
+except ValueError as e:
+    assert "pip install" in str(e), e
+else:
+    raise AssertionError("make_env('rs-lift') worked without robosuite")
+assert main(["tasks"]) == 0
+assert main(["collect", "--task", "rs-lift", "--episodes", "1", "--out", {str(tmp_path / "x.hdf5")!r}]) == 2
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    rs = [ln for ln in out.stdout.splitlines() if "rs-lift" in ln]
+    assert any("unavailable" in ln and INSTALL_HINT in ln for ln in rs), out.stdout
+    assert any(ln.startswith("task 'rs-lift' needs robosuite") for ln in rs), out.stdout
+    assert not (tmp_path / "x.hdf5").exists()
+
+
+def test_listing_does_not_import_robosuite():
+    code = "import sys, sdp.envs, sdp.cli; sdp.cli.main(['tasks']); print('robosuite' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "False"
