@@ -55,9 +55,9 @@ def test_reset_and_step_shapes(env):
     assert rgb.min() >= 0.0 and rgb.max() <= 1.0
     # the cloud: above the tilted table top (table removed), inside the crop box around it
     height = (obs["point_cloud"][:, :3] - env.table.origin) @ env.table.normal
-    assert height.min() > 0.0 and np.abs(obs["point_cloud"][:, :2]).max() <= 0.5 + 1e-6
-    red = (rgb[:, 0] > 0.4) & (rgb[:, 1] < 0.25) & (rgb[:, 2] < 0.25)
-    assert red.sum() > 10  # the cube is seen
+    assert height.min() > 0.0 and np.abs(obs["point_cloud"][:, :2]).max() <= 0.35 + 1e-6
+    near = np.linalg.norm(obs["point_cloud"][:, :3] - env.sim.data.xpos[env.task.cube], axis=1) < 0.035
+    assert near.sum() > 20 and np.all(rgb[near, 0] > 1.8 * rgb[near, 1])  # the cube is seen, red
     obs2, reward, terminated, truncated, info = env.step(_hold(obs))
     assert obs2["ee_pos"].shape == (1, 3) and reward == 0.0 and not terminated and not truncated
     assert info["step"] == 1 and "tilt_deg" in info and "lift_height" in info

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from . import robosuite as _robosuite
+from .robosuite import ROBOSUITE_TASKS, available
 from .tasks import TASK_CLASSES
 
 __all__ = ["GYM_IDS", "register_envs"]
@@ -13,9 +13,9 @@ __all__ = ["GYM_IDS", "register_envs"]
 # name -> (entry point, step limit) of every task that can run here (robosuite's only when it is installed)
 _ENTRIES: dict[str, tuple[str, int]] = {name: ("sdp.envs.env:TiltedTableEnv", cls.max_episode_steps)
                                         for name, cls in TASK_CLASSES.items()}
-if _robosuite.available():
+if available():
     _ENTRIES.update({name: ("sdp.envs.robosuite.env:RobosuiteTiltedEnv", spec.max_episode_steps)
-                     for name, spec in _robosuite.ROBOSUITE_TASKS.items()})
+                     for name, spec in ROBOSUITE_TASKS.items()})
 
 
 def _camel(name: str) -> str:

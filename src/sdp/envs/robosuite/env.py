@@ -36,7 +36,7 @@ __all__ = ["RobosuiteTiltedEnv", "DEFAULT_CAMERAS", "OVERVIEW", "CONTROL_HZ", "W
 CONTROL_HZ = 20
 DEFAULT_CAMERAS = ("agentview", "sideview")
 OVERVIEW = "frontview"  # pictures and videos (the runner asks for the embedded scene's "overview")
-WORKSPACE = ((-0.5, -0.5, -0.35), (0.5, 0.5, 0.7))  # point-cloud crop, metres, relative to the centre of the flat top
+WORKSPACE = ((-0.35, -0.35, -0.2), (0.35, 0.35, 0.4))  # point-cloud crop, metres, from the centre of the flat top
 
 
 def _controller_config(robot: str) -> dict:
