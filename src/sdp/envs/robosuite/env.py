@@ -19,6 +19,8 @@ task's tilt-aware check, ``info["robosuite_success"]`` robosuite's own (flat-tab
 
 from __future__ import annotations
 
+import logging
+
 import gymnasium as gym
 import numpy as np
 
@@ -66,6 +68,8 @@ class RobosuiteTiltedEnv(gym.Env):
                  terminate_on_success: bool = True, robosuite_seed: int = 0):
         super().__init__()
         import robosuite
+
+        logging.getLogger("robosuite_logs").setLevel(logging.WARNING)  # not its INFO line per environment made
 
         self.task = get_robosuite_task(task)
         if not 0.0 <= float(tilt_deg) <= 90.0:

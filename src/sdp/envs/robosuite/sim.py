@@ -96,13 +96,14 @@ class ArmRef:
         x = closing / np.linalg.norm(closing)
         z = R_site[:, 2]
         C = _signed_permutation(R_site.T @ np.stack([x, np.cross(z, x), z], axis=1))
-        # fingertips: the farthest point of the finger geoms along the approach axis (their bounding boxes)
+        # fingertips: the farthest point of the fingers' collision geoms along the approach axis (bounding boxes)
         tip = -np.inf
         for g in range(model.ngeom):
-            if self._in_finger(model, int(model.geom_bodyid[g])) and model.geom_contype[g]:
-                c = data.geom_xpos[g] + data.geom_xmat[g].reshape(3, 3) @ model.geom_aabb[g, :3]
-                half = np.abs(data.geom_xmat[g].reshape(3, 3)) @ model.geom_aabb[g, 3:]
-                tip = max(tip, float((c - p_site) @ z + half @ np.abs(z)))
+            collides = model.geom_contype[g] or model.geom_conaffinity[g]
+            if collides and self._in_finger(model, int(model.geom_bodyid[g])):
+                R = R_site.T @ data.geom_xmat[g].reshape(3, 3)  # the geom in the site frame (pose-independent)
+                c = R_site.T @ (data.geom_xpos[g] - p_site) + R @ model.geom_aabb[g, :3]
+                tip = max(tip, float(c[2] + np.abs(R[2]) @ model.geom_aabb[g, 3:]))
         if not np.isfinite(tip):
             raise RuntimeError("no finger collision geoms found")
         return C, np.array([0.0, 0.0, tip - TIP_OFFSET])
