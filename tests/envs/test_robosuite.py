@@ -157,6 +157,21 @@ def test_collect_then_validate(tmp_path):
         env.close()
 
 
+@needs_robosuite
+def test_gym_make():
+    import gymnasium as gym
+
+    from sdp.envs import GYM_IDS
+
+    env = gym.make(GYM_IDS["rs-lift"], tilt_deg=15.0, point_cloud=False)
+    try:
+        obs, info = env.reset(seed=0)
+        assert GYM_IDS["rs-lift"] == "SDP/RsLift-v0" and env.spec.max_episode_steps == 200
+        assert obs["ee_pos"].shape == (1, 3) and "robosuite_success" in info
+    finally:
+        env.close()
+
+
 def test_listing_with_robosuite(capsys):
     from sdp.cli import main
 

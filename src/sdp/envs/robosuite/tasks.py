@@ -15,11 +15,14 @@ import numpy as np
 from sdp.geometry.rotations import rot_z
 
 from ..experts.base import PhaseExpert
-from ..experts.primitives import lift_phase, pick_phases
+from ..experts.primitives import hold_phase, lift_phase, pick_phases
 from ..tasks.base import Task, sample_in_rect
 from . import ROBOSUITE_TASKS, RobosuiteTaskSpec
 
 __all__ = ["RobosuiteTask", "RsLiftTask", "ROBOSUITE_TASK_CLASSES", "get_robosuite_task"]
+
+
+SETTLE_BEFORE_CLOSE = 0.4  # seconds the experts hold the grasp pose before closing (the arm catches up)
 
 
 class RobosuiteTask:
@@ -119,8 +122,11 @@ class RsLiftTask(RobosuiteTask):
         return {"lift_height": self.height(sim) - self.half}
 
     def expert(self, sim, rng) -> PhaseExpert:
-        return PhaseExpert(sim, pick_phases(sim, rng, self.cube, self.half, symmetry=4)
-                           + [lift_phase(sim, rng, rng.uniform(0.10, 0.15))])
+        """The embedded lift expert's motions (pre-grasp, descend, close, lift 10-15 cm along the normal), with a
+        pause before closing: the OSC arm lags its moving target by centimetres, the floating gripper does not."""
+        pregrasp, descend, close = pick_phases(sim, rng, self.cube, self.half, symmetry=4)
+        return PhaseExpert(sim, [pregrasp, descend, hold_phase(rng, SETTLE_BEFORE_CLOSE, [-1.0], "settle"), close,
+                                 lift_phase(sim, rng, rng.uniform(0.10, 0.15))])
 
 
 ROBOSUITE_TASK_CLASSES: dict[str, type[RobosuiteTask]] = {cls.name: cls for cls in (RsLiftTask,)}
