@@ -40,7 +40,7 @@ ROBOSUITE_TASKS: dict[str, RobosuiteTaskSpec] = {
             name="rs-lift", n_arms=1, max_episode_steps=200, robosuite_env="Lift",
             summary="robosuite Lift: a Panda picks the 4-4.4 cm cube up off the tilted table",
             success_text="cube centre > 4 cm above the table plane, along its normal (robosuite: world height)",
-            chance_levels={0.0: 0.0, 30.0: 0.0}),
+            chance_levels={0.0: 0.04, 30.0: 0.08}),  # docs/benchmark.md, chance level
     )
 }
 

@@ -37,7 +37,7 @@ __all__ = ["RobosuiteTiltedEnv", "DEFAULT_CAMERAS", "OVERVIEW", "CONTROL_HZ", "W
 
 CONTROL_HZ = 20
 DEFAULT_CAMERAS = ("agentview", "sideview")
-OVERVIEW = "frontview"  # pictures and videos (the runner asks for the embedded scene's "overview")
+OVERVIEW = "sideview"  # pictures and videos (the runner asks for the embedded scene's "overview")
 WORKSPACE = ((-0.35, -0.35, -0.2), (0.35, 0.35, 0.4))  # point-cloud crop, metres, from the centre of the flat top
 
 
@@ -166,14 +166,14 @@ class RobosuiteTiltedEnv(gym.Env):
         return self._observe(), float(success), terminated, truncated, self._info(success)
 
     def render(self):
-        """Colour image ``(H, W, 3)`` uint8 of robosuite's ``frontview`` camera (``render_mode="rgb_array"``)."""
+        """Colour image ``(H, W, 3)`` uint8 of robosuite's ``sideview`` camera (``render_mode="rgb_array"``)."""
         if self.render_mode != "rgb_array":
             return None
         return self.render_camera(OVERVIEW)
 
     def render_camera(self, name: str) -> np.ndarray:
         """Colour image of a camera of the model at ``render_size``; ``"overview"`` (the embedded scene's name) is
-        robosuite's ``frontview``."""
+        robosuite's ``sideview``."""
         from ..cameras import CameraRenderer
 
         if self._overview is None:
