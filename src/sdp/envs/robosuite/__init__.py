@@ -31,13 +31,14 @@ class RobosuiteTaskSpec:
     summary: str
     success_text: str
     robosuite_env: str
+    task_class: str  # "module:Class" under sdp.envs.robosuite, imported when an environment is made
     chance_levels: dict = field(default_factory=dict)
 
 
 ROBOSUITE_TASKS: dict[str, RobosuiteTaskSpec] = {
     spec.name: spec for spec in (
         RobosuiteTaskSpec(
-            name="rs-lift", n_arms=1, max_episode_steps=200, robosuite_env="Lift",
+            name="rs-lift", n_arms=1, max_episode_steps=200, robosuite_env="Lift", task_class="tasks:RsLiftTask",
             summary="robosuite Lift: a Panda picks the 4-4.4 cm cube up off the tilted table",
             success_text="cube centre > 4 cm above the table plane, along its normal (robosuite: world height)",
             chance_levels={0.0: 0.04, 30.0: 0.08}),  # docs/benchmark.md, chance level

@@ -10,6 +10,8 @@ of the top, ``z`` along its normal) from the episode's random stream, never from
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 
 from sdp.geometry.rotations import rot_z
@@ -19,7 +21,7 @@ from ..experts.primitives import hold_phase, lift_phase, pick_phases
 from ..tasks.base import Task, sample_in_rect
 from . import ROBOSUITE_TASKS, RobosuiteTaskSpec
 
-__all__ = ["RobosuiteTask", "RsLiftTask", "ROBOSUITE_TASK_CLASSES", "get_robosuite_task"]
+__all__ = ["RobosuiteTask", "RsLiftTask", "get_robosuite_task"]
 
 
 SETTLE_BEFORE_CLOSE = 0.4  # seconds the experts hold the grasp pose before closing (the arm catches up)
@@ -129,10 +131,12 @@ class RsLiftTask(RobosuiteTask):
                                  lift_phase(sim, rng, rng.uniform(0.10, 0.15))])
 
 
-ROBOSUITE_TASK_CLASSES: dict[str, type[RobosuiteTask]] = {cls.name: cls for cls in (RsLiftTask,)}
-
-
 def get_robosuite_task(name: str) -> RobosuiteTask:
-    if name not in ROBOSUITE_TASK_CLASSES:
-        raise ValueError(f"unknown robosuite task {name!r}; known: {', '.join(ROBOSUITE_TASK_CLASSES)}")
-    return ROBOSUITE_TASK_CLASSES[name]()
+    """A new task object of ``name``; its class is the spec's ``task_class`` (one module per task beside this one)."""
+    if name not in ROBOSUITE_TASKS:
+        raise ValueError(f"unknown robosuite task {name!r}; known: {', '.join(ROBOSUITE_TASKS)}")
+    module, cls = ROBOSUITE_TASKS[name].task_class.split(":")
+    task = getattr(importlib.import_module(f"{__package__}.{module}"), cls)()
+    if task.name != name:
+        raise RuntimeError(f"{ROBOSUITE_TASKS[name].task_class} is task {task.name!r}, registered as {name!r}")
+    return task
