@@ -158,6 +158,46 @@ def test_collect_then_validate(tmp_path):
 
 
 @needs_robosuite
+def test_validator_names_the_hand_body_offset_of_robosuite_keys(env, tmp_path):
+    """A file written with robosuite's own keys (``robot0_eef_quat``: the hand body; ``robot0_eef_quat_site``: the grip
+    site; absolute actions as site targets, robosuite's OSC input): the validator calls the hand-body offset constant
+    (a quarter turn about the approach axis) and names the site key, which agrees with the actions."""
+    from sdp.data.validate import validate_file
+    from sdp.geometry.rotations import matrix_to_axis_angle, matrix_to_quat
+
+    env.tilt_deg = 15.0
+    obs, _ = env.reset(seed=4)
+    expert, sim = env.make_expert(), env.sim
+    hand = sim.model.body(sim.arms[0].robot.robot_model.eef_name["right"]).id
+    rows = {k: [] for k in ("robot0_eef_pos", "robot0_eef_quat", "robot0_eef_quat_site", "robot0_gripper_qpos",
+                            "point_cloud", "actions")}
+    for _ in range(60):
+        a = expert.act()
+        site = sim.data.site_xmat[sim.arms[0].site].reshape(3, 3)
+        rows["robot0_eef_pos"].append(sim.data.site_xpos[sim.arms[0].site].copy())
+        rows["robot0_eef_quat"].append(matrix_to_quat(sim.data.xmat[hand].reshape(3, 3)))
+        rows["robot0_eef_quat_site"].append(matrix_to_quat(site))
+        rows["robot0_gripper_qpos"].append(sim.finger_qpos(0))
+        rows["point_cloud"].append(obs["point_cloud"])
+        p, R = sim.tcp_to_site(0, a[0, :3], np.stack([a[0, 3:6], a[0, 6:9], a[0, 9:12]], axis=1))
+        rows["actions"].append(np.concatenate([p, matrix_to_axis_angle(R), a[0, 12:]]))
+        obs, *_ = env.step(a)
+    path = tmp_path / "robosuite_keys.hdf5"
+    with h5py.File(path, "w") as f:
+        g = f.create_group("data/demo_0")
+        for k, v in rows.items():
+            g.create_dataset(k if k == "actions" else f"obs/{k}", data=np.asarray(v))
+        f["data"].attrs["env_args"] = json.dumps({"env_name": "Lift"})
+    report = validate_file(path)
+    off = report.summary["orientation_offset"]
+    assert report.ok and not report.warnings, (report.problems, report.warnings)
+    assert off["constant"] and off["deg"] == pytest.approx(90.0, abs=3.0) and "z axis" in off["about"]
+    assert off["other_keys"] == ["robot0_eef_quat_site"]
+    site = validate_file(path, orientation_key="eef_quat_site").summary["orientation_offset"]
+    assert site["deg"] < 3.0
+
+
+@needs_robosuite
 def test_gym_make():
     import gymnasium as gym
 

@@ -20,6 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("files", nargs="+", metavar="FILE", help="hdf5 demonstration files")
     parser.add_argument("--n-arms", type=int, choices=[1, 2],
                         help="arms every demo must have (default: the first demo's)")
+    parser.add_argument("--orientation-key", default="eef_quat", metavar="KEY",
+                        help="read orientations from obs/robot{i}_KEY, as sdp train --orientation-key (default "
+                             "eef_quat; robosuite also writes eef_quat_site)")
     parser.add_argument("--json", action="store_true", help="print one JSON object per file instead of text")
     parser.add_argument("--max-messages", type=int, default=20, metavar="K",
                         help="problems and warnings listed per file (default 20; the rest are counted)")
@@ -45,6 +48,8 @@ def _messages(title: str, items: list[str], k: int) -> list[str]:
 
 def format_report(report, max_messages: int = 20) -> str:
     """Text of one :class:`~sdp.data.validate.FileReport`."""
+    from sdp.data.validate import describe_offset
+
     s = report.summary
     lines = [f"{report.path}: {'OK' if report.ok else 'PROBLEMS'}"]
     if s:
@@ -62,6 +67,7 @@ def format_report(report, max_messages: int = 20) -> str:
             f"{_span(rng['action_angle_deg'])} deg; gripper {_span(rng['gripper_command'])}",
             f"  {'quaternions':<12} {q['convention']} (votes {q['votes']}, median angle to the actions' orientations "
             f"{q['median_deg_to_actions']} deg)",
+            f"  {'orientation':<12} {describe_offset(s.get('orientation_offset'))}",
         ]
         attrs = ", ".join(f"{k} ({n})" for k, n in sorted(s["attributes"].items())) or "none"
         lines.append(f"  {'demo attrs':<12} {attrs}")
@@ -81,7 +87,7 @@ def run(args) -> int:
 
     bad = 0
     for i, path in enumerate(args.files):
-        report = validate_file(path, n_arms=args.n_arms)
+        report = validate_file(path, n_arms=args.n_arms, orientation_key=args.orientation_key)
         bad += not report.ok
         if args.json:
             print(json.dumps({"path": report.path, "ok": report.ok, "problems": report.problems,

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from . import cache as _cache
-from .episodes import Episode, iter_episodes
+from .episodes import Episode, check_orientation_key, iter_episodes
 from .resample import resample_point_clouds
 from .sequence import window_frames, window_starts
 from .validate import episode_quaternion_problems, open_demo_file, validate_file
@@ -98,7 +98,8 @@ def _frames_and_points(path: Path, max_demos: int | None) -> tuple[int, int | No
 
 
 def _write_layout(folder: Path, paths: Sequence[Path], n_points: int | None, n_arms: int | None,
-                  with_point_cloud: bool, max_demos: int | None, resample: Callable) -> dict[str, Any]:
+                  with_point_cloud: bool, max_demos: int | None, resample: Callable,
+                  orientation_key: str = "eef_quat") -> dict[str, Any]:
     """Convert ``paths`` into ``folder`` as ``.npy`` arrays of the training layout, one demo's point clouds in memory at
     a time; returns what the cache's ``meta.json`` keeps (episode names and lengths, arms, points, warnings)."""
     counts = []
@@ -106,14 +107,15 @@ def _write_layout(folder: Path, paths: Sequence[Path], n_points: int | None, n_a
         c = _frames_and_points(path, max_demos)
         if c is None:  # unreadable before its first frame count: the loader's error says why
             _load_checked(path, n_arms=n_arms, with_point_cloud=with_point_cloud, max_demos=max_demos,
-                          resample=resample)
+                          resample=resample, orientation_key=orientation_key)
             raise ValueError(f"{path}: cannot be read as robomimic-style demonstrations")
         counts.append(c)
     writer, n_out = None, n_points
     if with_point_cloud:
         n_out = n_points if n_points is not None else counts[0][1]
         if n_out is None:  # no (T, N, 6) point cloud in the first demo: the loader's error says why
-            _load_checked(paths[0], n_arms=n_arms, with_point_cloud=True, max_demos=max_demos, resample=resample)
+            _load_checked(paths[0], n_arms=n_arms, with_point_cloud=True, max_demos=max_demos, resample=resample,
+                          orientation_key=orientation_key)
             raise ValueError(f"{paths[0]}: no point clouds (T, N, 6) in its first demo")
         writer = _cache.NpyWriter(folder / "point_cloud.npy", (sum(c[0] for c in counts), n_out, 6), np.float32)
 
@@ -132,7 +134,7 @@ def _write_layout(folder: Path, paths: Sequence[Path], n_points: int | None, n_a
         try:
             for path in paths:
                 eps = _load_checked(path, on_episode=move_points, n_arms=n_arms, with_point_cloud=with_point_cloud,
-                                    max_demos=max_demos, resample=resample)
+                                    max_demos=max_demos, resample=resample, orientation_key=orientation_key)
                 n_arms = eps[0].ee_pos.shape[1]
                 episodes.extend(eps)
         except BaseException:
@@ -167,6 +169,8 @@ class DemoDataset(torch.utils.data.Dataset):
             cache folder ``$SDP_DATA_CACHE``, else ``.sdp_cache`` beside the first file (``~/.cache/sdp/data`` when
             that cannot be written), writing the entry first if it is not there; a folder: the same in that folder
             (:mod:`sdp.data.cache`).
+        orientation_key: the gripper orientation is read from ``obs/robot{i}_<orientation_key>`` (default robomimic's
+            ``eef_quat``; ``eef_quat_site`` for robosuite's grip site, see :func:`sdp.data.episodes.load_episodes`).
 
     Attributes:
         cache_path: the cache entry the arrays are mapped from, ``None`` when they are in memory.
@@ -176,11 +180,12 @@ class DemoDataset(torch.utils.data.Dataset):
                  n_action_steps: int = 8, n_points: int | None = None, n_arms: int | None = None,
                  with_point_cloud: bool = True, resample: str = "fps", pad_before: int | None = None,
                  pad_after: int | None = None, max_demos: int | None = None, seed: int = 0,
-                 cache: str | os.PathLike | None = "off"):
+                 cache: str | os.PathLike | None = "off", orientation_key: str = "eef_quat"):
         super().__init__()
         if isinstance(paths, (str, Path)):
             paths = [paths]
         self.paths = [Path(p) for p in paths]
+        self.orientation_key = check_orientation_key(orientation_key)
         if not self.paths:
             raise ValueError("DemoDataset needs at least one hdf5 file")
         if not 1 <= n_obs_steps <= horizon:
@@ -195,7 +200,7 @@ class DemoDataset(torch.utils.data.Dataset):
         cache_dir = _cache.resolve_cache_dir(cache, self.paths)
         self.cache_path: Path | None = None
         if cache_dir is None:
-            self._read_into_memory(n_arms, with_point_cloud, max_demos, _resample)
+            self._read_into_memory(n_arms, with_point_cloud, max_demos, _resample, self.orientation_key)
             self.n_points = self.arrays["point_cloud"].shape[1] if with_point_cloud else n_points
         else:
             for p in self.paths:
@@ -204,8 +209,10 @@ class DemoDataset(torch.utils.data.Dataset):
             options = {"n_points": n_points, "n_arms": n_arms, "with_point_cloud": bool(with_point_cloud),
                        "resample": resample if n_points is not None else None, "max_demos": max_demos,
                        "seed": seed if n_points is not None and resample == "random" else None}
+            if self.orientation_key != "eef_quat":  # only then: the entries of the default keep their names
+                options["orientation_key"] = self.orientation_key
             entry = _cache.open_or_build(cache_dir, self.paths, options, lambda folder: _write_layout(
-                folder, self.paths, n_points, n_arms, with_point_cloud, max_demos, _resample))
+                folder, self.paths, n_points, n_arms, with_point_cloud, max_demos, _resample, self.orientation_key))
             for msg in entry.meta.get("warnings", []):
                 warnings.warn(msg, stacklevel=2)
             self.cache_path = entry.path
@@ -219,12 +226,12 @@ class DemoDataset(torch.utils.data.Dataset):
         self.frames = window_frames(self.starts, self.lengths, self.offsets, horizon)  # (W, H) global frame indices
 
     def _read_into_memory(self, n_arms: int | None, with_point_cloud: bool, max_demos: int | None,
-                          resample: Callable) -> None:
+                          resample: Callable, orientation_key: str) -> None:
         """Read every file into this process's memory (``cache="off"``)."""
         episodes: list[Episode] = []
         for path in self.paths:
             eps = _load_checked(path, n_arms=n_arms, with_point_cloud=with_point_cloud, max_demos=max_demos,
-                                resample=resample)
+                                resample=resample, orientation_key=orientation_key)
             n_arms = eps[0].ee_pos.shape[1]
             episodes.extend(eps)
         self.n_arms = n_arms

@@ -34,7 +34,7 @@ import numpy as np
 from sdp.geometry.rotations import axis_angle_to_matrix, quat_to_matrix
 
 __all__ = ["Episode", "load_episodes", "iter_episodes", "load_demo", "actions_to_layout", "gripper_opening",
-           "demo_names", "file_arms", "delta_action_distance", "delta_action_message", "control_delta",
+           "demo_names", "file_arms", "check_orientation_key", "delta_action_distance", "delta_action_message", "control_delta",
            "ABSOLUTE_ACTION_M", "DELTA_ACTION_LIMIT", "RGB_255_MIN"]
 
 ABSOLUTE_ACTION_M = 0.1  # absolute action positions stay this close to the gripper (median over a demo; ours: 1 cm)
@@ -180,10 +180,20 @@ def file_arms(path: str | Path) -> int:
         return _file_arms(f["data"][name], f"{path}:data/{name}")
 
 
+def check_orientation_key(orientation_key: str) -> str:
+    """The suffix of the orientation key ``obs/robot{i}_<suffix>`` (``"eef_quat"``, robomimic's), checked."""
+    key = str(orientation_key).strip()
+    if not key or "/" in key or key.startswith("robot"):
+        raise ValueError(f"orientation_key: expected the suffix of obs/robot{{i}}_<suffix> such as 'eef_quat' or "
+                         f"'eef_quat_site', found {orientation_key!r}")
+    return key
+
+
 def _load_demo(demo, where: str, n_arms: int, with_point_cloud: bool, resample, says_delta: bool | None = None,
-               scaled: list[str] | None = None) -> Episode:
+               scaled: list[str] | None = None, orientation_key: str = "eef_quat") -> Episode:
     """One demo group in the training layout; ``says_delta``: what ``env_args`` says of delta control (for the
-    message); ``scaled`` collects the demos whose 0-255 colours were divided by 255."""
+    message); ``scaled`` collects the demos whose 0-255 colours were divided by 255; the orientation is read from
+    ``obs/robot{i}_<orientation_key>``."""
     if "obs" not in demo:
         raise KeyError(f"{where}: missing group 'obs'")
     obs = demo["obs"]
@@ -193,16 +203,17 @@ def _load_demo(demo, where: str, n_arms: int, with_point_cloud: bool, resample, 
     pos, rot, grip = [], [], []
     for i in range(n_arms):
         p = _read(obs, f"robot{i}_eef_pos", where + "/obs", "(T, 3) metres")
-        q = _read(obs, f"robot{i}_eef_quat", where + "/obs", "(T, 4) quaternion x y z w")
+        qk = f"robot{i}_{orientation_key}"
+        q = _read(obs, qk, where + "/obs", "(T, 4) quaternion x y z w")
         g = _read(obs, f"robot{i}_gripper_qpos", where + "/obs", "(T, 2) finger joints")
         _check_shape(p, (3,), where + "/obs", f"robot{i}_eef_pos", "(T, 3)")
-        _check_shape(q, (4,), where + "/obs", f"robot{i}_eef_quat", "(T, 4) x y z w")
+        _check_shape(q, (4,), where + "/obs", qk, "(T, 4) x y z w")
         _check_shape(g, (2,), where + "/obs", f"robot{i}_gripper_qpos", "(T, 2)")
-        for key, arr in ((f"robot{i}_eef_pos", p), (f"robot{i}_eef_quat", q), (f"robot{i}_gripper_qpos", g)):
+        for key, arr in ((f"robot{i}_eef_pos", p), (qk, q), (f"robot{i}_gripper_qpos", g)):
             if arr.shape[0] != T:
                 raise ValueError(f"{where}: obs/{key} has {arr.shape[0]} frames but 'actions' has {T}")
         if np.any(np.linalg.norm(q, axis=-1) < 1e-8):
-            raise ValueError(f"{where}/obs/robot{i}_eef_quat: contains a zero quaternion")
+            raise ValueError(f"{where}/obs/{qk}: contains a zero quaternion")
         dist = delta_action_distance(actions[:, 7 * i: 7 * i + 7], p)
         if dist is not None:
             raise ValueError(delta_action_message(where, i, dist, says_delta))
@@ -244,12 +255,13 @@ def _load_demo(demo, where: str, n_arms: int, with_point_cloud: bool, resample, 
 
 
 def iter_episodes(path: str | Path, n_arms: int | None = None, with_point_cloud: bool = True,
-                  max_demos: int | None = None, resample=None) -> Iterator[Episode]:
+                  max_demos: int | None = None, resample=None, orientation_key: str = "eef_quat") -> Iterator[Episode]:
     """The demonstrations of one hdf5 file one at a time, in demo-number order, converted to the training layout
     (arguments and errors as :func:`load_episodes`); only one demo's arrays are read at a time."""
     import h5py
 
     path = Path(path)
+    orientation_key = check_orientation_key(orientation_key)
     if not path.is_file():
         raise FileNotFoundError(f"demonstration file {path} not found")
     scaled: list[str] = []
@@ -271,14 +283,14 @@ def iter_episodes(path: str | Path, n_arms: int | None = None, with_point_cloud:
             elif arms != n_arms:
                 raise ValueError(f"{where}: has {arms} arm(s) (robot1_* keys {'present' if arms == 2 else 'absent'}) "
                                  f"but {n_arms} were expected")
-            yield _load_demo(demo, where, n_arms, with_point_cloud, resample, says_delta, scaled)
+            yield _load_demo(demo, where, n_arms, with_point_cloud, resample, says_delta, scaled, orientation_key)
     if scaled:
         warnings.warn(f"{scaled[0]}/obs/point_cloud: rgb stored in 0-255 (in {len(scaled)} of {len(names)} demos): "
                       f"divided by 255 on loading", stacklevel=2)
 
 
 def load_episodes(path: str | Path, n_arms: int | None = None, with_point_cloud: bool = True,
-                  max_demos: int | None = None, resample=None) -> list[Episode]:
+                  max_demos: int | None = None, resample=None, orientation_key: str = "eef_quat") -> list[Episode]:
     """All demonstrations of one hdf5 file, in demo-number order, converted to the training layout.
 
     Args:
@@ -287,6 +299,8 @@ def load_episodes(path: str | Path, n_arms: int | None = None, with_point_cloud:
         with_point_cloud: read ``obs/point_cloud`` (skip it for normaliser statistics or low-dimensional policies).
         max_demos: keep only the first ``max_demos`` demos.
         resample: optional callable ``(T, M, 6) -> (T, N, 6)`` applied to each demo's point clouds.
+        orientation_key: read the gripper orientation from ``obs/robot{i}_<orientation_key>`` (default robomimic's
+            ``eef_quat``); robosuite also writes ``eef_quat_site``, the frame its controller tracks (docs/interfaces.md).
 
     Colours stored in 0-255 are divided by 255 (with a warning).
 
@@ -295,10 +309,11 @@ def load_episodes(path: str | Path, n_arms: int | None = None, with_point_cloud:
     controller deltas; the message names the conversion to absolute actions).
     """
     return list(iter_episodes(path, n_arms=n_arms, with_point_cloud=with_point_cloud, max_demos=max_demos,
-                              resample=resample))
+                              resample=resample, orientation_key=orientation_key))
 
 
-def load_demo(path: str | Path, demo: int | str, with_point_cloud: bool = True) -> tuple[Episode, dict]:
+def load_demo(path: str | Path, demo: int | str, with_point_cloud: bool = True,
+              orientation_key: str = "eef_quat") -> tuple[Episode, dict]:
     """One demonstration of an hdf5 file (``demo``: its number K of ``data/demo_K`` or its name) in the training
     layout, and the demo's attributes (seed, drawn tilt, task facts; as stored). Reads only that demo.
 
@@ -317,6 +332,7 @@ def load_demo(path: str | Path, demo: int | str, with_point_cloud: bool = True) 
             raise KeyError(f"{path}: no demonstration {name!r} under 'data/' (the file has: {shown or 'none'})")
         group = f["data"][name]
         where = f"{path}:data/{name}"
-        episode = _load_demo(group, where, _file_arms(group, where), with_point_cloud, None)
+        episode = _load_demo(group, where, _file_arms(group, where), with_point_cloud, None,
+                             orientation_key=check_orientation_key(orientation_key))
         attrs = {k: (v.item() if hasattr(v, "item") else v) for k, v in group.attrs.items()}
     return episode, attrs

@@ -27,6 +27,14 @@ Scalar-first quaternions (:func:`quaternion_convention`, per demo and arm), whic
   ``(x, y, z, w)`` and at least half vote scalar-first (the dataset loader only warns on it).
 
 Why these two, and their limits (delta actions, an upright start at yaw 0, component signs): docs/robustness.md.
+
+Orientation offset (:func:`orientation_offset`, with absolute actions): the rotation ``D = R_obs^T R_act`` from the
+observed gripper frame to the commanded one, per frame. Over :data:`OFFSET_DEG` on average, the observation and the
+actions are in different frames. A *constant* offset (frames within :data:`CONSTANT_DEG` of the mean, demos agreeing)
+is reported in the summary: robosuite's ``robot0_eef_quat`` is its hand body, a quarter turn about the approach axis
+from the grip site its controller tracks; harmless for gripper-relative policies when training and deployment observe
+the same frame, and ``orientation_key`` (``sdp train --orientation-key``) reads another key such as
+``eef_quat_site``. An offset that is not constant is a warning: the observed frame is not a fixed frame of the gripper.
 """
 
 from __future__ import annotations
@@ -44,13 +52,16 @@ from . import episodes as _episodes
 from .episodes import ABSOLUTE_ACTION_M, RGB_255_MIN, demo_names
 
 __all__ = ["FileReport", "QuaternionCheck", "validate_file", "open_demo_file", "describe_open_error",
-           "quaternion_convention", "episode_quaternion_problems", "MIN_POINTS", "ABSOLUTE_ACTION_M", "AGREE_DEG",
-           "DISAGREE_DEG", "UPRIGHT_DEG"]
+           "quaternion_convention", "episode_quaternion_problems", "orientation_offset", "describe_offset",
+           "MIN_POINTS", "ABSOLUTE_ACTION_M", "AGREE_DEG", "DISAGREE_DEG", "UPRIGHT_DEG", "OFFSET_DEG",
+           "CONSTANT_DEG"]
 
 MIN_POINTS = 16  # the policies' minimum (sdp.policies.validation.MIN_POINTS; data must not import policies)
 AGREE_DEG = 20.0  # median angle under which a quaternion reading agrees with the actions / with upright
 DISAGREE_DEG = 45.0  # ... and over which it disagrees
 UPRIGHT_DEG = 5.0  # a start within this of upright counts as upright (tight: this vote has no actions to back it)
+OFFSET_DEG = 5.0  # a mean rotation from the observed to the commanded gripper frame over this is an offset
+CONSTANT_DEG = 5.0  # ... constant when the frames' median angle from the mean (and the demos' means) is under this
 _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 _DOWN = np.array([0.0, 0.0, -1.0])
 
@@ -130,6 +141,8 @@ class QuaternionCheck:
     strong: bool
     action_deg: tuple[float, float] | None
     upright_deg: tuple[float, float]
+    offset: np.ndarray | None = None  # (3, 3) mean rotation observed -> commanded frame (gripper frame), or None
+    offset_spread_deg: float | None = None  # median angle of the frames' rotations from ``offset``
 
     def explain(self) -> str:
         parts = []
@@ -148,6 +161,36 @@ def _vote(x: float, w: float, agree: float = AGREE_DEG) -> str | None:
     if w < agree and x > DISAGREE_DEG:
         return "wxyz"
     return None
+
+
+def _mean_rotation(D: np.ndarray) -> np.ndarray:
+    """The rotation nearest (Frobenius) to the mean of rotations ``D (K, 3, 3)``."""
+    U, _, Vt = np.linalg.svd(D.mean(axis=0))
+    if np.linalg.det(U @ Vt) < 0:
+        U[:, -1] *= -1
+    return U @ Vt
+
+
+def orientation_offset(R_obs: np.ndarray, R_act: np.ndarray) -> tuple[np.ndarray, float]:
+    """``(D, spread)``: the mean rotation ``D (3, 3)`` from the observed gripper frames ``R_obs (T, 3, 3)`` to the
+    commanded ones ``R_act (T, 3, 3)``, in the gripper frame (``R_act ~ R_obs D``), and the median angle (degrees) of
+    the frames' own rotations ``R_obs^T R_act`` from it."""
+    D_t = np.swapaxes(R_obs, -1, -2) @ R_act
+    D = _mean_rotation(D_t)
+    return D, float(np.median(_angle_deg(D_t, np.broadcast_to(D, D_t.shape))))
+
+
+def describe_rotation(D: np.ndarray) -> str:
+    """``"90.0 deg about the gripper's +z axis"`` (the axis named when it is within 10 deg of one, else its vector)."""
+    angle = float(_angle_deg(np.eye(3), D))
+    w = np.array([D[2, 1] - D[1, 2], D[0, 2] - D[2, 0], D[1, 0] - D[0, 1]])
+    if np.linalg.norm(w) < 1e-6:  # 0 or 180 deg: the axis from the symmetric part
+        w = np.linalg.eigh(D + D.T)[1][:, -1]
+    axis = w / np.linalg.norm(w)
+    k = int(np.argmax(np.abs(axis)))
+    if abs(axis[k]) > np.cos(np.radians(10.0)):
+        return f"{angle:.1f} deg about the gripper's {'+' if axis[k] > 0 else '-'}{'xyz'[k]} axis"
+    return f"{angle:.1f} deg about the gripper-frame axis ({axis[0]:.2f}, {axis[1]:.2f}, {axis[2]:.2f})"
 
 
 def quaternion_convention(quat: np.ndarray, ee_pos: np.ndarray | None = None, action_pos: np.ndarray | None = None,
@@ -170,11 +213,17 @@ def quaternion_convention(quat: np.ndarray, ee_pos: np.ndarray | None = None, ac
         dist = np.linalg.norm(np.asarray(action_pos, np.float64) - np.asarray(ee_pos, np.float64), axis=-1)
         if np.median(dist) < ABSOLUTE_ACTION_M:
             action_deg = (float(np.median(_angle_deg(R_x, action_rot))), float(np.median(_angle_deg(R_w, action_rot))))
+    check = None
     if action_deg is not None:
         vote = _vote(*action_deg)
         if vote is not None:
-            return QuaternionCheck(vote, True, action_deg, upright)
-    return QuaternionCheck(_vote(*upright, agree=UPRIGHT_DEG), False, action_deg, upright)
+            check = QuaternionCheck(vote, True, action_deg, upright)
+    if check is None:
+        check = QuaternionCheck(_vote(*upright, agree=UPRIGHT_DEG), False, action_deg, upright)
+    if action_deg is not None:  # the offset in the reading voted for ((x, y, z, w) when undecided)
+        check.offset, check.offset_spread_deg = orientation_offset(R_w if check.vote == "wxyz" else R_x,
+                                                                   np.asarray(action_rot, np.float64))
+    return check
 
 
 # ---- the report ----------------------------------------------------------------------------------------------------
@@ -186,7 +235,9 @@ class FileReport:
         path: the file; problems: messages of what is wrong (empty: the file is usable); warnings: what to look at;
         summary: ``demos``, ``steps`` (total, min, mean, max), ``arms``, ``points`` (counts per frame), ``ranges``
             (per quantity ``[min, max]``), ``attributes`` (demo attributes and how many demos have each),
-            ``success`` (counts of a per-demo success attribute, if any), ``env_args``, ``complete``, ``quaternions``.
+            ``success`` (counts of a per-demo success attribute, if any), ``env_args``, ``complete``, ``quaternions``,
+            ``orientation_offset`` (observed vs commanded gripper frames, :func:`describe_offset`; ``None`` without
+            absolute actions).
     """
 
     path: str
@@ -232,8 +283,10 @@ class _DemoChecker:
     KEYS = {"eef_pos": ((3,), "(T, 3) metres"), "eef_quat": ((4,), "(T, 4) quaternion x y z w"),
             "gripper_qpos": ((2,), "(T, 2) finger joints, metres")}
 
-    def __init__(self, report: FileReport, demo, where: str, stats: dict):
+    def __init__(self, report: FileReport, demo, where: str, stats: dict, orientation_key: str = "eef_quat"):
         self.r, self.demo, self.where, self.stats = report, demo, where, stats
+        self.keys = {(orientation_key if k == "eef_quat" else k): v for k, v in self.KEYS.items()}
+        self.orientation_key = orientation_key
 
     def problem(self, key: str, msg: str) -> None:
         self.r.problems.append(f"{self.where}/{key}: {msg}" if key else f"{self.where}: {msg}")
@@ -312,9 +365,11 @@ class _DemoChecker:
 
     def _arm(self, obs, i: int, T: int | None, act: np.ndarray | None) -> None:
         st, arrays = self.stats, {}
-        for k, (tail, hint) in self.KEYS.items():
+        for k, (tail, hint) in self.keys.items():
             arrays[k] = self.read(obs, f"robot{i}_{k}", f"obs/robot{i}_{k}", tail, hint, T)
-        p, q, g = arrays["eef_pos"], arrays["eef_quat"], arrays["gripper_qpos"]
+        p, q, g = arrays["eef_pos"], arrays[self.orientation_key], arrays["gripper_qpos"]
+        if i == 0:
+            st["quat_keys"].update(k for k in obs if k.startswith("robot0_eef_quat"))
         if act is not None:
             st["action_pos"].add(act[:, :3])
             st["action_angle_deg"].add(np.degrees(np.linalg.norm(act[:, 3:6], axis=-1, keepdims=True)))
@@ -347,11 +402,11 @@ class _DemoChecker:
             return
         norm = np.linalg.norm(q, axis=-1)
         if norm.min() < 1e-8:
-            self.problem(f"obs/robot{i}_eef_quat", f"expected unit quaternions, found a zero quaternion at frame "
+            self.problem(f"obs/robot{i}_{self.orientation_key}", f"expected unit quaternions, found a zero quaternion at frame "
                                                     f"{int(np.argmin(norm))}")
             return
         if np.abs(norm - 1).max() > 1e-3:
-            self.warn(f"obs/robot{i}_eef_quat", f"expected unit quaternions, found norms in [{norm.min():.4g}, "
+            self.warn(f"obs/robot{i}_{self.orientation_key}", f"expected unit quaternions, found norms in [{norm.min():.4g}, "
                                                  f"{norm.max():.4g}] (normalised on loading)")
         check = (quaternion_convention(q, p, act[:, :3], axis_angle_to_matrix(act[:, 3:6]))
                  if act is not None and p is not None else quaternion_convention(q))
@@ -400,11 +455,12 @@ class _Counts:
         self.values.add(int(n))
 
 
-def _convention_problems(checks: list[tuple[str, int, QuaternionCheck]], n_demos: int) -> tuple[list[str], list[str]]:
+def _convention_problems(checks: list[tuple[str, int, QuaternionCheck]], n_demos: int,
+                         key: str = "eef_quat") -> tuple[list[str], list[str]]:
     """``(from the actions, from the start)``: problem messages from the per-demo votes ``(where, arm, check)``
     (rules in the module docstring)."""
     fix = "reorder with q[:, [1, 2, 3, 0]]"
-    strong = [f"{where}/obs/robot{i}_eef_quat: expected (x, y, z, w) quaternions, found (w, x, y, z) (scalar first): "
+    strong = [f"{where}/obs/robot{i}_{key}: expected (x, y, z, w) quaternions, found (w, x, y, z) (scalar first): "
               f"{c.explain()}; {fix}" for where, i, c in checks if c.strong and c.vote == "wxyz"]
     if any(c.strong for _, _, c in checks) or any(c.vote == "xyzw" for _, _, c in checks):
         return strong, []
@@ -412,7 +468,7 @@ def _convention_problems(checks: list[tuple[str, int, QuaternionCheck]], n_demos
     if not weak or len(weak) < max(1, n_demos // 2):
         return strong, []
     where, i, c = weak[0]
-    return strong, [f"{where}/obs/robot{i}_eef_quat: expected (x, y, z, w) quaternions, found (w, x, y, z) "
+    return strong, [f"{where}/obs/robot{i}_{key}: expected (x, y, z, w) quaternions, found (w, x, y, z) "
                     f"(scalar first) in {len(weak)} of {n_demos} demos judged by their start (grippers are expected "
                     f"to start upright; if yours do not, ignore this): {c.explain()}; {fix}"]
 
@@ -423,6 +479,48 @@ def _convention_summary(checks: list[tuple[str, int, QuaternionCheck]], problems
     verdict = "(w, x, y, z): wrong" if problems else "(x, y, z, w)" if votes["xyzw"] else "undetermined"
     return {"convention": verdict, "votes": votes, "strong_votes": sum(c.strong for _, _, c in checks),
             "median_deg_to_actions": round(float(np.median(med)), 3) if med else None}
+
+
+def _offset_findings(checks: list[tuple[str, int, QuaternionCheck]], key: str) -> tuple[dict | None, list[str]]:
+    """``(summary, warnings)`` of the orientation offsets of the demos' checks (module docstring); ``key``: the
+    orientation key read (``eef_quat``)."""
+    found = [(where, i, c) for where, i, c in checks if c.offset is not None]
+    if not found:
+        return None, []
+    D = _mean_rotation(np.stack([c.offset for _, _, c in found]))
+    angle = float(_angle_deg(np.eye(3), D))
+    demo_dev = max(float(_angle_deg(c.offset, D)) for _, _, c in found)
+    spread = float(np.median([c.offset_spread_deg for _, _, c in found]))
+    constant = spread < CONSTANT_DEG and demo_dev < CONSTANT_DEG
+    summary = {"deg": round(angle, 2), "about": describe_rotation(D), "spread_deg": round(spread, 2),
+               "max_demo_deg": round(demo_dev, 2), "constant": bool(constant), "demos": len(found)}
+    if angle <= OFFSET_DEG or constant:
+        return summary, []
+    worst = max(found, key=lambda w: w[2].offset_spread_deg)
+    return summary, [f"{worst[0]}/obs/robot{worst[1]}_{key}: expected the observed orientations a fixed rotation of "
+                     f"the actions' orientations, found them {angle:.1f} deg from them on average with frames "
+                     f"{spread:.1f} deg (median) from that and demos up to {demo_dev:.1f} deg apart: the observed "
+                     f"frame is not a fixed frame of the gripper (another body's orientation? a key read from "
+                     f"another arm?)"]
+
+
+def describe_offset(summary: dict | None) -> str:
+    """One line on the ``orientation_offset`` summary of :func:`validate_file`."""
+    if summary is None:
+        return "no absolute actions to compare with"
+    if summary["deg"] <= OFFSET_DEG:
+        return (f"observed and commanded gripper frames agree ({summary['deg']:.1f} deg apart on average, "
+                f"{summary['demos']} demo-arms)")
+    key = summary.get("key", "eef_quat")
+    if not summary["constant"]:
+        return (f"obs/robot*_{key} is {summary['about']} from the actions' orientations on average, NOT constant "
+                f"(frames {summary['spread_deg']:.1f} deg from the mean, demos up to {summary['max_demo_deg']:.1f} "
+                f"deg apart)")
+    others = summary.get("other_keys") or []
+    other = f"; the file also has {', '.join(others)} (sdp train --orientation-key KEY reads one)" if others else ""
+    return (f"obs/robot*_{key} is a constant {summary['about']} from the actions' orientations (frames within "
+            f"{summary['spread_deg']:.1f} deg, demos within {summary['max_demo_deg']:.1f} deg): harmless for "
+            f"gripper-relative policies when training and deployment observe the same frame{other}")
 
 
 def episode_quaternion_problems(episodes) -> tuple[list[str], list[str]]:
@@ -446,12 +544,13 @@ def episode_quaternion_problems(episodes) -> tuple[list[str], list[str]]:
     return _convention_problems(checks, len(episodes))
 
 
-def validate_file(path: str | Path, n_arms: int | None = None) -> FileReport:
+def validate_file(path: str | Path, n_arms: int | None = None, orientation_key: str = "eef_quat") -> FileReport:
     """Check every demo of ``path`` and summarise it (see the module docstring); never raises for a bad file.
 
     Args:
         path: a robomimic-style hdf5 file (docs/interfaces.md).
         n_arms: arms expected (1 or 2); ``None`` takes the first demo's and requires the others to agree.
+        orientation_key: the orientation read is ``obs/robot{i}_<orientation_key>`` (as the loader's option).
     """
     report = FileReport(str(path))
     try:
@@ -459,7 +558,8 @@ def validate_file(path: str | Path, n_arms: int | None = None) -> FileReport:
     except OSError as e:
         report.problems.append(str(e))
         return report
-    stats = {"lengths": [], "points": _Counts(), "attrs": {}, "success": {}, "quat_checks": [],
+    orientation_key = _episodes.check_orientation_key(orientation_key)
+    stats = {"lengths": [], "points": _Counts(), "attrs": {}, "success": {}, "quat_checks": [], "quat_keys": set(),
              "rewards": {"demos": 0, "last_positive": 0},
              **{k: _Range() for k in ("ee_pos", "action_pos", "action_angle_deg", "gripper_command", "gripper_opening",
                                       "xyz", "rgb")}}
@@ -483,7 +583,7 @@ def validate_file(path: str | Path, n_arms: int | None = None) -> FileReport:
             report.problems.append(f"data: expected demos data/demo_K, found none (keys {sorted(data.keys())[:10]})")
         arms = None
         for name in names:
-            a = _DemoChecker(report, data[name], f"data/{name}", stats).run(arms, n_arms)
+            a = _DemoChecker(report, data[name], f"data/{name}", stats, orientation_key).run(arms, n_arms)
             arms = a if arms is None else arms
         lengths = stats["lengths"]
         total = data.attrs.get("total")
@@ -497,10 +597,15 @@ def validate_file(path: str | Path, n_arms: int | None = None) -> FileReport:
         if len(counts) > 1:
             report.warnings.append(f"obs/point_cloud: point counts differ across demos {counts}; the dataset resamples "
                                    f"them to the policy's n_points")
-        strong, weak = _convention_problems(stats["quat_checks"], len(names))
+        strong, weak = _convention_problems(stats["quat_checks"], len(names), orientation_key)
         quat_problems = strong + weak
         report.problems.extend(quat_problems)
         quats = _convention_summary(stats["quat_checks"], quat_problems)
+        offset, offset_warnings = _offset_findings(stats["quat_checks"], orientation_key)
+        report.warnings.extend(offset_warnings)
+        if offset is not None:
+            offset["key"] = orientation_key
+            offset["other_keys"] = sorted(k for k in stats["quat_keys"] if k != f"robot0_{orientation_key}")
     report.summary = {
         "demos": len(names), "steps": {"total": int(sum(lengths)), "min": min(lengths, default=0),
                                        "mean": round(float(np.mean(lengths)), 1) if lengths else 0.0,
@@ -510,6 +615,6 @@ def validate_file(path: str | Path, n_arms: int | None = None) -> FileReport:
         "ranges": {k: stats[k].value() for k in ("ee_pos", "action_pos", "action_angle_deg", "gripper_command",
                                                   "gripper_opening", "xyz", "rgb")},
         "attributes": stats["attrs"], "success": stats["success"] or None, "rewards": stats["rewards"],
-        "quaternions": quats, "control_delta": stats["control_delta"],
+        "quaternions": quats, "control_delta": stats["control_delta"], "orientation_offset": offset,
     }
     return report

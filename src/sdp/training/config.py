@@ -59,6 +59,10 @@ class TrainConfig:
             each process reads the files into its memory; ``"auto"`` or a folder, they are converted once into a
             cache on disk and memory-mapped, so the processes of one machine share one copy and a dataset larger than
             the memory streams. The batches are the same either way.
+        orientation_key: read the gripper orientation from ``obs/robot{i}_<orientation_key>`` (default robomimic's
+            ``eef_quat``). robosuite writes ``eef_quat`` for its hand body and ``eef_quat_site`` for the grip site its
+            controller tracks; `sdp validate` says which of them matches the actions' orientations. Deployment must
+            give the policy the same frame (the embedded and rs-* environments observe the TCP frame of the actions).
         val_demos: hold out the last ``val_demos`` demos of the data (after ``max_demos``; in file order) as a
             validation split: never trained on, not used by the normaliser; offline action metrics of the (EMA)
             policy's sampled chunks on its windows (:mod:`sdp.training.offline`) every ``val_every`` steps and at the
@@ -114,6 +118,8 @@ class TrainConfig:
     data_cache: str = _field("off", "the data in its training layout on disk, memory-mapped and shared by the "
                              "processes of a machine: off (each process reads it into memory), auto "
                              "($SDP_DATA_CACHE, else .sdp_cache beside the first file) or a folder")
+    orientation_key: str = _field("eef_quat", "read the gripper orientation from obs/robot{i}_<KEY> (robosuite also "
+                                  "writes eef_quat_site, the frame its controller tracks; see sdp validate)")
     val_demos: int = _field(0, "hold out the last N demos as a validation split with offline action metrics")
     val_every: int = _field(500, "steps between offline metrics on the validation split")
     val_windows: int = 64
@@ -186,6 +192,9 @@ class TrainConfig:
         self.data_cache = str(self.data_cache).strip()
         if not self.data_cache:
             raise ValueError("TrainConfig.data_cache: give 'off', 'auto' or a folder")
+        from sdp.data.episodes import check_orientation_key
+
+        self.orientation_key = check_orientation_key(self.orientation_key)
         if self.resample not in _RESAMPLE:
             raise ValueError(f"TrainConfig.resample must be one of {_RESAMPLE}, got {self.resample!r}")
         if self.mixed_precision not in _PRECISIONS:

@@ -288,7 +288,8 @@ def _policy_and_data(config: TrainConfig, state: dict[str, Any] | None, policy: 
     policy = _build_policy(config, state, policy)
     if dataset is None:
         dataset = DemoDataset.for_policy(config.data, policy.config, resample=config.resample,
-                                         max_demos=config.max_demos, seed=config.seed, cache=config.data_cache)
+                                         max_demos=config.max_demos, seed=config.seed, cache=config.data_cache,
+                                         orientation_key=config.orientation_key)
     dataset, val_set = dataset.split(config.val_demos)
     if state is None:
         policy.fit_normalizer(dataset.normalizer_batch())
