@@ -34,7 +34,8 @@ import numpy as np
 from sdp.geometry.rotations import axis_angle_to_matrix, quat_to_matrix
 
 __all__ = ["Episode", "load_episodes", "iter_episodes", "load_demo", "actions_to_layout", "gripper_opening",
-           "demo_names", "file_arms", "check_orientation_key", "delta_action_distance", "delta_action_message", "control_delta",
+           "demo_names", "file_arms", "check_orientation_key", "delta_action_distance", "delta_action_message",
+           "control_delta",
            "ABSOLUTE_ACTION_M", "DELTA_ACTION_LIMIT", "RGB_255_MIN"]
 
 ABSOLUTE_ACTION_M = 0.1  # absolute action positions stay this close to the gripper (median over a demo; ours: 1 cm)
@@ -300,7 +301,8 @@ def load_episodes(path: str | Path, n_arms: int | None = None, with_point_cloud:
         max_demos: keep only the first ``max_demos`` demos.
         resample: optional callable ``(T, M, 6) -> (T, N, 6)`` applied to each demo's point clouds.
         orientation_key: read the gripper orientation from ``obs/robot{i}_<orientation_key>`` (default robomimic's
-            ``eef_quat``); robosuite also writes ``eef_quat_site``, the frame its controller tracks (docs/interfaces.md).
+            ``eef_quat``); robosuite also writes ``eef_quat_site``, the frame its controller tracks
+            (docs/interfaces.md).
 
     Colours stored in 0-255 are divided by 255 (with a warning).
 

@@ -401,13 +401,13 @@ class _DemoChecker:
         if q is None or not len(q):
             return
         norm = np.linalg.norm(q, axis=-1)
+        qkey = f"obs/robot{i}_{self.orientation_key}"
         if norm.min() < 1e-8:
-            self.problem(f"obs/robot{i}_{self.orientation_key}", f"expected unit quaternions, found a zero quaternion at frame "
-                                                    f"{int(np.argmin(norm))}")
+            self.problem(qkey, f"expected unit quaternions, found a zero quaternion at frame {int(np.argmin(norm))}")
             return
         if np.abs(norm - 1).max() > 1e-3:
-            self.warn(f"obs/robot{i}_{self.orientation_key}", f"expected unit quaternions, found norms in [{norm.min():.4g}, "
-                                                 f"{norm.max():.4g}] (normalised on loading)")
+            self.warn(qkey, f"expected unit quaternions, found norms in [{norm.min():.4g}, {norm.max():.4g}] "
+                            f"(normalised on loading)")
         check = (quaternion_convention(q, p, act[:, :3], axis_angle_to_matrix(act[:, 3:6]))
                  if act is not None and p is not None else quaternion_convention(q))
         st["quat_checks"].append((self.where, i, check))
