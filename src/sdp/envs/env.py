@@ -37,7 +37,63 @@ SETTLE_SECONDS = 0.3
 START_JITTER = 0.015  # metres
 
 
-class TiltedTableEnv(gym.Env):
+class TableEnvBase(gym.Env):
+    """What every tilted-table environment shares (the embedded :class:`TiltedTableEnv` and
+    :class:`sdp.envs.robosuite.env.RobosuiteTiltedEnv`): the action check and step rule, the expert of the episode and
+    the episode's accessors. A subclass sets ``n_arms``, ``max_episode_steps``, ``terminate_on_success``, ``task``,
+    ``sim``, ``observer`` and ``_overview`` (renderers or ``None``), ``_steps``, ``_episode``, ``_expert_seed``, and
+    defines ``reset``, ``render_camera``, ``_observe`` and ``_info``."""
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (self.n_arms, 13):
+            raise ValueError(f"action must have shape ({self.n_arms}, 13) = [p, R[:,0], R[:,1], R[:,2], g] per arm, "
+                             f"got {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError("action contains NaN or inf")
+        rot = project_to_rotation(np.swapaxes(action[:, 3:12].reshape(self.n_arms, 3, 3), -1, -2))
+        self.sim.control(action[:, :3], rot, action[:, 12])
+        self._steps += 1
+        success = bool(self.task.success(self.sim))
+        terminated = success and self.terminate_on_success
+        truncated = self._steps >= self.max_episode_steps and not terminated
+        return self._observe(), float(success), terminated, truncated, self._info(success)
+
+    def close(self):
+        """Free the renderers (call it: EGL complains at exit about contexts left open)."""
+        if self.observer is not None:
+            self.observer.close()
+            self.observer = None
+        if self._overview is not None:
+            self._overview.close()
+            self._overview = None
+
+    # ---- extras ------------------------------------------------------------------------------------------------------
+    def make_expert(self, seed: int | None = None):
+        """The scripted expert of the current episode (seeded from the reset seed unless ``seed`` is given)."""
+        return self.task.expert(self.sim, np.random.default_rng(self._expert_seed if seed is None else seed))
+
+    @property
+    def table(self) -> TableTilt:
+        """The current table pose (rotation, origin, tilt angles)."""
+        return self.sim.table
+
+    @property
+    def steps(self) -> int:
+        """Control steps taken in the current episode."""
+        return self._steps
+
+    @property
+    def episode(self) -> dict:
+        """Facts of the current episode (seed, drawn tilt in degrees, task placement)."""
+        return dict(self._episode)
+
+    def finger_qpos(self) -> np.ndarray:
+        """Finger joint positions ``(A, 2)`` (metres; opening = q0 - q1), as stored in the hdf5 demos."""
+        return np.stack([self.sim.finger_qpos(i) for i in range(self.n_arms)])
+
+
+class TiltedTableEnv(TableEnvBase):
     """A tilted-table manipulation task (``task``: a name from :data:`sdp.envs.TASKS` or a :class:`Task`).
 
     Args:
@@ -122,22 +178,6 @@ class TiltedTableEnv(gym.Env):
                          "tilt_axis_deg": float(np.rad2deg(tilt.d)), "tilt_level_deg": self.tilt_deg, **facts}
         return self._observe(), self._info(False)
 
-    def step(self, action):
-        action = np.asarray(action, dtype=np.float64)
-        if action.shape != (self.n_arms, 13):
-            raise ValueError(f"action must have shape ({self.n_arms}, 13) = [p, R[:,0], R[:,1], R[:,2], g] per arm, "
-                             f"got {action.shape}")
-        if not np.all(np.isfinite(action)):
-            raise ValueError("action contains NaN or inf")
-        pos = action[:, :3]
-        rot = project_to_rotation(np.swapaxes(action[:, 3:12].reshape(self.n_arms, 3, 3), -1, -2))
-        self.sim.control(pos, rot, action[:, 12])
-        self._steps += 1
-        success = bool(self.task.success(self.sim))
-        terminated = success and self.terminate_on_success
-        truncated = self._steps >= self.max_episode_steps and not terminated
-        return self._observe(), float(success), terminated, truncated, self._info(success)
-
     def render(self):
         """Colour image ``(H, W, 3)`` uint8 of the overview camera (``render_mode="rgb_array"``)."""
         if self.render_mode != "rgb_array":
@@ -152,39 +192,6 @@ class TiltedTableEnv(gym.Env):
             self._overview = CameraRenderer(self.sim.model, *self._render_size, skybox=True)
         rgb, _ = self._overview.render(self.sim.data, self._overview.camera_id(name), depth=False)
         return rgb
-
-    def close(self):
-        """Free the renderers (call it: EGL complains at exit about contexts left open)."""
-        if self.observer is not None:
-            self.observer.close()
-            self.observer = None
-        if self._overview is not None:
-            self._overview.close()
-            self._overview = None
-
-    # ---- extras ------------------------------------------------------------------------------------------------------
-    def make_expert(self, seed: int | None = None):
-        """The scripted expert of the current episode (seeded from the reset seed unless ``seed`` is given)."""
-        return self.task.expert(self.sim, np.random.default_rng(self._expert_seed if seed is None else seed))
-
-    @property
-    def table(self) -> TableTilt:
-        """The current table pose (rotation, origin, tilt angles)."""
-        return self.sim.table
-
-    @property
-    def steps(self) -> int:
-        """Control steps taken in the current episode."""
-        return self._steps
-
-    @property
-    def episode(self) -> dict:
-        """Facts of the current episode (seed, drawn tilt in degrees, task placement)."""
-        return dict(self._episode)
-
-    def finger_qpos(self) -> np.ndarray:
-        """Finger joint positions ``(A, 2)`` (metres; opening = q0 - q1), as stored in the hdf5 demos."""
-        return np.stack([self.sim.finger_qpos(i) for i in range(self.n_arms)])
 
     def _observe(self) -> dict[str, np.ndarray]:
         obs = robot_state(self.sim)

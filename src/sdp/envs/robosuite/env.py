@@ -24,9 +24,7 @@ import logging
 import gymnasium as gym
 import numpy as np
 
-from sdp.geometry.rotations import project_to_rotation
-
-from ..env import SETTLE_SECONDS, START_JITTER
+from ..env import SETTLE_SECONDS, START_JITTER, TableEnvBase
 from ..gripper import UPRIGHT
 from ..observation import PointCloudObserver
 from ..tilt import TableTilt, sample_tilt, tilt_matrix
@@ -52,7 +50,7 @@ def _controller_config(robot: str) -> dict:
     return cfg
 
 
-class RobosuiteTiltedEnv(gym.Env):
+class RobosuiteTiltedEnv(TableEnvBase):
     """A robosuite task on the tilted table (``task``: a name of :data:`sdp.envs.robosuite.ROBOSUITE_TASKS`).
 
     Args: as :class:`~sdp.envs.env.TiltedTableEnv` (``tilt_deg``, ``n_points``, ``point_cloud``, ``cameras``,
@@ -150,21 +148,6 @@ class RobosuiteTiltedEnv(gym.Env):
                          "tilt_axis_deg": float(np.rad2deg(tilt.d)), "tilt_level_deg": self.tilt_deg, **facts}
         return self._observe(), self._info(False)
 
-    def step(self, action):
-        action = np.asarray(action, dtype=np.float64)
-        if action.shape != (self.n_arms, 13):
-            raise ValueError(f"action must have shape ({self.n_arms}, 13) = [p, R[:,0], R[:,1], R[:,2], g] per arm, "
-                             f"got {action.shape}")
-        if not np.all(np.isfinite(action)):
-            raise ValueError("action contains NaN or inf")
-        rot = project_to_rotation(np.swapaxes(action[:, 3:12].reshape(self.n_arms, 3, 3), -1, -2))
-        self.sim.control(action[:, :3], rot, action[:, 12])
-        self._steps += 1
-        success = bool(self.task.success(self.sim))
-        terminated = success and self.terminate_on_success
-        truncated = self._steps >= self.max_episode_steps and not terminated
-        return self._observe(), float(success), terminated, truncated, self._info(success)
-
     def render(self):
         """Colour image ``(H, W, 3)`` uint8 of robosuite's ``sideview`` camera (``render_mode="rgb_array"``)."""
         if self.render_mode != "rgb_array":
@@ -185,36 +168,10 @@ class RobosuiteTiltedEnv(gym.Env):
 
     def close(self):
         """Free the renderers and robosuite's environment."""
-        if self.observer is not None:
-            self.observer.close()
-            self.observer = None
-        if self._overview is not None:
-            self._overview.close()
-            self._overview = None
+        super().close()
         if self.rs_env is not None:
             self.rs_env.close()
             self.rs_env = None
-
-    # ---- extras (as TiltedTableEnv) ----------------------------------------------------------------------------------
-    def make_expert(self, seed: int | None = None):
-        """The scripted expert of the current episode (seeded from the reset seed unless ``seed`` is given)."""
-        return self.task.expert(self.sim, np.random.default_rng(self._expert_seed if seed is None else seed))
-
-    @property
-    def table(self) -> TableTilt:
-        return self.sim.table
-
-    @property
-    def steps(self) -> int:
-        return self._steps
-
-    @property
-    def episode(self) -> dict:
-        return dict(self._episode)
-
-    def finger_qpos(self) -> np.ndarray:
-        """Finger joint positions ``(A, 2)`` (metres; opening = q0 - q1), as stored in the hdf5 demos."""
-        return np.stack([self.sim.finger_qpos(i) for i in range(self.n_arms)])
 
     def _observe(self) -> dict[str, np.ndarray]:
         A = self.n_arms
