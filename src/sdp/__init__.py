@@ -8,8 +8,11 @@ the models. docs/design.md has the layout and the rules.
 
 from __future__ import annotations
 
+import logging
 import os
 
+# PyOpenGL (MuJoCo's EGL binding) logs an INFO line on import when its optional accelerator is not installed.
+logging.getLogger("OpenGL.acceleratesupport").setLevel(logging.WARNING)
 # MuJoCo picks GLFW when MUJOCO_GL is unset or empty, which fails on a machine without a display; software EGL works.
 if not os.environ.get("MUJOCO_GL"):
     os.environ["MUJOCO_GL"] = "egl"

@@ -50,6 +50,19 @@ def _controller_config(robot: str) -> dict:
     return cfg
 
 
+def _import_robosuite():
+    """robosuite, imported with its import-time log lines held back (no private macro file, robosuite_models and the
+    mink IK not installed: none of them matters here), and its logger at WARNING (not an INFO line per environment)."""
+    previous = logging.root.manager.disable
+    logging.disable(logging.WARNING)
+    try:
+        import robosuite
+    finally:
+        logging.disable(previous)
+    logging.getLogger("robosuite_logs").setLevel(logging.WARNING)
+    return robosuite
+
+
 class RobosuiteTiltedEnv(TableEnvBase):
     """A robosuite task on the tilted table (``task``: a name of :data:`sdp.envs.robosuite.ROBOSUITE_TASKS`).
 
@@ -65,9 +78,7 @@ class RobosuiteTiltedEnv(TableEnvBase):
                  cameras=None, image_size=(256, 192), render_mode: str | None = None, render_size=(480, 360),
                  terminate_on_success: bool = True, robosuite_seed: int = 0):
         super().__init__()
-        import robosuite
-
-        logging.getLogger("robosuite_logs").setLevel(logging.WARNING)  # not its INFO line per environment made
+        robosuite = _import_robosuite()
 
         self.task = get_robosuite_task(task)
         if not 0.0 <= float(tilt_deg) <= 90.0:
