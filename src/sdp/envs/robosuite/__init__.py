@@ -42,6 +42,12 @@ ROBOSUITE_TASKS: dict[str, RobosuiteTaskSpec] = {
             summary="robosuite Lift: a Panda picks the 4-4.4 cm cube up off the tilted table",
             success_text="cube centre > 4 cm above the table plane, along its normal (robosuite: world height)",
             chance_levels={0.0: 0.04, 30.0: 0.08}),  # docs/benchmark.md, chance level
+        RobosuiteTaskSpec(
+            name="rs-stack", n_arms=1, max_episode_steps=300, robosuite_env="Stack", task_class="stack:RsStackTask",
+            summary="robosuite Stack: a Panda puts the red 4 cm cube on the green 5 cm cube on the tilted table",
+            success_text=("red centre 4.5 +- 1 cm above the green centre along the table normal, inside the green "
+                          "top face, cubes touching, red not grasped (robosuite: world height, contact)"),
+            chance_levels={0.0: 0.0, 30.0: 0.0}),  # docs/benchmark.md, chance level
     )
 }
 
