@@ -1,4 +1,4 @@
-"""``rs-stack``: robosuite's Stack (a Panda picks the red cube A up and puts it on the green cube B) on the tilted table.
+"""``rs-stack``: robosuite's Stack (a Panda picks the red cube A up and puts it on the green cube B), tilted table.
 
 robosuite builds the cubes with fixed sizes (A: half size 2.0 cm, B: 2.5 cm); both are placed in the table frame from
 the episode's random stream (:meth:`RsStackTask.place`), never by robosuite's sampler.
@@ -36,13 +36,13 @@ class RsStackTask(RobosuiteTask):
     """``rs-stack``: robosuite's Stack (Panda; red cube A, half size 2.0 cm, on green cube B, 2.5 cm) on the tilted
     table.
 
-    Placement: both cubes uniform in a 22 x 22 cm square around the table centre (robosuite: 16 x 16 cm), centres at
+    Placement: both cubes uniform in a 16 x 16 cm square around the table centre (as robosuite), centres at
     least 10 cm apart (so the open fingers around one clear the other), uniform yaws, in the table frame. Success: see
     the module docstring. Step limit 300 (15 s).
     """
 
     name = "rs-stack"
-    HALF_RANGE = (0.11, 0.11)  # metres, half extents of the placement square (table frame)
+    HALF_RANGE = (0.08, 0.08)  # metres, half extents of the placement square (table frame; robosuite's own)
     MIN_DISTANCE = 0.10  # metres between the cube centres at placement
     HEIGHT_TOL = 0.01  # metres, |A centre - B centre along the normal - (half A + half B)|
 
