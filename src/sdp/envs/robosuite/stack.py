@@ -104,11 +104,11 @@ class RsStackTask(RobosuiteTask):
         normal), with pauses where the lagging OSC arm has to catch up: before closing, before lowering onto B and
         before opening.
 
-        Where it fails (seeds 44, 66, 90, 94 of 0-99 at tilt level 30): with the far side of the table tilted down,
-        the Panda's shoulder and elbow reach their limits (joints 2 and 4) before the gripper, held along the normal,
-        gets down to the cube, so it grasps high or releases A above B; low TCP positions near the robot bring the
-        wrist through joint 6 = pi, where joints 5 and 7 counter-rotate and the grasp turns. A 22 x 22 cm placement
-        square made the first case more frequent, hence robosuite's 16 x 16 cm."""
+        Where it fails (seeds 44, 66, 90 and 94 of 0-99 at tilt level 30; 94 not examined): with the far side of the
+        table tilted down (44, 66) the Panda's shoulder and elbow reach their limits (joints 2 and 4) before the
+        gripper, held along the normal, gets down to the cube, so it grasps high or releases A above B; low TCP
+        positions near the robot bring the wrist through joint 6 = pi (90), where joints 5 and 7 counter-rotate and
+        the grasp turns. A 22 x 22 cm placement square made such failures more frequent, hence robosuite's 16 cm."""
         tab = sim.table
         speed = rng.uniform(0.8, 1.25)
         clearance = rng.uniform(0.03, 0.05)  # A's bottom above B's top while carrying
