@@ -42,6 +42,13 @@ ROBOSUITE_TASKS: dict[str, RobosuiteTaskSpec] = {
             summary="robosuite Lift: a Panda picks the 4-4.4 cm cube up off the tilted table",
             success_text="cube centre > 4 cm above the table plane, along its normal (robosuite: world height)",
             chance_levels={0.0: 0.04, 30.0: 0.08}),  # docs/benchmark.md, chance level
+        RobosuiteTaskSpec(
+            name="rs-square", n_arms=1, max_episode_steps=400, robosuite_env="NutAssemblySquare",
+            task_class="square:RsSquareTask",
+            summary="robosuite Square: a Panda picks the square nut up by its handle and drops it over the square peg",
+            success_text="nut around the peg (hole on its axis, centre < 3 cm off it), < 5 cm above the table plane, "
+                         "let go (robosuite: world x, y, height)",
+            chance_levels={}),
     )
 }
 
