@@ -192,7 +192,8 @@ class RsSquareTask(RobosuiteTask):
         pregrasp, descend, close = pick_phases(sim, rng, self.nut, 0.02, symmetry=2, yaw_offset=np.pi / 2,
                                                speed=speed, along=self.HANDLE)
         return PhaseExpert(sim, [
-            pregrasp, descend, hold_phase(rng, SETTLE_BEFORE_CLOSE, [-1.0], "settle"), close,
+            pregrasp, *_wait(sim, [-1.0], tol=0.006), descend,
+            hold_phase(rng, SETTLE_BEFORE_CLOSE, [-1.0], "settle"), *_wait(sim, [-1.0]), close,
             Phase("lift", lift, speed_steps(rng, 1.2, speed), [1.0]),
             Phase("carry", carry, speed_steps(rng, 2.0, speed), [1.0]),
             hold_phase(rng, 0.4, [1.0], "hover"),
@@ -200,6 +201,7 @@ class RsSquareTask(RobosuiteTask):
             hold_phase(rng, 0.3, [1.0], "aim"),
             Phase("centre2", centre, speed_steps(rng, 0.3, 1.0), [1.0]),
             hold_phase(rng, 0.2, [1.0], "aim2"),
+            *_wait(sim, [1.0]),
             Phase("lower", lower, speed_steps(rng, 1.0, speed), [1.0]),
             hold_phase(rng, 0.4, [-1.0], "release"),
             Phase("retreat", retreat, speed_steps(rng, 0.8, speed), [-1.0]),
@@ -232,6 +234,16 @@ class RsSquareTask(RobosuiteTask):
     def _peg_geom(self, sim) -> int:
         m = sim.model
         return next(g for g in range(m.ngeom) if m.geom_bodyid[g] == self.peg)
+
+
+def _wait(sim, grip, tol: float = 0.004, seconds: float = 1.5) -> list[Phase]:
+    """Holds of one step each, skipped from the first one that finds the TCP within ``tol`` metres of its command: the
+    expert waits (at most ``seconds``) for the arm, whose OSC controller lags its target by centimetres near the edges
+    of its reach, before it closes or lowers."""
+    def arrived(s):
+        return float(np.linalg.norm(s.ee_pose(0)[0] - s.command[0][0])) < tol
+
+    return [Phase("wait", lambda s: s.command, 1, list(grip), skip=arrived) for _ in range(int(round(seconds * 20)))]
 
 
 def _rot(q_wxyz) -> np.ndarray:
