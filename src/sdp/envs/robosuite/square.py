@@ -144,7 +144,9 @@ class RsSquareTask(RobosuiteTask):
         the Panda's reach) among those the last joint can turn to. The place targets use the nut's pose in the hand
         measured after the lift (:func:`in_hand_offset`: the offset of the grip point from the nut centre and any tilt
         of the nut in the fingers), so the nut, not the gripper, is put on the axis, flat in the table plane; the
-        re-centring moves the command by the remaining error of the nut (the arm's steady-state lag)."""
+        re-centring moves the command by the remaining error of the nut (the arm's steady-state lag). Before the
+        descent to the handle, the close and the lowering the expert waits (up to 1.5 s) for the arm to reach its
+        command: robosuite's OSC arm overshoots and lags by centimetres near the edges of its reach."""
         tab = sim.table
         speed = rng.uniform(0.8, 1.25)
         peg_top = float(self.peg_local[self.peg][2]) + float(sim.model.geom_size[self._peg_geom(sim)][2])
