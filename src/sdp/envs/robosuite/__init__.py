@@ -48,7 +48,7 @@ ROBOSUITE_TASKS: dict[str, RobosuiteTaskSpec] = {
             summary="robosuite Square: a Panda picks the square nut up by its handle and drops it over the square peg",
             success_text="nut around the peg (hole on its axis, centre < 3 cm off it), < 5 cm above the table plane, "
                          "let go (robosuite: world x, y, height)",
-            chance_levels={}),
+            chance_levels={}),  # not measured yet (sdp.envs.controls.chance_levels("rs-square"))
     )
 }
 
