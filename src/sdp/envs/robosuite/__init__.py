@@ -48,6 +48,13 @@ ROBOSUITE_TASKS: dict[str, RobosuiteTaskSpec] = {
             success_text=("red centre 4.5 +- 1 cm above the green centre along the table normal, inside the green "
                           "top face, cubes touching, red not grasped (robosuite: world height, contact)"),
             chance_levels={}),  # not measured yet (sdp.envs.controls.chance_levels("rs-stack"))
+        RobosuiteTaskSpec(
+            name="rs-square", n_arms=1, max_episode_steps=400, robosuite_env="NutAssemblySquare",
+            task_class="square:RsSquareTask",
+            summary="robosuite Square: a Panda picks the square nut up by its handle and drops it over the square peg",
+            success_text="nut around the peg (hole on its axis, centre < 3 cm off it), < 5 cm above the table plane, "
+                         "let go (robosuite: world x, y, height)",
+            chance_levels={}),  # not measured yet (sdp.envs.controls.chance_levels("rs-square"))
     )
 }
 
