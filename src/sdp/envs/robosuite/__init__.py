@@ -42,6 +42,13 @@ ROBOSUITE_TASKS: dict[str, RobosuiteTaskSpec] = {
             summary="robosuite Lift: a Panda picks the 4-4.4 cm cube up off the tilted table",
             success_text="cube centre > 4 cm above the table plane, along its normal (robosuite: world height)",
             chance_levels={0.0: 0.04, 30.0: 0.08}),  # docs/benchmark.md, chance level
+        RobosuiteTaskSpec(
+            name="rs-two-arm-lift", n_arms=2, max_episode_steps=300, robosuite_env="TwoArmLift",
+            task_class="two_arm_lift:RsTwoArmLiftTask",
+            summary="robosuite TwoArmLift: two Pandas, facing each other, lift the pot by its two handles",
+            success_text="pot bottom > 10 cm above the table plane and its axis within 30 deg of the table normal "
+                         "(robosuite: world height)",
+            chance_levels={}),
     )
 }
 

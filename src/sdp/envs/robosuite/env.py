@@ -41,10 +41,13 @@ OVERVIEW = "sideview"  # pictures and videos (the runner asks for the embedded s
 WORKSPACE = ((-0.35, -0.35, -0.2), (0.35, 0.35, 0.4))  # point-cloud crop, metres, from the centre of the flat top
 
 
-def _controller_config(robot: str) -> dict:
-    """robosuite's default composite controller of ``robot`` with its arms' OSC_POSE in absolute world-frame mode."""
+def _controller_config(robot: str | list[str]) -> dict | list[dict]:
+    """robosuite's default composite controller of ``robot`` with its arms' OSC_POSE in absolute world-frame mode
+    (a list of robots: one controller configuration each)."""
     from robosuite.controllers import load_composite_controller_config
 
+    if not isinstance(robot, str):
+        return [_controller_config(r) for r in robot]
     cfg = load_composite_controller_config(robot=robot)
     for part in cfg["body_parts"].values():
         if part.get("type") == "OSC_POSE":
