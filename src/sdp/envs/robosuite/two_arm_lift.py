@@ -45,14 +45,15 @@ class RsTwoArmLiftTask(RobosuiteTask):
     """
 
     name = "rs-two-arm-lift"
-    home_offsets = ((0.0, -0.18, 0.28), (0.0, 0.18, 0.28))  # robot 0 at -y, robot 1 at +y (flat-top centre, world)
+    home_offsets = ((-0.05, -0.18, 0.28), (-0.05, 0.18, 0.28))  # robot 0 at -y, robot 1 at +y (flat-top centre, world)
+    CONFIGURATION = "parallel"
     LIFT = 0.10  # metres of the pot's bottom above the table plane (robosuite's threshold)
     MAX_TILT = np.deg2rad(30.0)  # the pot's axis against the table normal (robosuite's reward: against world z)
     HALF_RANGE = (0.03, 0.03)  # metres, half extents of the placement square (robosuite's)
     YAW_RANGE = np.deg2rad(30.0)  # half range of the yaw about pi (robosuite: 60 degrees)
 
     def make_kwargs(self) -> dict:
-        return {"env_name": self.spec.robosuite_env, "robots": ["Panda", "Panda"], "env_configuration": "opposed"}
+        return {"env_name": self.spec.robosuite_env, "robots": ["Panda", "Panda"], "env_configuration": self.CONFIGURATION}
 
     def bind(self, sim) -> None:
         env = sim.env
@@ -109,44 +110,39 @@ class RsTwoArmLiftTask(RobosuiteTask):
         return down_rotation(sim.table.R, yaw) if best is None else best
 
     def expert(self, sim, rng) -> PhaseExpert:
-        """Both arms at once: above its handle bar (7-11 cm, along the table normal), fingers open and closing across
-        the bar; descend until the TCP is at the bar's height; settle; close; lift both 13-16 cm along the normal
-        together; hold. Each arm's grasp yaw is the one of the bar's two closing directions nearer to its start."""
+        """Both arms at once: turn in place to the grasp rotation (closing across the bar, pointing into the table);
+        move above the handle bar (7-11 cm along the table normal); descend until the TCP is at the bar's height;
+        settle; close; lift both 13-16 cm along the normal together; hold. Of the bar's two closing directions each
+        arm takes the one whose joint solution keeps farther from the joint limits. The plan is made from the pot's
+        pose when the expert is made (after the reset)."""
         tab = sim.table
         speed = rng.uniform(0.8, 1.25)
         pre_h = rng.uniform(0.07, 0.11)
         pre_off = [np.append(rng.uniform(-0.01, 0.01, size=2), 0.0) for _ in range(2)]
-        along = rng.uniform(-0.015, 0.015, size=2)  # grasp point along each bar
+        along = rng.uniform(-0.005, 0.005, size=2)  # grasp point along each bar (the fingers fit +-2.5 cm)
         grasp_dz = rng.uniform(-0.008, 0.0)
         lift = rng.uniform(0.13, 0.16)
-        plan = {}
+        yaw = planar_yaw(tab.R.T @ sim.data.xmat[self.pot].reshape(3, 3))
+        bars, rots = [], []
+        for i in range(2):
+            c = tab.to_table(sim.data.geom_xpos[self.bars[i]])
+            bar_dir = tab.R.T @ sim.data.geom_xmat[self.bars[i]].reshape(3, 3)[:, 0]
+            bars.append(c + along[i] * np.append(bar_dir[:2], 0.0))
+            rots.append(self._grasp_rotation(sim, i, tab.to_world(bars[i] + [0.0, 0.0, pre_h]), yaw + np.pi / 2))
+        rots = np.stack(rots)
 
-        def grasp_poses(height: float, offsets=None):
-            def target(s):
-                if "rot" not in plan:
-                    yaw = planar_yaw(tab.R.T @ s.data.xmat[self.pot].reshape(3, 3))
-                    plan["bars"], plan["rot"] = [], []
-                    for i in range(2):
-                        c = tab.to_table(s.data.geom_xpos[self.bars[i]])
-                        bar_dir = tab.R.T @ s.data.geom_xmat[self.bars[i]].reshape(3, 3)[:, 0]
-                        plan["bars"].append(c + along[i] * np.append(bar_dir[:2], 0.0))
-                        # closing across the bar (along the pot's y axis): of the two directions, the one whose
-                        # joint solution keeps farther from the joint limits (the wrist's range is 332 degrees)
-                        plan["rot"].append(self._grasp_rotation(s, i, tab.to_world(plan["bars"][i] + [0, 0, pre_h]),
-                                                                yaw + np.pi / 2))
-                    plan["rot"] = np.stack(plan["rot"])
-                p = np.stack([tab.to_world(plan["bars"][i] + [0.0, 0.0, height]
-                                           + (offsets[i] if offsets is not None else 0.0)) for i in range(2)])
-                return p, plan["rot"]
-            return target
+        def grasp_poses(height: float, offsets=((0.0, 0.0, 0.0),) * 2):
+            p = np.stack([tab.to_world(bars[i] + [0.0, 0.0, height] + offsets[i]) for i in range(2)])
+            return lambda s: (p, rots)
 
         def up(s):
             p, R = s.command
             return p + lift * tab.normal, R
 
         return PhaseExpert(sim, [
-            Phase("pregrasp", grasp_poses(pre_h, pre_off), speed_steps(rng, 1.8, speed), [-1.0, -1.0]),
-            Phase("descend", grasp_poses(grasp_dz), speed_steps(rng, 1.0, speed), [-1.0, -1.0]),
+            Phase("turn", lambda s: (s.command[0], rots), speed_steps(rng, 0.8, speed), [-1.0, -1.0]),
+            Phase("pregrasp", grasp_poses(pre_h, pre_off), speed_steps(rng, 1.6, speed), [-1.0, -1.0]),
+            Phase("descend", grasp_poses(grasp_dz), speed_steps(rng, 1.2, speed), [-1.0, -1.0]),
             hold_phase(rng, SETTLE_BEFORE_CLOSE, [-1.0, -1.0], "settle"),
             Phase("close", grasp_poses(grasp_dz), speed_steps(rng, 0.5, 1.0), [1.0, 1.0]),
             Phase("lift", up, speed_steps(rng, 1.8, speed), [1.0, 1.0]),
