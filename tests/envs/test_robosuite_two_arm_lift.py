@@ -12,11 +12,12 @@ from sdp.envs.robosuite import INSTALL_HINT, available
 pytestmark = pytest.mark.skipif(not available(), reason=f"robosuite not installed ({INSTALL_HINT})")
 
 TASK = "rs-two-arm-lift"
+SMALL = (128, 96)  # camera images of the point clouds (the default 256 x 192 costs 4 times the rendering)
 
 
 @pytest.fixture(scope="module")
 def env():
-    e = make_env(TASK, 30.0, n_points=256)
+    e = make_env(TASK, 30.0, n_points=256, image_size=SMALL)
     yield e
     e.close()
 
@@ -116,6 +117,7 @@ def test_tilt_aware_success(env):
 
 
 def test_expert_actions_replay_in_a_fresh_env(env):
+    """The same episode, exactly, in another environment (the earlier episodes of ``env`` do not matter)."""
     env.tilt_deg = 30.0
     info, actions = _run_expert(env, seed=3)
     assert info["success"] and info["step"] == len(actions) < env.max_episode_steps
@@ -126,7 +128,7 @@ def test_expert_actions_replay_in_a_fresh_env(env):
         for t, a in enumerate(actions):
             _, _, terminated, _, replay = fresh.step(a)
             assert replay["success"] == (t == len(actions) - 1)
-        assert replay["lift_height"] == pytest.approx(info["lift_height"], abs=1e-6)
+        assert replay["lift_height"] == pytest.approx(info["lift_height"], abs=1e-9)
     finally:
         fresh.close()
 
@@ -139,7 +141,8 @@ def test_collect_then_validate(tmp_path):
     from sdp.envs.collect import collect_demos
 
     out = tmp_path / "rs_two_arm_lift.hdf5"
-    res = collect_demos(TASK, 2, 15.0, out, seed=0, n_points=64, progress=False)
+    res = collect_demos(TASK, 2, 15.0, out, seed=0, n_points=64, progress=False,
+                        env_kwargs={"image_size": SMALL})
     assert res.demos == 2
     report = validate_file(out, n_arms=2)
     assert not report.problems, report.problems

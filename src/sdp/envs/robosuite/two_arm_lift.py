@@ -1,13 +1,15 @@
-"""``rs-two-arm-lift``: robosuite's TwoArmLift (two Pandas facing each other across the table lift a pot by its two
-handles) on the tilted table.
+"""``rs-two-arm-lift``: robosuite's TwoArmLift (two Pandas lift a pot by its two handles) on the tilted table.
 
-Robots: ``env_configuration="opposed"``: robot 0 at ``-y``, robot 1 at ``+y`` (robosuite's world), each on its mount
-56 cm from the table centre, facing it; arm 0 of the observations and actions is robot 0 (the embedded bimanual
-convention: arm 0 at ``-y``). In robosuite's "parallel" layout both robots stand at ``-x``, 25 cm to either side, and
-reach 57 cm for a handle instead of 40 cm, with the wrists turned across the pot.
+Robots: robosuite's ``env_configuration="parallel"``: both robots at ``x = -0.56`` (where the single Panda of
+``rs-lift`` stands), robot 0 at ``y = -0.25``, robot 1 at ``y = +0.25``, facing ``+x``; arm 0 of the observations and
+actions is robot 0 (the embedded bimanual convention: arm 0 at ``-y``). Each handle bar is then about 56 cm in front
+of its robot and the grasp closes along the robot's own ``y``, the Panda's natural top-down grasp. In robosuite's
+"opposed" layout (the robots at ``y = -+0.56``, facing each other) a handle is only 40 cm from its robot and 0-15 cm
+above its base: at tilt 30 the arm on the low side folded onto its joint limits (wrist and elbow) and the expert
+failed in 1 of 20 episodes for that reason (the parallel layout: 0 of 50).
 
 Pot: robosuite's ``PotWithHandlesObject`` (a 14 cm cube box without a lid, 1.2 kg, a hollow handle 9 cm out on either
-side, its 2 cm bar 12-14 cm above the bottom); handle 0 (green, the pot's ``+y``) faces robot 0.
+side, its 2 cm thick bar 12-14 cm above the pot's bottom); handle 0 (green, the pot's ``+y``) faces robot 0.
 """
 
 from __future__ import annotations
@@ -30,15 +32,15 @@ class RsTwoArmLiftTask(RobosuiteTask):
 
     Placement (table frame, from the episode's stream; robosuite's sampler is overridden): the pot centre uniform in a
     6 x 6 cm square around the table centre (as robosuite's), its yaw ``pi + u`` with ``u`` uniform in
-    ``+-YAW_RANGE`` (robosuite: ``+-60`` degrees; at 60 degrees a handle is 8 cm from the centre line and the arm's
-    wrist has to turn 60 degrees about the approach axis on the way down, so the range is halved), so that handle 0
-    always faces robot 0.
+    ``+-YAW_RANGE`` = 30 degrees, so that handle 0 always faces robot 0. robosuite draws ``+-60`` degrees; the half
+    range keeps each handle bar within 8 cm (along ``x``) of straight in front of its robot and the grasp within 30
+    degrees of the Panda's natural one (the wider range was not tried).
 
     Success (tilt-aware): the pot's bottom more than ``LIFT`` = 10 cm above the table plane, along its normal, and the
     pot's axis within ``MAX_TILT`` = 30 degrees of the table normal. robosuite's ``_check_success`` compares the *world
     height* of the pot centre less 7 cm with the world height of the flat top plus 10 cm, and its 30 degree condition
     (in the reward only, not in ``_check_success``) compares the pot's axis with world ``z``. On a tilted table both
-    are wrong: a pot resting 20 cm uphill on a 30 degree table is "lifted" by height before anything moved, a pot lifted
+    are wrong: a pot resting 25 cm uphill on a 30 degree table is "lifted" by height before anything moved, a pot lifted
     over the downhill half is missed, and a pot carried level with the tilted table top is 30 degrees off world ``z``.
     Here the bottom point (the centre less 7 cm along the pot's own axis) is measured along the table normal and the
     pot's axis against the table normal. Step limit 300 (15 s).
@@ -53,7 +55,8 @@ class RsTwoArmLiftTask(RobosuiteTask):
     YAW_RANGE = np.deg2rad(30.0)  # half range of the yaw about pi (robosuite: 60 degrees)
 
     def make_kwargs(self) -> dict:
-        return {"env_name": self.spec.robosuite_env, "robots": ["Panda", "Panda"], "env_configuration": self.CONFIGURATION}
+        return {"env_name": self.spec.robosuite_env, "robots": ["Panda", "Panda"],
+                "env_configuration": self.CONFIGURATION}
 
     def bind(self, sim) -> None:
         env = sim.env
@@ -63,8 +66,6 @@ class RsTwoArmLiftTask(RobosuiteTask):
         self.half = float(pot.body_half_size[2])  # centre to bottom, along the pot's axis
         # the handle bars (the centre geom of each hollow handle): the grasp points
         self.bars = [sim.model.geom(f"{pot.naming_prefix}handle{i}_c").id for i in range(2)]
-        self.bar_half = float(sim.model.geom_size[self.bars[0]][1])  # the bar's half thickness (across it)
-        self.handle_geoms = [{sim.model.geom(g).id for g in geoms} for geoms in (pot.handle0_geoms, pot.handle1_geoms)]
 
     def place(self, sim, rng, forced: dict | None = None) -> dict:
         xy = sample_in_rect(rng, self.HALF_RANGE)
