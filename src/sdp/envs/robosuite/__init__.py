@@ -45,7 +45,7 @@ ROBOSUITE_TASKS: dict[str, RobosuiteTaskSpec] = {
         RobosuiteTaskSpec(
             name="rs-two-arm-lift", n_arms=2, max_episode_steps=300, robosuite_env="TwoArmLift",
             task_class="two_arm_lift:RsTwoArmLiftTask",
-            summary="robosuite TwoArmLift: two Pandas, facing each other, lift the pot by its two handles",
+            summary="robosuite TwoArmLift: two Pandas side by side lift the pot by its two handles",
             success_text="pot bottom > 10 cm above the table plane and its axis within 30 deg of the table normal "
                          "(robosuite: world height)",
             chance_levels={}),

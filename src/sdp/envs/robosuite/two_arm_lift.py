@@ -5,8 +5,9 @@ Robots: robosuite's ``env_configuration="parallel"``: both robots at ``x = -0.56
 actions is robot 0 (the embedded bimanual convention: arm 0 at ``-y``). Each handle bar is then about 56 cm in front
 of its robot and the grasp closes along the robot's own ``y``, the Panda's natural top-down grasp. In robosuite's
 "opposed" layout (the robots at ``y = -+0.56``, facing each other) a handle is only 40 cm from its robot and 0-15 cm
-above its base: at tilt 30 the arm on the low side folded onto its joint limits (wrist and elbow) and the expert
-failed in 1 of 20 episodes for that reason (the parallel layout: 0 of 50).
+above its base: at tilt 30 the arm on the low side folded onto its joint limits (wrist and elbow; 1 of seeds 0-19
+failed so, with an earlier expert that turned the wrist on the way to the pre-grasp pose; the parallel layout with
+the present expert: seeds 0-50 all succeeded in screening).
 
 Pot: robosuite's ``PotWithHandlesObject`` (a 14 cm cube box without a lid, 1.2 kg, a hollow handle 9 cm out on either
 side, its 2 cm thick bar 12-14 cm above the pot's bottom); handle 0 (green, the pot's ``+y``) faces robot 0.
