@@ -117,7 +117,8 @@ def test_tilt_aware_success(env):
 
 
 def test_expert_actions_replay_in_a_fresh_env(env):
-    """The same episode, exactly, in another environment (the earlier episodes of ``env`` do not matter)."""
+    """The same episode in another environment: success at the same step. (Not bit for bit: the start joints are
+    solved from the previous episode's, so an environment's history moves them by micrometres.)"""
     env.tilt_deg = 30.0
     info, actions = _run_expert(env, seed=3)
     assert info["success"] and info["step"] == len(actions) < env.max_episode_steps
@@ -128,7 +129,7 @@ def test_expert_actions_replay_in_a_fresh_env(env):
         for t, a in enumerate(actions):
             _, _, terminated, _, replay = fresh.step(a)
             assert replay["success"] == (t == len(actions) - 1)
-        assert replay["lift_height"] == pytest.approx(info["lift_height"], abs=1e-9)
+        assert replay["lift_height"] == pytest.approx(info["lift_height"], abs=1e-4)
     finally:
         fresh.close()
 

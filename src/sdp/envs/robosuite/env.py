@@ -96,8 +96,6 @@ class RobosuiteTiltedEnv(gym.Env):
         if self.sim.n_arms != self.n_arms:
             raise RuntimeError(f"{task}: robosuite env has {self.sim.n_arms} arms, the task {self.n_arms}")
         self.task.bind(self.sim)
-        # the joint solve of every start pose begins at the robots' nominal joints, not at the last episode's start
-        self._q_nominal = [np.array(a.robot.init_qpos, dtype=np.float64) for a in self.sim.arms]
         m = self.sim.model
         m.vis.global_.offwidth = max(m.vis.global_.offwidth, image_size[0], render_size[0])
         m.vis.global_.offheight = max(m.vis.global_.offheight, image_size[1], render_size[1])
@@ -139,7 +137,7 @@ class RobosuiteTiltedEnv(gym.Env):
         sim.set_table(tilt)
         starts = [np.asarray(h) + rng.uniform(-START_JITTER, START_JITTER, size=3) for h in self.task.homes(sim)]
         for i, p in enumerate(starts):
-            sim.arms[i].robot.init_qpos = sim.solve_joints(i, p, UPRIGHT, q0=self._q_nominal[i])
+            sim.arms[i].robot.init_qpos = sim.solve_joints(i, p, UPRIGHT)
         self.rs_env.reset()  # robots at init_qpos, controllers reset; robosuite's object placement is replaced below
         for i in range(self.n_arms):
             sim.open_fingers(i)
