@@ -55,6 +55,13 @@ ROBOSUITE_TASKS: dict[str, RobosuiteTaskSpec] = {
             success_text="nut around the peg (hole on its axis, centre < 3 cm off it), < 5 cm above the table plane, "
                          "let go (robosuite: world x, y, height)",
             chance_levels={}),  # not measured yet (sdp.envs.controls.chance_levels("rs-square"))
+        RobosuiteTaskSpec(
+            name="rs-two-arm-lift", n_arms=2, max_episode_steps=300, robosuite_env="TwoArmLift",
+            task_class="two_arm_lift:RsTwoArmLiftTask",
+            summary="robosuite TwoArmLift: two Pandas side by side lift the pot by its two handles",
+            success_text="pot bottom > 10 cm above the table plane and its axis within 30 deg of the table normal "
+                         "(robosuite: world height)",
+            chance_levels={}),  # not measured yet (50 episodes per level did not fit the session; slam: 0 of 5, 0 of 5)
     )
 }
 
