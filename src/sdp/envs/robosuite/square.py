@@ -43,7 +43,7 @@ class RsSquareTask(RobosuiteTask):
     nut's mid-plane inside the hole, nut frame): robosuite's box test also accepts a nut standing on edge against the
     peg; (3) no finger touches the nut. robosuite asks instead that the grip site be more than 4.2 cm from the nut
     centre, which a gripper still holding the handle (5.4 cm from the centre) meets, so a nut held low on the peg
-    counts; here the nut has to be let go. Step limit 400 (20 s, robomimic's horizon for Square).
+    counts; here the nut has to be let go. Step limit 400 control steps (robomimic's horizon for Square).
     """
 
     name = "rs-square"
@@ -145,8 +145,8 @@ class RsSquareTask(RobosuiteTask):
         measured after the lift (:func:`in_hand_offset`: the offset of the grip point from the nut centre and any tilt
         of the nut in the fingers), so the nut, not the gripper, is put on the axis, flat in the table plane; the
         re-centring moves the command by the remaining error of the nut (the arm's steady-state lag). Before the
-        descent to the handle, the close and the lowering the expert waits (up to 1.5 s) for the arm to reach its
-        command: robosuite's OSC arm overshoots and lags by centimetres near the edges of its reach."""
+        descent to the handle, the close and the lowering the expert waits (up to 30 control steps) for the arm to
+        reach its command: robosuite's OSC arm overshoots and lags by centimetres near the edges of its reach."""
         tab = sim.table
         speed = rng.uniform(0.8, 1.25)
         peg_top = float(self.peg_local[self.peg][2]) + float(sim.model.geom_size[self._peg_geom(sim)][2])

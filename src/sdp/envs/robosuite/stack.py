@@ -119,7 +119,7 @@ class RsStackTask(RobosuiteTask):
         def above_base(gap):
             def target(s):
                 p, R = s.command
-                if "offset" not in held:  # A in the TCP frame, measured on the real TCP (the arm has settled)
+                if "offset" not in held:  # A in the TCP frame, taken from the real TCP (the arm has settled)
                     p_tcp, R_tcp = s.ee_pose(0)
                     held["offset"] = R_tcp.T @ (s.data.xpos[self.a] - p_tcp)
                 b = tab.to_table(s.data.xpos[self.b])
