@@ -9,6 +9,7 @@ import sys
 import h5py
 import numpy as np
 import pytest
+from _robosuite_cases import assert_replays, collect_and_validate, hold_action, run_expert
 
 from sdp.envs import TASKS, make_env
 from sdp.envs.robosuite import INSTALL_HINT, available
@@ -23,23 +24,6 @@ def env():
     e = make_env("rs-lift", 30.0, n_points=256)
     yield e
     e.close()
-
-
-def _hold(obs, g=-1.0):
-    return np.concatenate([obs["ee_pos"], np.swapaxes(obs["ee_rot"], -1, -2).reshape(-1, 9),
-                           np.full((len(obs["ee_pos"]), 1), g)], axis=1)
-
-
-def _run_expert(env, seed):
-    obs, info = env.reset(seed=seed)
-    expert = env.make_expert()
-    actions = []
-    for _ in range(env.max_episode_steps):
-        actions.append(expert.act())
-        obs, _, terminated, truncated, info = env.step(actions[-1])
-        if terminated or truncated:
-            break
-    return info, np.stack(actions)
 
 
 @needs_robosuite
@@ -58,7 +42,7 @@ def test_reset_and_step_shapes(env):
     assert height.min() > 0.0 and np.abs(obs["point_cloud"][:, :2]).max() <= 0.35 + 1e-6
     near = np.linalg.norm(obs["point_cloud"][:, :3] - env.sim.data.xpos[env.task.cube], axis=1) < 0.035
     assert near.sum() > 20 and np.all(rgb[near, 0] > 1.8 * rgb[near, 1])  # the cube is seen, red
-    obs2, reward, terminated, truncated, info = env.step(_hold(obs))
+    obs2, reward, terminated, truncated, info = env.step(hold_action(obs))
     assert obs2["ee_pos"].shape == (1, 3) and reward == 0.0 and not terminated and not truncated
     assert info["step"] == 1 and "tilt_deg" in info and "lift_height" in info
 
@@ -94,7 +78,7 @@ def test_uphill_cube_is_no_success(env):
     obs, info = env.reset(seed=1, options={"tilt": (30.0, 0.0), "placement": {"object_xy": (0.0, 0.1)}})
     assert info["robosuite_success"] and not info["success"]  # 5 cm uphill: centre 7 cm above the flat top height
     for _ in range(5):
-        obs, reward, terminated, _, info = env.step(_hold(obs))
+        obs, reward, terminated, _, info = env.step(hold_action(obs))
         assert not info["success"] and reward == 0.0 and not terminated
     assert info["lift_height"] == pytest.approx(0.0, abs=3e-3)
 
@@ -119,32 +103,20 @@ def test_action_frame_is_the_observation_frame(env):
 @needs_robosuite
 def test_expert_actions_replay_to_the_same_success(env):
     env.tilt_deg = 30.0
-    info, actions = _run_expert(env, seed=3)
+    info, actions = run_expert(env, seed=3)
     assert info["success"] and info["step"] == len(actions) < env.max_episode_steps
-    env.reset(seed=3)
-    for t, a in enumerate(actions):
-        _, _, terminated, _, replay = env.step(a)
-        assert replay["success"] == (t == len(actions) - 1)
-    assert replay["lift_height"] == pytest.approx(info["lift_height"], abs=1e-9)  # the same episode, exactly
+    assert_replays(env, 3, info, actions, ("lift_height",))  # the same episode, exactly
 
 
 @needs_robosuite
 def test_collect_then_validate(tmp_path):
     from sdp.data.demos import actions_to_env, read_demo
-    from sdp.data.validate import validate_file
-    from sdp.envs.collect import collect_demos
 
     out = tmp_path / "rs_lift.hdf5"
-    res = collect_demos("rs-lift", 2, 15.0, out, seed=0, n_points=64, progress=False)
-    assert res.demos == 2
-    report = validate_file(out, n_arms=1)
-    assert not report.problems, report.problems
+    collect_and_validate("rs-lift", out)
     with h5py.File(out, "r") as f:
-        env_args = json.loads(f["data"].attrs["env_args"])
-        assert env_args["task"] == "rs-lift" and "agentview" in json.loads(f["data"].attrs["cameras"])
-        g = f["data/demo_0"]
-        assert g["obs/point_cloud"].shape[1:] == (64, 6) and g["actions"].shape[1] == 7
-        assert {"robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos"} <= set(g["obs"])
+        assert "agentview" in json.loads(f["data"].attrs["cameras"])
+        assert {"robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos"} <= set(f["data/demo_0/obs"])
     d = read_demo(out, "demo_1")  # the file's actions (position, axis-angle, gripper) replay to success
     env = make_env("rs-lift", 15.0, point_cloud=False)
     try:

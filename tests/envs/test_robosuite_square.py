@@ -4,6 +4,7 @@ validation. tests/envs/test_tasks.py runs its generic checks on ``rs-square`` to
 
 import numpy as np
 import pytest
+from _robosuite_cases import assert_replays, collect_and_validate, hold_action, run_expert
 
 from sdp.envs import make_env
 from sdp.envs.robosuite import INSTALL_HINT, available
@@ -21,11 +22,6 @@ def env():
     e.close()
 
 
-def _hold(obs, g=-1.0):
-    return np.concatenate([obs["ee_pos"], np.swapaxes(obs["ee_rot"], -1, -2).reshape(-1, 9),
-                           np.full((len(obs["ee_pos"]), 1), g)], axis=1)
-
-
 @needs_robosuite
 def test_reset_and_step_shapes():
     e = make_env("rs-square", 15.0, n_points=256)
@@ -36,7 +32,7 @@ def test_reset_and_step_shapes():
         assert all(v.dtype == np.float32 for v in obs.values()) and e.observation_space.contains(obs)
         near = np.linalg.norm(obs["point_cloud"][:, :3] - e.sim.data.xpos[e.task.nut], axis=1) < 0.05
         assert near.sum() > 5  # the nut is seen
-        obs2, reward, terminated, truncated, info = e.step(_hold(obs))
+        obs2, reward, terminated, truncated, info = e.step(hold_action(obs))
         assert reward == 0.0 and not terminated and not truncated and info["step"] == 1
         assert {"nut_height", "peg_offset", "robosuite_success", "object_xy", "object_yaw"} <= set(info)
         assert e.max_episode_steps == 400 and e.rs_env.single_object_mode == 2
@@ -97,14 +93,14 @@ def test_tilt_aware_success(env):
     for d in (0.0, 90.0, 180.0, -90.0):
         obs, info = env.reset(seed=1, options={"tilt": (30.0, d), "placement": {"object_xy": PEG_XY,
                                                                                   "object_yaw": 0.05}})
-        obs, reward, terminated, _, info = env.step(_hold(obs))
+        obs, reward, terminated, _, info = env.step(hold_action(obs))
         assert info["success"] and reward == 1.0 and terminated, (d, info)
         assert info["peg_offset"] < 0.005 and info["nut_height"] < 0.005
         robosuite_says.append(info["robosuite_success"])
     assert not all(robosuite_says) and any(robosuite_says)  # the world-frame check depends on the tilt direction
     obs, info = env.reset(seed=1, options={"tilt": (30.0, 0.0), "placement": {"object_xy": (0.23, 0.0)}})
     for _ in range(3):  # beside the peg (10 cm off its axis): no success
-        obs, reward, terminated, _, info = env.step(_hold(obs))
+        obs, reward, terminated, _, info = env.step(hold_action(obs))
         assert not info["success"] and not terminated
     # on its edge against the peg, centre within robosuite's 3 cm box: the axis misses the hole
     from sdp.geometry.rotations import rot_x
@@ -136,47 +132,15 @@ def test_held_nut_is_no_success(env):
     assert not any(s for s, _ in held) and any(r for _, r in held)
 
 
-def _run_expert(env, seed):
-    env.reset(seed=seed)
-    expert = env.make_expert()
-    actions = []
-    for _ in range(env.max_episode_steps):
-        actions.append(expert.act())
-        _, _, terminated, truncated, info = env.step(actions[-1])
-        if terminated or truncated:
-            break
-    return info, np.stack(actions)
-
-
 @needs_robosuite
 def test_expert_actions_replay_to_the_same_success(env):
     env.tilt_deg = 30.0
-    info, actions = _run_expert(env, seed=3)
+    info, actions = run_expert(env, seed=3)
     assert info["success"] and info["step"] == len(actions) < env.max_episode_steps
     assert abs(info["tilt_deg"]) > 15.0
-    env.reset(seed=3)
-    for t, a in enumerate(actions):
-        _, _, terminated, _, replay = env.step(a)
-        assert replay["success"] == (t == len(actions) - 1)
-    assert replay["nut_height"] == pytest.approx(info["nut_height"], abs=1e-9)  # the same episode, exactly
-    assert replay["peg_offset"] == pytest.approx(info["peg_offset"], abs=1e-9)
+    assert_replays(env, 3, info, actions, ("nut_height", "peg_offset"))  # the same episode, exactly
 
 
 @needs_robosuite
 def test_collect_then_validate(tmp_path):
-    import json
-
-    import h5py
-
-    from sdp.data.validate import validate_file
-    from sdp.envs.collect import collect_demos
-
-    out = tmp_path / "rs_square.hdf5"
-    res = collect_demos("rs-square", 2, 15.0, out, seed=0, n_points=64, progress=False)
-    assert res.demos == 2
-    report = validate_file(out, n_arms=1)
-    assert not report.problems, report.problems
-    with h5py.File(out, "r") as f:
-        assert json.loads(f["data"].attrs["env_args"])["task"] == "rs-square"
-        g = f["data/demo_0"]
-        assert g["obs/point_cloud"].shape[1:] == (64, 6) and g["actions"].shape[1] == 7
+    collect_and_validate("rs-square", tmp_path / "rs_square.hdf5")

@@ -2,11 +2,10 @@
 constructed states (and where robosuite's world-height check disagrees), a held cube is no success, the replay of an
 expert's actions, collection -> validation. tests/envs/test_tasks.py runs its generic checks on ``rs-stack`` too."""
 
-import json
 
-import h5py
 import numpy as np
 import pytest
+from _robosuite_cases import assert_replays, collect_and_validate, hold_action, run_expert
 
 from sdp.envs import GYM_IDS, TASKS, make_env
 from sdp.envs.robosuite import INSTALL_HINT, available
@@ -21,11 +20,6 @@ def env():
     e = make_env("rs-stack", 30.0, n_points=256)
     yield e
     e.close()
-
-
-def _hold(obs, g=-1.0):
-    return np.concatenate([obs["ee_pos"], np.swapaxes(obs["ee_rot"], -1, -2).reshape(-1, 9),
-                           np.full((len(obs["ee_pos"]), 1), g)], axis=1)
 
 
 def _put(env, cube: str, xyz, yaw: float = 0.0):
@@ -58,7 +52,7 @@ def test_reset_and_step_shapes(env):
         assert near.sum() > 10 and np.mean(rgb[near, hi] > 1.5 * rgb[near, lo]) > 0.9  # red A, green B, both seen
     assert len(info["object_xy"]) == 2 and len(info["object_yaw"]) == 2
     assert np.linalg.norm(np.subtract(*info["object_xy"])) > env.task.MIN_DISTANCE
-    obs2, reward, terminated, truncated, info = env.step(_hold(obs))
+    obs2, reward, terminated, truncated, info = env.step(hold_action(obs))
     assert reward == 0.0 and not terminated and not truncated and info["step"] == 1
     assert {"height_over_base", "lateral_offset", "lift_height", "robosuite_success"} <= set(info)
     assert info["lift_height"] == pytest.approx(0.0, abs=3e-3)
@@ -125,14 +119,14 @@ def test_held_cube_is_no_success(env):
         while expert.phase != "release":
             obs, _, _, _, info = env.step(expert.act())
             assert not info["success"]
-        press = _hold(obs, 1.0)
+        press = hold_action(obs, 1.0)
         press[0, :3] -= 0.01 * env.table.normal
         for _ in range(8):
             obs, _, _, _, info = env.step(press)
         assert env.task.grasped(env.sim) and env.task.on_top(env.sim) and not info["success"]
         assert env.sim.touching(env.task.a_geoms, env.task.b_geoms)
         for _ in range(10):
-            obs, _, _, _, info = env.step(_hold(obs, -1.0))
+            obs, _, _, _, info = env.step(hold_action(obs, -1.0))
         assert info["success"] and not env.task.grasped(env.sim)
     finally:
         env.terminate_on_success = True
@@ -141,36 +135,14 @@ def test_held_cube_is_no_success(env):
 @needs_robosuite
 def test_expert_actions_replay_to_the_same_success(env):
     env.tilt_deg = 30.0
-    env.reset(seed=3)
-    expert = env.make_expert()
-    actions = []
-    for _ in range(env.max_episode_steps):
-        actions.append(expert.act())
-        _, _, terminated, truncated, info = env.step(actions[-1])
-        if terminated or truncated:
-            break
+    info, actions = run_expert(env, seed=3)
     assert info["success"] and info["step"] == len(actions) < env.max_episode_steps
-    env.reset(seed=3)
-    for t, a in enumerate(actions):
-        _, _, _, _, replay = env.step(a)
-        assert replay["success"] == (t == len(actions) - 1)
-    assert replay["lateral_offset"] == pytest.approx(info["lateral_offset"], abs=1e-9)  # the same episode, exactly
+    assert_replays(env, 3, info, actions, ("lateral_offset",))  # the same episode, exactly
 
 
 @needs_robosuite
 def test_collect_then_validate(tmp_path):
-    from sdp.data.validate import validate_file
-    from sdp.envs.collect import collect_demos
-
-    out = tmp_path / "rs_stack.hdf5"
-    res = collect_demos("rs-stack", 2, 15.0, out, seed=0, n_points=64, progress=False)
-    assert res.demos == 2
-    report = validate_file(out, n_arms=1)
-    assert not report.problems, report.problems
-    with h5py.File(out, "r") as f:
-        assert json.loads(f["data"].attrs["env_args"])["task"] == "rs-stack"
-        g = f["data/demo_0"]
-        assert g["obs/point_cloud"].shape[1:] == (64, 6) and g["actions"].shape[1] == 7
+    collect_and_validate("rs-stack", tmp_path / "rs_stack.hdf5")
 
 
 @needs_robosuite

@@ -5,6 +5,7 @@ tilt protocol, the tilt-aware success check, the replay of the expert's actions 
 import h5py
 import numpy as np
 import pytest
+from _robosuite_cases import assert_replays, collect_and_validate, hold_action, run_expert
 
 from sdp.envs import make_env
 from sdp.envs.robosuite import INSTALL_HINT, available
@@ -20,23 +21,6 @@ def env():
     e = make_env(TASK, 30.0, n_points=256, image_size=SMALL)
     yield e
     e.close()
-
-
-def _hold(obs, g=-1.0):
-    return np.concatenate([obs["ee_pos"], np.swapaxes(obs["ee_rot"], -1, -2).reshape(-1, 9),
-                           np.full((len(obs["ee_pos"]), 1), g)], axis=1)
-
-
-def _run_expert(env, seed):
-    env.reset(seed=seed)
-    expert = env.make_expert()
-    actions = []
-    for _ in range(env.max_episode_steps):
-        actions.append(expert.act())
-        _, _, terminated, truncated, info = env.step(actions[-1])
-        if terminated or truncated:
-            break
-    return info, np.stack(actions)
 
 
 def test_shapes_and_start_frames(env):
@@ -61,11 +45,11 @@ def test_shapes_and_start_frames(env):
         assert np.sign(handle[1]) == (-1 if i == 0 else 1)
     near = np.linalg.norm(obs["point_cloud"][:, :3] - env.sim.data.xpos[env.task.pot], axis=1) < 0.12
     assert near.sum() > 20  # the pot is seen
-    obs2, reward, terminated, truncated, info = env.step(_hold(obs))
+    obs2, reward, terminated, truncated, info = env.step(hold_action(obs))
     assert obs2["ee_pos"].shape == (2, 3) and reward == 0.0 and not terminated and not truncated
     assert {"lift_height", "pot_tilt_deg", "robosuite_success"} <= set(info)
     with pytest.raises(ValueError, match="shape"):
-        env.step(_hold(obs)[:1])
+        env.step(hold_action(obs)[:1])
 
 
 def test_tilt_protocol(env):
@@ -120,37 +104,23 @@ def test_expert_actions_replay_in_a_fresh_env(env):
     """The same episode in another environment: success at the same step. (Not bit for bit: the start joints are
     solved from the previous episode's, so an environment's history moves them by micrometres.)"""
     env.tilt_deg = 30.0
-    info, actions = _run_expert(env, seed=3)
+    info, actions = run_expert(env, seed=3)
     assert info["success"] and info["step"] == len(actions) < env.max_episode_steps
     assert abs(info["tilt_deg"]) > 1.0
     fresh = make_env(TASK, 30.0, point_cloud=False)
     try:
-        fresh.reset(seed=3)
-        for t, a in enumerate(actions):
-            _, _, terminated, _, replay = fresh.step(a)
-            assert replay["success"] == (t == len(actions) - 1)
-        assert replay["lift_height"] == pytest.approx(info["lift_height"], abs=1e-4)
+        assert_replays(fresh, 3, info, actions, ("lift_height",), atol=1e-4)
     finally:
         fresh.close()
 
 
 def test_collect_then_validate(tmp_path):
-    import json
-
     from sdp.data.demos import actions_to_env, read_demo
-    from sdp.data.validate import validate_file
-    from sdp.envs.collect import collect_demos
 
     out = tmp_path / "rs_two_arm_lift.hdf5"
-    res = collect_demos(TASK, 2, 15.0, out, seed=0, n_points=64, progress=False,
-                        env_kwargs={"image_size": SMALL})
-    assert res.demos == 2
-    report = validate_file(out, n_arms=2)
-    assert not report.problems, report.problems
+    collect_and_validate(TASK, out, n_arms=2, env_kwargs={"image_size": SMALL})
     with h5py.File(out, "r") as f:
-        assert json.loads(f["data"].attrs["env_args"])["task"] == TASK
         g = f["data/demo_0"]
-        assert g["obs/point_cloud"].shape[1:] == (64, 6) and g["actions"].shape[1] == 14
         for r in ("robot0", "robot1"):
             assert {f"{r}_eef_pos", f"{r}_eef_quat", f"{r}_gripper_qpos"} <= set(g["obs"])
     d = read_demo(out, "demo_1")  # the file's actions replay to success
