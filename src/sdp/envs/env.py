@@ -31,7 +31,7 @@ from .tasks import get_task
 from .tasks.base import Task
 from .tilt import TableTilt, sample_tilt, tilt_matrix
 
-__all__ = ["TiltedTableEnv", "SETTLE_SECONDS"]
+__all__ = ["TiltedTableEnv", "TableEnvBase", "SETTLE_SECONDS"]
 
 SETTLE_SECONDS = 0.3
 START_JITTER = 0.015  # metres
@@ -58,6 +58,20 @@ class TableEnvBase(gym.Env):
         terminated = success and self.terminate_on_success
         truncated = self._steps >= self.max_episode_steps and not terminated
         return self._observe(), float(success), terminated, truncated, self._info(success)
+
+    def _start_episode(self, rng, seed: int | None, tilt: TableTilt, facts: dict):
+        """The end of every reset, once the objects are placed: the expert's seed (the episode stream's next draw),
+        the objects settling for :data:`SETTLE_SECONDS` with the arms holding their commands and fingers open, the
+        episode's facts; returns ``(observation, info)``."""
+        self._expert_seed = int(rng.integers(2**62))
+        self.sim.forward()
+        hold_pos, hold_rot = self.sim.command
+        for _ in range(int(round(SETTLE_SECONDS * CONTROL_HZ))):
+            self.sim.control(hold_pos, hold_rot, -np.ones(self.n_arms))
+        self._steps = 0
+        self._episode = {"seed": seed, "tilt_deg": float(np.rad2deg(tilt.t)),
+                         "tilt_axis_deg": float(np.rad2deg(tilt.d)), "tilt_level_deg": self.tilt_deg, **facts}
+        return self._observe(), self._info(False)
 
     def close(self):
         """Free the renderers (call it: EGL complains at exit about contexts left open)."""
@@ -168,15 +182,7 @@ class TiltedTableEnv(TableEnvBase):
             jitter = rng.uniform(-START_JITTER, START_JITTER, size=3)
             sim.reset_arm(i, np.asarray(home) + jitter, UPRIGHT, MAX_OPENING)
         facts = self.task.place(sim, rng)
-        self._expert_seed = int(rng.integers(2**62))
-        sim.forward()
-        hold_pos, hold_rot = sim.command
-        for _ in range(int(round(SETTLE_SECONDS * CONTROL_HZ))):
-            sim.control(hold_pos, hold_rot, -np.ones(self.n_arms))
-        self._steps = 0
-        self._episode = {"seed": seed, "tilt_deg": float(np.rad2deg(tilt.t)),
-                         "tilt_axis_deg": float(np.rad2deg(tilt.d)), "tilt_level_deg": self.tilt_deg, **facts}
-        return self._observe(), self._info(False)
+        return self._start_episode(rng, seed, tilt, facts)
 
     def render(self):
         """Colour image ``(H, W, 3)`` uint8 of the overview camera (``render_mode="rgb_array"``)."""

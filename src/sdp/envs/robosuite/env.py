@@ -24,7 +24,7 @@ import logging
 import gymnasium as gym
 import numpy as np
 
-from ..env import SETTLE_SECONDS, START_JITTER, TableEnvBase
+from ..env import START_JITTER, TableEnvBase
 from ..gripper import UPRIGHT
 from ..observation import PointCloudObserver
 from ..tilt import TableTilt, sample_tilt, tilt_matrix
@@ -151,16 +151,9 @@ class RobosuiteTiltedEnv(TableEnvBase):
         for i in range(self.n_arms):
             sim.open_fingers(i)
         facts = self.task.place(sim, rng, options.get("placement"))
-        self._expert_seed = int(rng.integers(2**62))
         sim.forward()
-        sim.set_command_to_current()
-        hold_pos, hold_rot = sim.command
-        for _ in range(int(round(SETTLE_SECONDS * CONTROL_HZ))):
-            sim.control(hold_pos, hold_rot, -np.ones(self.n_arms))
-        self._steps = 0
-        self._episode = {"seed": seed, "tilt_deg": float(np.rad2deg(tilt.t)),
-                         "tilt_axis_deg": float(np.rad2deg(tilt.d)), "tilt_level_deg": self.tilt_deg, **facts}
-        return self._observe(), self._info(False)
+        sim.set_command_to_current()  # the arms hold where they are while the objects settle
+        return self._start_episode(rng, seed, tilt, facts)
 
     def render(self):
         """Colour image ``(H, W, 3)`` uint8 of robosuite's ``sideview`` camera (``render_mode="rgb_array"``)."""
