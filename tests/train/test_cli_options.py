@@ -28,7 +28,7 @@ OPTIONS = {
     "--eval-episodes": "eval_episodes", "--eval-tilts": "eval_tilts", "--resume": "resume", "--cpu": "cpu",
     "--mixed-precision": "mixed_precision", "--compile": "compile", "--tf32": "tf32", "--no-ema": "ema",
     "--wandb": "wandb", "--wandb-project": "wandb_project", "--no-progress": "progress", "--threads": "threads",
-    "--train-set": "train_set", "--data-cache": "data_cache",
+    "--train-set": "train_set", "--data-cache": "data_cache", "--orientation-key": "orientation_key",
 }
 
 
@@ -64,7 +64,7 @@ def test_every_option_shows_its_fields_default():
         "augment_rotation_deg": "0", "seed": "0", "val_demos": "0", "val_every": "500",
         "checkpoint_every": "1000", "log_every": "20", "eval_every": "0", "eval_episodes": "10", "eval_tilts": "0",
         "mixed_precision": "no", "compile": "no", "wandb_project": "sdp", "threads": "torch's choice",
-        "data_cache": "off",
+        "data_cache": "off", "orientation_key": "eef_quat",
     }
     assert {o.dest: o.shown_default for o in options if o.shown_default is not None} == expected
     for option in options:
