@@ -44,6 +44,21 @@ class TableEnvBase(gym.Env):
     ``sim``, ``observer`` and ``_overview`` (renderers or ``None``), ``_steps``, ``_episode``, ``_expert_seed``, and
     defines ``reset``, ``render_camera``, ``_observe`` and ``_info``."""
 
+    def _set_task(self, task, tilt_deg: float, n_points: int, render_mode: str | None,
+                  terminate_on_success: bool) -> None:
+        """The constructor arguments every environment shares, checked; arms and step limit from ``task``."""
+        if not 0.0 <= float(tilt_deg) <= 90.0:
+            raise ValueError(f"tilt_deg must be in [0, 90], got {tilt_deg}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.task = task
+        self.tilt_deg = float(tilt_deg)
+        self.n_points = int(n_points)
+        self.render_mode = render_mode
+        self.terminate_on_success = terminate_on_success
+        self.max_episode_steps = self.task.max_episode_steps
+        self.n_arms = self.task.n_arms
+
     def step(self, action):
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (self.n_arms, 13):
@@ -127,17 +142,8 @@ class TiltedTableEnv(TableEnvBase):
                  cameras=None, image_size=(256, 192), render_mode: str | None = None, render_size=(480, 360),
                  terminate_on_success: bool = True):
         super().__init__()
-        self.task = get_task(task) if isinstance(task, str) else task
-        if not 0.0 <= float(tilt_deg) <= 90.0:
-            raise ValueError(f"tilt_deg must be in [0, 90], got {tilt_deg}")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.tilt_deg = float(tilt_deg)
-        self.n_points = int(n_points)
-        self.render_mode = render_mode
-        self.terminate_on_success = terminate_on_success
-        self.max_episode_steps = self.task.max_episode_steps
-        self.n_arms = self.task.n_arms
+        self._set_task(get_task(task) if isinstance(task, str) else task, tilt_deg, n_points, render_mode,
+                       terminate_on_success)
         frag = self.task.xml()
         xml = build_scene_xml(n_arms=self.n_arms, arm_homes=self.task.homes(), assets=frag.get("assets", ""),
                               table_children=frag.get("table_children", ""), objects=frag.get("objects", ""),

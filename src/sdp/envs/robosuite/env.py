@@ -83,17 +83,7 @@ class RobosuiteTiltedEnv(TableEnvBase):
         super().__init__()
         robosuite = _import_robosuite()
 
-        self.task = get_robosuite_task(task)
-        if not 0.0 <= float(tilt_deg) <= 90.0:
-            raise ValueError(f"tilt_deg must be in [0, 90], got {tilt_deg}")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.tilt_deg = float(tilt_deg)
-        self.n_points = int(n_points)
-        self.render_mode = render_mode
-        self.terminate_on_success = terminate_on_success
-        self.max_episode_steps = self.task.max_episode_steps
-        self.n_arms = self.task.n_arms
+        self._set_task(get_robosuite_task(task), tilt_deg, n_points, render_mode, terminate_on_success)
         kwargs = self.task.make_kwargs()
         self.rs_env = robosuite.make(
             **kwargs, controller_configs=_controller_config(kwargs["robots"]), initialization_noise=None,
