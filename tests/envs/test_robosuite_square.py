@@ -116,7 +116,7 @@ def test_tilt_aware_success(env):
 @needs_robosuite
 def test_held_nut_is_no_success(env):
     """The expert's episode on the flat table: while the fingers hold the nut low on the peg there is no success
-    (robosuite counts it: the grip site is 5.4 cm from the nut centre); it comes after they open."""
+    (robosuite counts it: the expert holds the handle 6 cm from the nut centre); it comes after they open."""
     env.tilt_deg = 0.0
     env.reset(seed=2)
     expert = env.make_expert()

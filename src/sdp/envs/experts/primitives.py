@@ -11,14 +11,17 @@ __all__ = ["pick_phases", "lift_phase", "with_arm", "grip_for", "hold_phase", "i
 
 
 def pick_phases(sim, rng, body: int, half_height: float, symmetry: int, yaw_offset: float = 0.0, arm: int = 0,
-                speed: float | None = None, along: float = 0.0, other_grip: float = -1.0) -> list[Phase]:
+                speed: float | None = None, along: float = 0.0, other_grip: float = -1.0,
+                align_height: float | None = None) -> list[Phase]:
     """Phases of a top-down grasp of ``body`` (resting on the table): pre-grasp above it, descend, close.
 
     The grasp yaw is one of the ``symmetry`` equivalent closing directions of the object (``yaw_offset`` from its x
     axis), the one closest to the current gripper rotation or sometimes the next; the pre-grasp height (7-13 cm), a
     small lateral offset of the pre-grasp and the speed vary between demonstrations. ``along`` moves the grasp point
     along the object's planar x axis (metres). With several arms, the other arms hold their poses with gripper command
-    ``other_grip``.
+    ``other_grip``. ``align_height`` (metres above the grasp point) adds an ``align`` phase after the pre-grasp, which
+    takes out the pre-grasp's lateral offset there, so that the descent is straight along the normal (a lagging arm
+    on a slanted descent lands short of the grasp point): ``[pregrasp, align, descend, close]``.
     """
     speed = rng.uniform(0.8, 1.25) if speed is None else speed
     tab = sim.table
@@ -40,10 +43,13 @@ def pick_phases(sim, rng, body: int, half_height: float, symmetry: int, yaw_offs
             return with_arm(s, arm, p, down_rotation(tab.R, choice["yaw"]))
         return target
 
+    open_ = grip_for(sim, arm, -1.0, other_grip)
+    align = ([] if align_height is None
+             else [Phase("align", grasp_pose(grasp_dz + align_height), speed_steps(rng, 0.6, speed), open_)])
     return [
-        Phase("pregrasp", grasp_pose(pre_h, pre_off), speed_steps(rng, 1.6, speed),
-              grip_for(sim, arm, -1.0, other_grip)),
-        Phase("descend", grasp_pose(grasp_dz), speed_steps(rng, 1.0, speed), grip_for(sim, arm, -1.0, other_grip)),
+        Phase("pregrasp", grasp_pose(pre_h, pre_off), speed_steps(rng, 1.6, speed), open_),
+        *align,
+        Phase("descend", grasp_pose(grasp_dz), speed_steps(rng, 1.0, speed), open_),
         Phase("close", grasp_pose(grasp_dz), speed_steps(rng, 0.4, 1.0), grip_for(sim, arm, 1.0, other_grip)),
     ]
 

@@ -42,8 +42,8 @@ class RsSquareTask(RobosuiteTask):
     near the peg's world ``x, y`` counts); (2) the peg axis passes through the nut's square hole (the axis meets the
     nut's mid-plane inside the hole, nut frame): robosuite's box test also accepts a nut standing on edge against the
     peg; (3) no finger touches the nut. robosuite asks instead that the grip site be more than 4.2 cm from the nut
-    centre, which a gripper still holding the handle (5.4 cm from the centre) meets, so a nut held low on the peg
-    counts; here the nut has to be let go. Step limit 400 control steps (robomimic's horizon for Square).
+    centre, which a gripper still holding the handle (the expert grasps it 6 cm from the centre) meets, so a nut held
+    low on the peg counts; here the nut has to be let go. Step limit 400 control steps (robomimic's horizon for Square).
     """
 
     name = "rs-square"
@@ -52,6 +52,10 @@ class RsSquareTask(RobosuiteTask):
     ON_PEG_XY = 0.03  # robosuite's on_peg: |dx|, |dy| of nut centre and peg axis below this
     ON_PEG_HEIGHT = 0.05  # ... and the nut centre below this height above the table top
     HANDLE = 0.054  # metres from the nut centre to the centre of its handle, along the nut's x axis (square-nut.xml)
+    TURN_IN_PLACE = 2.2  # radians: larger turns are made before the carry (expert)
+    CARRY_SECONDS = 2.6  # nominal duration of the carry over the peg (expert)
+    GRASP_ALONG = 0.060  # metres from the nut centre to the grasp point on the handle (expert)
+    GRASP_HEIGHT = 0.013  # metres of the TCP above the table at the grasp, before the demo's -6 to +2 mm (expert)
 
     def make_kwargs(self) -> dict:
         return {"env_name": self.spec.robosuite_env, "robots": "Panda"}  # NutAssemblySquare: single_object_mode=2
@@ -132,21 +136,32 @@ class RsSquareTask(RobosuiteTask):
     # ---- expert ------------------------------------------------------------------------------------------------------
     SHOULDER = (0.0, 0.0, 0.333)  # metres, the Panda's shoulder (joint 2) above its base
     WRIST = 0.206  # metres from the TCP back along the approach axis to the wrist (link 7's origin)
-    Q7_LIMIT = 2.75  # radians: the last joint's range (+-2.90) with a margin
 
     def expert(self, sim, rng) -> PhaseExpert:
-        """Grasp the handle from above (along the table normal), lift the nut clear of the peg top, carry it above the
-        peg with its hole centred on the peg axis and its sides turned to the peg's, settle, re-centre from the nut's
-        measured pose (twice), lower it along the peg, open, retreat.
+        """Grasp the handle from above (along the table normal), lift the nut clear of the peg top, turn it (large
+        turns only), carry it above the peg with its hole centred on the peg axis and its sides turned to the peg's,
+        wait until it is still, re-centre from the nut's measured pose (twice, waiting again), lower it along the peg,
+        open, retreat.
 
-        Of the four square alignments (4-fold symmetry) the carry takes the one that keeps the wrist nearest the
-        shoulder (the handle towards the robot: on a table tilted down away from the robot the peg is at the edge of
-        the Panda's reach) among those the last joint can turn to. The place targets use the nut's pose in the hand
-        measured after the lift (:func:`in_hand_offset`: the offset of the grip point from the nut centre and any tilt
-        of the nut in the fingers), so the nut, not the gripper, is put on the axis, flat in the table plane; the
-        re-centring moves the command by the remaining error of the nut (the arm's steady-state lag). Before the
-        descent to the handle, the close and the lowering the expert waits (up to 30 control steps) for the arm to
-        reach its command: robosuite's OSC arm overshoots and lags by centimetres near the edges of its reach."""
+        The grasp: the pre-grasp above the handle, then ``align`` 3 cm above the grasp point without the pre-grasp's
+        lateral offset, then a straight descent (on a slanted descent the lagging arm landed a pad on the ring). The
+        TCP ends 0.7 to 1.5 cm above the table (``GRASP_HEIGHT`` with the demo's offset), so that the finger pads (1.6
+        cm tall, reaching 2 mm past the TCP) close on the lower part of the 2 cm tall handle; with the TCP at the
+        handle's top edge the pads only brushed it and the nut stayed on the table. The grasp point is 6 cm from the
+        nut centre (``GRASP_ALONG``; the handle's centre is at 5.4 cm), so that the open fingers, 8.7 cm apart, come
+        down clear of the ring's corners.
+
+        Of the four square alignments (4-fold symmetry) the place takes the one the arm reaches with the least joint
+        motion (:meth:`_place_yaw`); a turn to it larger than ``TURN_IN_PLACE`` is made before the carry, about the
+        approach axis, where the arm has room (turning up to 180 degrees during the carry drove the wrist into its
+        limits at the edge of the reach). The place targets use the nut's pose in the hand measured before the carry
+        (:func:`in_hand_offset`: the offset of the grip point from the nut centre and any tilt of the nut in the
+        fingers), so the nut, not the gripper, is put on the axis, flat in the table plane; the re-centring moves the
+        command by the remaining error of the nut (the arm's steady-state lag). The carry takes ``CARRY_SECONDS``
+        (nominal): robosuite's OSC arm lags a moving target by centimetres near the edges of its reach and swings past
+        it when the target stops, so before the descent to the handle, the close, each re-centring and the lowering the
+        expert waits (up to 30 control steps each) for the arm to reach its command and, over the peg, for the nut to
+        be still (:func:`_wait`)."""
         tab = sim.table
         speed = rng.uniform(0.8, 1.25)
         peg_top = float(self.peg_local[self.peg][2]) + float(sim.model.geom_size[self._peg_geom(sim)][2])
@@ -160,9 +175,20 @@ class RsSquareTask(RobosuiteTask):
             goal = tab.to_world(self.peg_table(s) + np.array([0.0, 0.0, height]))
             return goal - R_tcp @ o, R_tcp
 
+        def turn(s):
+            """Turn the nut about the approach axis to its place alignment, the TCP in place: a turn of more than
+            ``TURN_IN_PLACE`` is made here, near the robot (mostly by the last joint), not on the way to the peg at the
+            edge of the arm's reach."""
+            held["offset"], held["R_off"] = in_hand_offset(s, self.nut)
+            held["yaw"] = self._place_yaw(s, hover)
+            psi = planar_yaw(tab.R.T @ s.data.xmat[self.nut].reshape(3, 3))
+            if abs(float(np.angle(np.exp(1j * (held["yaw"] - psi))))) < self.TURN_IN_PLACE:
+                return s.command
+            p, _ = s.command
+            return p, (tab.R @ rot_z(held["yaw"]) @ held["R_off"].T)[None]
+
         def carry(s):
             held["offset"], held["R_off"] = in_hand_offset(s, self.nut)
-            held["yaw"] = self._place_yaw(s)
             p, R = carry_pose(s, hover)
             return p[None], R[None]
 
@@ -191,44 +217,47 @@ class RsSquareTask(RobosuiteTask):
             p, R = s.command
             return (p[0] + 0.08 * tab.normal)[None], R[0][None]
 
-        pregrasp, descend, close = pick_phases(sim, rng, self.nut, 0.02, symmetry=2, yaw_offset=np.pi / 2,
-                                               speed=speed, along=self.HANDLE)
+        pregrasp, align, descend, close = pick_phases(sim, rng, self.nut, self.GRASP_HEIGHT, symmetry=2,
+                                                      yaw_offset=np.pi / 2, speed=speed, along=self.GRASP_ALONG,
+                                                      align_height=0.03)
         return PhaseExpert(sim, [
-            pregrasp, *_wait(sim, [-1.0], tol=0.006), descend,
+            pregrasp, *_wait(sim, [-1.0], tol=0.006), align, *_wait(sim, [-1.0]), descend,
             hold_phase(rng, SETTLE_BEFORE_CLOSE, [-1.0], "settle"), *_wait(sim, [-1.0]), close,
             Phase("lift", lift, speed_steps(rng, 1.2, speed), [1.0]),
-            Phase("carry", carry, speed_steps(rng, 2.0, speed), [1.0]),
-            hold_phase(rng, 0.4, [1.0], "hover"),
-            Phase("centre", centre, speed_steps(rng, 0.4, 1.0), [1.0]),
-            hold_phase(rng, 0.3, [1.0], "aim"),
-            Phase("centre2", centre, speed_steps(rng, 0.3, 1.0), [1.0]),
-            hold_phase(rng, 0.2, [1.0], "aim2"),
-            *_wait(sim, [1.0]),
+            Phase("turn", turn, speed_steps(rng, 1.0, speed), [1.0]), *_wait(sim, [1.0], tol=0.01),
+            Phase("carry", carry, speed_steps(rng, self.CARRY_SECONDS, speed), [1.0]),
+            hold_phase(rng, 0.4, [1.0], "hover"), *_wait(sim, [1.0], body=self.nut),
+            Phase("centre", centre, speed_steps(rng, 0.4, 1.0), [1.0]), *_wait(sim, [1.0], body=self.nut),
+            Phase("centre2", centre, speed_steps(rng, 0.3, 1.0), [1.0]), *_wait(sim, [1.0], body=self.nut),
             Phase("lower", lower, speed_steps(rng, 1.0, speed), [1.0]),
             hold_phase(rng, 0.4, [-1.0], "release"),
             Phase("retreat", retreat, speed_steps(rng, 0.8, speed), [-1.0]),
         ])
 
-    def _place_yaw(self, sim) -> float:
-        """Nut yaw (table frame) for the place: of the four square alignments, the one with the wrist nearest the
-        shoulder among those the last joint reaches (ties: the smaller turn)."""
+    def _place_yaw(self, sim, height: float) -> float:
+        """Nut yaw (table frame) for the place, of the four square alignments: the one whose carry pose (the nut centre
+        ``height`` above the table on the peg axis) a damped least-squares solve from the arm's current joints reaches
+        with the smallest largest joint change (turning the nut by up to 180 degrees through the OSC arm's wrist drives
+        it into its limits); when the solve reaches none (the peg at the edge of the Panda's reach on a steep table),
+        the one with the wrist nearest the shoulder."""
         tab = sim.table
-        R_nut = tab.R.T @ sim.data.xmat[self.nut].reshape(3, 3)
-        psi = planar_yaw(R_nut)
+        psi = planar_yaw(tab.R.T @ sim.data.xmat[self.nut].reshape(3, 3))
         arm = sim.arms[0]
-        q7 = float(sim.data.qpos[arm.joint_qadr[-1]])
+        q = sim.data.qpos[arm.joint_qadr].copy()
         shoulder = sim.data.xpos[sim.model.body(arm.robot.robot_model.root_body).id] + np.asarray(self.SHOULDER)
         o, R_off = in_hand_offset(sim, self.nut)
         best = None
         for k in range(4):
             yaw = -np.pi + k * np.pi / 2  # the alignments -180, -90, 0, 90 degrees
-            turn = float(np.angle(np.exp(1j * (yaw - psi))))
             R_tcp = tab.R @ rot_z(yaw) @ R_off.T
-            tcp = tab.to_world(self.peg_table(sim) + np.array([0.0, 0.0, 0.16])) - R_tcp @ o
-            wrist = tcp - self.WRIST * R_tcp[:, 2]
-            reach = max(float(np.linalg.norm(wrist - shoulder)), 0.70)
-            ok = abs(q7 - turn) < self.Q7_LIMIT
-            cost = (not ok, round(reach, 2), abs(turn))
+            tcp = tab.to_world(self.peg_table(sim) + np.array([0.0, 0.0, height])) - R_tcp @ o
+            try:
+                move = float(np.abs(sim.solve_joints(0, tcp, R_tcp, q0=q) - q).max())
+            except RuntimeError:
+                move = np.inf
+            reach = float(np.linalg.norm(tcp - self.WRIST * R_tcp[:, 2] - shoulder))
+            turn = abs(float(np.angle(np.exp(1j * (yaw - psi)))))
+            cost = (move, reach, turn) if np.isfinite(move) else (np.inf, round(reach, 2), turn)
             if best is None or cost < best[0]:
                 best = (cost, yaw)
         return float(best[1])
@@ -238,12 +267,21 @@ class RsSquareTask(RobosuiteTask):
         return next(g for g in range(m.ngeom) if m.geom_bodyid[g] == self.peg)
 
 
-def _wait(sim, grip, tol: float = 0.004, seconds: float = 1.5) -> list[Phase]:
-    """Holds of one step each, skipped from the first one that finds the TCP within ``tol`` metres of its command: the
-    expert waits (at most ``seconds``) for the arm, whose OSC controller lags its target by centimetres near the edges
-    of its reach, before it closes or lowers."""
+def _wait(sim, grip, tol: float = 0.004, seconds: float = 1.5, body: int | None = None,
+          speed: float = 0.01) -> list[Phase]:
+    """Holds of one step each, skipped from the first one that finds the TCP within ``tol`` metres of its command (and,
+    with ``body``, that body moving slower than ``speed`` m/s between two control steps): the expert waits (at most
+    ``seconds``) for the arm, whose OSC controller lags its target by centimetres near the edges of its reach and
+    swings past it at the end of a long carry, before it closes or lowers."""
+    last = {}
+
     def arrived(s):
-        return float(np.linalg.norm(s.ee_pose(0)[0] - s.command[0][0])) < tol
+        near = float(np.linalg.norm(s.ee_pose(0)[0] - s.command[0][0])) < tol
+        if body is None:
+            return near
+        p, p0 = s.data.xpos[body].copy(), last.get("p")
+        last["p"] = p
+        return near and p0 is not None and float(np.linalg.norm(p - p0)) * 20 < speed
 
     return [Phase("wait", lambda s: s.command, 1, list(grip), skip=arrived) for _ in range(int(round(seconds * 20)))]
 
