@@ -47,7 +47,7 @@ ROBOSUITE_TASKS: dict[str, RobosuiteTaskSpec] = {
             summary="robosuite Stack: a Panda puts the red 4 cm cube on the green 5 cm cube on the tilted table",
             success_text=("red centre 4.5 +- 1 cm above the green centre along the table normal, inside the green "
                           "top face, cubes touching, red not grasped (robosuite: world height, contact)"),
-            chance_levels={}),  # not measured yet (sdp.envs.controls.chance_levels("rs-stack"))
+            chance_levels={0.0: 0.0, 30.0: 0.0}),  # docs/benchmark.md, chance level
         RobosuiteTaskSpec(
             name="rs-square", n_arms=1, max_episode_steps=400, robosuite_env="NutAssemblySquare",
             task_class="square:RsSquareTask",
