@@ -54,7 +54,7 @@ ROBOSUITE_TASKS: dict[str, RobosuiteTaskSpec] = {
             summary="robosuite Square: a Panda picks the square nut up by its handle and drops it over the square peg",
             success_text="nut around the peg (hole on its axis, centre < 3 cm off it), < 5 cm above the table plane, "
                          "let go (robosuite: world x, y, height)",
-            chance_levels={}),  # not measured yet (sdp.envs.controls.chance_levels("rs-square"))
+            chance_levels={0.0: 0.0, 30.0: 0.0}),  # docs/benchmark.md, chance level
         RobosuiteTaskSpec(
             name="rs-two-arm-lift", n_arms=2, max_episode_steps=300, robosuite_env="TwoArmLift",
             task_class="two_arm_lift:RsTwoArmLiftTask",
