@@ -61,7 +61,7 @@ ROBOSUITE_TASKS: dict[str, RobosuiteTaskSpec] = {
             summary="robosuite TwoArmLift: two Pandas side by side lift the pot by its two handles",
             success_text="pot bottom > 10 cm above the table plane and its axis within 30 deg of the table normal "
                          "(robosuite: world height)",
-            chance_levels={}),  # not measured yet (50 episodes per level did not fit the session; slam: 0 of 5, 0 of 5)
+            chance_levels={0.0: 0.02, 30.0: 0.0}),  # docs/benchmark.md, chance level
     )
 }
 
