@@ -153,8 +153,9 @@ class RsSquareTask(RobosuiteTask):
 
         Of the four square alignments (4-fold symmetry) the place takes the one the arm reaches with the least joint
         motion (:meth:`_place_yaw`); a turn to it larger than ``TURN_IN_PLACE`` is made before the carry, about the
-        approach axis, where the arm has room (turning up to 180 degrees during the carry drove the wrist into its
-        limits at the edge of the reach). The place targets use the nut's pose in the hand measured before the carry
+        approach axis, where the arm has room, slowly (turning up to 180 degrees during the carry drove the wrist
+        into its limits at the edge of the reach; a fast turn left the arm centimetres off its command). The place
+        targets use the nut's pose in the hand measured before the carry
         (:func:`in_hand_offset`: the offset of the grip point from the nut centre and any tilt of the nut in the
         fingers), so the nut, not the gripper, is put on the axis, flat in the table plane; the re-centring moves the
         command by the remaining error of the nut (the arm's steady-state lag). The carry takes ``CARRY_SECONDS``
@@ -175,15 +176,17 @@ class RsSquareTask(RobosuiteTask):
             goal = tab.to_world(self.peg_table(s) + np.array([0.0, 0.0, height]))
             return goal - R_tcp @ o, R_tcp
 
+        def small_turn(s):
+            """Choose the place alignment; whether the turn to it is small enough to be made during the carry."""
+            held["offset"], held["R_off"] = in_hand_offset(s, self.nut)
+            held["yaw"] = self._place_yaw(s, hover)
+            psi = planar_yaw(tab.R.T @ s.data.xmat[self.nut].reshape(3, 3))
+            return abs(float(np.angle(np.exp(1j * (held["yaw"] - psi))))) < self.TURN_IN_PLACE
+
         def turn(s):
             """Turn the nut about the approach axis to its place alignment, the TCP in place: a turn of more than
             ``TURN_IN_PLACE`` is made here, near the robot (mostly by the last joint), not on the way to the peg at the
             edge of the arm's reach."""
-            held["offset"], held["R_off"] = in_hand_offset(s, self.nut)
-            held["yaw"] = self._place_yaw(s, hover)
-            psi = planar_yaw(tab.R.T @ s.data.xmat[self.nut].reshape(3, 3))
-            if abs(float(np.angle(np.exp(1j * (held["yaw"] - psi))))) < self.TURN_IN_PLACE:
-                return s.command
             p, _ = s.command
             return p, (tab.R @ rot_z(held["yaw"]) @ held["R_off"].T)[None]
 
@@ -224,7 +227,7 @@ class RsSquareTask(RobosuiteTask):
             pregrasp, *_wait(sim, [-1.0], tol=0.006), align, *_wait(sim, [-1.0]), descend,
             hold_phase(rng, SETTLE_BEFORE_CLOSE, [-1.0], "settle"), *_wait(sim, [-1.0]), close,
             Phase("lift", lift, speed_steps(rng, 1.2, speed), [1.0]),
-            Phase("turn", turn, speed_steps(rng, 1.0, speed), [1.0]), *_wait(sim, [1.0], tol=0.01),
+            Phase("turn", turn, speed_steps(rng, 2.0, speed), [1.0], skip=small_turn), *_wait(sim, [1.0], tol=0.01),
             Phase("carry", carry, speed_steps(rng, self.CARRY_SECONDS, speed), [1.0]),
             hold_phase(rng, 0.4, [1.0], "hover"), *_wait(sim, [1.0], body=self.nut),
             Phase("centre", centre, speed_steps(rng, 0.4, 1.0), [1.0]), *_wait(sim, [1.0], body=self.nut),
