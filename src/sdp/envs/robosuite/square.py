@@ -180,7 +180,7 @@ class RsSquareTask(RobosuiteTask):
             """Choose the place alignment; whether the turn to it is small enough to be made during the carry."""
             held["offset"], held["R_off"] = in_hand_offset(s, self.nut)
             held["yaw"] = self._place_yaw(s, hover)
-            psi = planar_yaw(tab.R.T @ s.data.xmat[self.nut].reshape(3, 3))
+            psi = planar_yaw(self.nut_table(s)[1])
             return abs(float(np.angle(np.exp(1j * (held["yaw"] - psi))))) < self.TURN_IN_PLACE
 
         def turn(s):
@@ -202,7 +202,7 @@ class RsSquareTask(RobosuiteTask):
             goal_nut = tab.to_world(self.peg_table(s) + np.array([0.0, 0.0, hover]))
             e = goal_nut - nut
             e = e * min(1.0, 0.03 / max(float(np.linalg.norm(e)), 1e-9))
-            psi = planar_yaw(tab.R.T @ s.data.xmat[self.nut].reshape(3, 3))
+            psi = planar_yaw(self.nut_table(s)[1])
             dpsi = float(np.angle(np.exp(1j * (held["yaw"] - psi) * 4)) / 4)  # square: modulo 90 degrees
             R = tab.R @ rot_z(dpsi) @ tab.R.T @ R_cmd[0]
             return (p_cmd[0] + e)[None], R[None]
@@ -244,7 +244,7 @@ class RsSquareTask(RobosuiteTask):
         it into its limits); when the solve reaches none (the peg at the edge of the Panda's reach on a steep table),
         the one with the wrist nearest the shoulder."""
         tab = sim.table
-        psi = planar_yaw(tab.R.T @ sim.data.xmat[self.nut].reshape(3, 3))
+        psi = planar_yaw(self.nut_table(sim)[1])
         arm = sim.arms[0]
         q = sim.data.qpos[arm.joint_qadr].copy()
         shoulder = sim.data.xpos[sim.model.body(arm.robot.robot_model.root_body).id] + np.asarray(self.SHOULDER)
