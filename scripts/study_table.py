@@ -1,4 +1,4 @@
-"""Print a markdown table of trained runs for docs/learning.md: settings, offline metrics, success with intervals, CPU time.
+"""Print a markdown table of trained runs for docs/learning.md: settings, offline metrics, success, CPU time.
 
     python scripts/study_table.py RUN_DIR [RUN_DIR ...] --task lift [--tilts 0 15 30] [--tag _binary_gripper-True]
                                   [--plot curves.png] [--labels A B ...]

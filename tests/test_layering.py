@@ -19,10 +19,11 @@ import pytest
 
 SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "sdp"
 
-BASE = {"_atomic", "_plot", "stats", "geometry"}
+BASE = {"_atomic", "_plot", "_provenance", "stats", "geometry"}
 # top-level module or package of sdp -> the other top-level names of sdp it may import
 ALLOWED: dict[str, set[str]] = {
     "_atomic": set(),
+    "_provenance": set(),
     "_plot": {"_atomic"},
     "stats": set(),
     "geometry": set(),

@@ -134,7 +134,7 @@ def test_run_recording_has_samples_executed_chunks_and_outcomes(run_dir, tmp_pat
                  "--out", str(tmp_path), "--no-progress"])
     assert code == 0
     out = capsys.readouterr().out
-    assert "lift episode 0 (seed 100000" in out and "FAILURE after 10 steps, 3 predictions" in out
+    assert "lift episode 0 (seed 200000" in out and "FAILURE after 10 steps, 3 predictions" in out
     rrd, png = tmp_path / "tiny_run_lift_tilt30.rrd", tmp_path / "tiny_run_lift_tilt30.png"
     assert png.is_file() and png.stat().st_size > 10_000
     paths = entity_paths(rrd)

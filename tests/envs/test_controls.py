@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from sdp.envs import make_env
-from sdp.envs.controls import CONTROLS, RandomSweepPolicy, chance_levels
+from sdp.envs.controls import CONTROLS, RandomSweepPolicy, measure_chance
 from sdp.envs.runner import run_episodes
 
 
@@ -20,13 +20,14 @@ def test_push_chance_level_is_low():
 
 def test_chance_levels_repeat_exactly():
     kw = dict(tilts=(15.0,), episodes=4, controls=("sweep", "walk"), n_envs=4)
-    a, b = chance_levels("push", **kw), chance_levels("push", **kw)
+    a, b = measure_chance("push", **kw), measure_chance("push", **kw)
 
     def outcome(r):  # everything but the wall time
-        return {k: [(x["successes"], x["mean_steps"]) for x in v] for k, v in r.items()}
+        return {k: [(x["successes"], x["mean_steps"]) for x in v["results"]] for k, v in r.items()}
 
     assert outcome(a) == outcome(b)
-    assert set(a) == {"sweep", "walk"} and a["sweep"][0]["episodes"] == 4
+    assert set(a) == {"sweep", "walk"} and a["sweep"]["results"][0]["episodes"] == 4
+    assert len(a["sweep"]["episodes"]) == 4 and {"success_hold1", "phases"} <= set(a["sweep"]["episodes"][0])
 
 
 @pytest.mark.parametrize("name", sorted(CONTROLS))

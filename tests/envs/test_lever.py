@@ -57,7 +57,7 @@ def run_held(env, angle: float, steps: int) -> list[bool]:
     env.tilt_deg = 0.0
     env.reset(seed=5)
     set_angle(env, angle)
-    return [env.step(hold_action(env))[4]["success"] for _ in range(steps)]
+    return [env.step(hold_action(env))[4]["check"] for _ in range(steps)]
 
 
 def test_success_needs_sector_and_hold(env):

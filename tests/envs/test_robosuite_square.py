@@ -8,6 +8,7 @@ from _robosuite_cases import assert_replays, collect_and_validate, hold_action, 
 
 from sdp.envs import make_env
 from sdp.envs.robosuite import INSTALL_HINT, available
+from sdp.envs.success import DEFAULT_RULE
 
 needs_robosuite = pytest.mark.skipif(not available(), reason=f"robosuite not installed ({INSTALL_HINT})")
 PEG_XY = (0.23, 0.10)  # robosuite's square peg, metres from the centre of the top (table frame)
@@ -93,7 +94,9 @@ def test_tilt_aware_success(env):
     for d in (0.0, 90.0, 180.0, -90.0):
         obs, info = env.reset(seed=1, options={"tilt": (30.0, d), "placement": {"object_xy": PEG_XY,
                                                                                   "object_yaw": 0.05}})
-        obs, reward, terminated, _, info = env.step(hold_action(obs))
+        for k in range(DEFAULT_RULE.hold_steps):  # the check holds at once; the success rule after its hold
+            obs, reward, terminated, _, info = env.step(hold_action(obs))
+            assert info["check"] and info["success"] == (k == DEFAULT_RULE.hold_steps - 1), (d, k, info)
         assert info["success"] and reward == 1.0 and terminated, (d, info)
         assert info["peg_offset"] < 0.005 and info["nut_height"] < 0.005
         robosuite_says.append(info["robosuite_success"])

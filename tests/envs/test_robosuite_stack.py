@@ -123,11 +123,11 @@ def test_held_cube_is_no_success(env):
         press[0, :3] -= 0.01 * env.table.normal
         for _ in range(8):
             obs, _, _, _, info = env.step(press)
-        assert env.task.grasped(env.sim) and env.task.on_top(env.sim) and not info["success"]
+        assert env.task.grasped(env.sim) and env.task.on_top(env.sim) and not info["check"]
         assert env.sim.touching(env.task.a_geoms, env.task.b_geoms)
         for _ in range(10):
             obs, _, _, _, info = env.step(hold_action(obs, -1.0))
-        assert info["success"] and not env.task.grasped(env.sim)
+        assert info["check"] and not env.task.grasped(env.sim)
     finally:
         env.terminate_on_success = True
 

@@ -9,6 +9,7 @@ from _demo_files import write_demo_file
 
 import sdp.envs.records as records
 import sdp.workflows.evaluation as evaluate
+import sdp.workflows.results as R
 from sdp.cli import main
 from sdp.envs.records import records_from_result
 from sdp.training import TrainConfig, train
@@ -114,7 +115,8 @@ def test_format_table():
     lines = evaluate.format_table(res, {"lift": {0.0: 0.06}}).splitlines()
     assert "62% [48-74]" in lines[2]
     assert lines[3].startswith("chance (scripted controls)") and "<= 6%" in lines[3]
-    assert evaluate.chance_levels("lift") == {0.0: 0.06, 30.0: 0.02} and evaluate.chance_levels("toy") == {}
+    assert evaluate.chance_levels("toy") == {}
+    assert "rule: success held 10 control steps (0.5 s)" in evaluate.format_table(res, rule=evaluate.DEFAULT_RULE)
 
 
 def test_sdp_eval_with_the_benchmark_runner(runs, capsys):
@@ -126,12 +128,30 @@ def test_sdp_eval_with_the_benchmark_runner(runs, capsys):
     assert "lift" in capsys.readouterr().out
     for t in (0, 30):
         r = json.loads((run / "eval" / f"lift_tilt{t}.json").read_text())
-        assert r["episodes"] == 2 and r["seed"] == 100_000 and r["policy"] == "tiny" and "mean_steps" in r
-        assert [e["seed"] for e in r["per_episode"]] == [100_000, 100_001]
+        assert r["episodes"] == 2 and r["seed"] == 200_000 and r["policy"] == "tiny" and "mean_steps" in r
+        assert [e["seed"] for e in r["per_episode"]] == [200_000, 200_001]
         assert r["successes"] == sum(e["success"] for e in r["per_episode"])
     assert sorted(p.suffix for p in (run / "eval" / "videos").glob("lift_*")) == [".gif", ".gif", ".mp4", ".mp4",
                                                                                     ".png", ".png"]
     assert (run / "eval" / "lift_success_vs_tilt.png").is_file()
+    # the run's records file: per episode under the rule and hold-1, the run's facts, the seed range
+    full = json.loads((run / "eval" / "records_lift.json").read_text())
+    assert full["kind"] == "policy" and full["task"] == "lift" and full["rule"]["name"] == "hold-10+supported"
+    assert full["eval"]["seed_range"] == "evaluation" and full["run"]["policy"] == "tiny"
+    assert full["run"]["demos"][0]["sha256"] and full["run"]["parameters"] > 0
+    assert [lv["tilt_level_deg"] for lv in full["levels"]] == [0.0, 30.0]
+    ep = full["levels"][0]["episodes"][0]
+    assert set(ep) == set(R.EPISODE_FIELDS) and ep["seed"] == 200_000
+
+
+def test_sdp_eval_refuses_seeds_outside_the_named_range(runs, tmp_path):
+    with pytest.raises(SystemExit, match="span the tuning and evaluation ranges"):
+        main(["eval", "--run", str(runs[0]), "--task", "lift", "--episodes", "5", "--seed", "199998",
+              "--no-progress"])
+    out = tmp_path / "copy.json"
+    assert main(["eval", "--run", str(runs[0]), "--task", "lift", "--tilt", "0", "--episodes", "1", "--seeds",
+                 "tuning", "--records", str(out), "--no-progress"]) == 0
+    assert json.loads(out.read_text())["eval"]["seed_range"] == "tuning"
 
 
 def test_sdp_eval_with_changed_inference_settings_keeps_the_default_records(runs, monkeypatch, capsys):

@@ -23,7 +23,7 @@ def test_quickstart_collects_trains_evaluates_and_reuses_its_stages(tmp_path, ca
     for t in (0, 15, 30):
         rec = json.loads((out / "run" / "eval" / f"lift_tilt{t}.json").read_text())
         assert rec["task"] == "lift" and rec["tilt_deg"] == t and rec["episodes"] == 1 and 0 <= rec["success_rate"] <= 1
-        assert rec["seed"] == 100_000 and len(rec["per_episode"]) == 1
+        assert rec["seed"] == 200_000 and len(rec["per_episode"]) == 1
     assert (out / "run" / "eval" / "lift_success_vs_tilt.png").read_bytes()[:4] == b"\x89PNG"
     mtime = data.stat().st_mtime_ns
     assert main(argv) == 0  # a second run reuses the demos and the finished training

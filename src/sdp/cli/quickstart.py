@@ -44,6 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     import logging
 
+    from sdp.envs.success import DEFAULT_RULE
     from sdp.workflows.evaluation import chance_levels, format_table
     from sdp.workflows.quickstart import QuickstartConfig, quickstart
 
@@ -60,7 +61,7 @@ def run(args) -> int:
     print(f"{config.task}: trained on {config.demos} demos at tilt <= {config.collect_tilt:g} deg, "
           f"{config.steps} steps of batch {t.get('batch_size')}, lr {t.get('lr')}; {config.eval_episodes} evaluation "
           f"episodes per tilt level (unseen placements), success rate [95 % interval]")
-    print(format_table({label: res.records}, {config.task: chance_levels(config.task)}))
+    print(format_table({label: res.records}, {config.task: chance_levels(config.task)}, rule=DEFAULT_RULE))
     s = res.seconds
     print(f"time: collect {s['collect']:.0f} s, train {s['train']:.0f} s, evaluate {s['evaluate']:.0f} s, "
           f"total {s['total'] / 60:.1f} min")

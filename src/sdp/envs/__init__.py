@@ -49,7 +49,7 @@ def unavailable_tasks() -> dict[str, str]:
 
 def task_spec(task: str):
     """The class (embedded tasks) or :class:`~sdp.envs.robosuite.RobosuiteTaskSpec` of a task: ``name``,
-    ``n_arms``, ``max_episode_steps``, ``summary``, ``success_text``, ``chance_levels``. Raises ``ValueError`` for an
+    ``n_arms``, ``max_episode_steps``, ``summary``, ``success_text``. Raises ``ValueError`` for an
     unknown task or one that cannot run here (with the install line)."""
     if task in TASK_CLASSES:
         return TASK_CLASSES[task]

@@ -15,13 +15,20 @@ Each control has the policy API of the evaluation runner (``config``, ``reset()`
 - :class:`WorkspaceSlamPolicy`: a diverging policy: every few steps a target at a random corner of the arm's reach box
   (world frame) with a random rotation and gripper command, so the gripper slams between the workspace limits (what a
   sampler that diverges does once the environment clamps its targets).
+- :class:`OpenLoopReplayPolicy`: replays a successful expert demonstration of *another* placement of the same task open
+  loop, moved onto the episode's table (the demo's motion in its table frame, re-posed on this table): a policy that
+  memorised one trajectory and never looks.
+- :class:`FrozenGripperExpert`: the episode's own scripted expert with its fingers held open. It looks at the objects:
+  it is a control of the success rule itself (pushing, scooping or flicking an object must not count as success).
 
 The sweep and the walk know the table pose (they read it from the environments the runner hands to ``attach_envs``),
 which makes them stronger than a blind policy: the chance level they measure is an upper bound for blind behaviour.
 Their random streams depend only on ``seed`` and the episode seed, so a rate repeats exactly. They run with the
 environments in the runner's process (``workers=0``).
 
-:func:`chance_levels` runs every control on a task through :func:`sdp.envs.runner.run_episodes`.
+:func:`measure_chance` runs every control on a task through :func:`sdp.envs.runner.run_episodes`; the chance level
+of a task is the highest upper end of the 95 % interval over the controls, computed from the records
+(:func:`sdp.workflows.results.chance_upper_bounds`).
 """
 
 from __future__ import annotations
@@ -33,10 +40,12 @@ import numpy as np
 from sdp.geometry.rotations import rot_z
 
 from .experts.base import pack_action
-from .experts.policy import HoldPolicy, ScriptedConfig
+from .experts.policy import ExpertPolicy, HoldPolicy, ScriptedConfig
 from .gripper import TIP_OFFSET, UPRIGHT
+from .seeds import EVAL_SEED
 
-__all__ = ["HoldPolicy", "RandomSweepPolicy", "RandomWalkPolicy", "WorkspaceSlamPolicy", "CONTROLS", "chance_levels"]
+__all__ = ["HoldPolicy", "RandomSweepPolicy", "RandomWalkPolicy", "WorkspaceSlamPolicy", "OpenLoopReplayPolicy",
+           "FrozenGripperExpert", "CONTROLS", "measure_chance"]
 
 DT = 0.05  # seconds per control step (20 Hz)
 REACH = 0.30  # metres: half size of the table-frame square the sweep and the walk cover
@@ -239,25 +248,107 @@ class WorkspaceSlamPolicy(_Control):
         return p_out, r_out, g_out
 
 
+def _unpack(action: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The env action ``(A, 13)`` -> ``pos (A, 3)``, ``rot (A, 3, 3)``, ``grip (A,)`` (inverse of ``pack_action``)."""
+    A = action.shape[0]
+    return action[:, :3].copy(), np.swapaxes(action[:, 3:12].reshape(A, 3, 3), -1, -2).copy(), action[:, 12].copy()
+
+
+class OpenLoopReplayPolicy(_Control):
+    """Replays, open loop, the expert's actions of another episode of the same task, moved onto this table.
+
+    For the episode with reset seed ``s`` the demonstration is the task's scripted expert run in a private environment
+    (flat table, no point clouds) from seed ``s + offset``: another object placement. Its commanded TCP poses are
+    taken into that episode's table frame and re-posed on the current table (``p = R p_tab + o``, ``R R_tab``); after
+    its last step the last command is held. The demo is used whether or not it succeeded (it nearly always does).
+    """
+
+    def __init__(self, n_arms: int = 1, n_points: int = 1024, seed: int = 0, offset: int = 10**6):
+        super().__init__(n_arms, n_points, seed)
+        self.offset = int(offset)
+        self._demo_env = None
+
+    def _demo(self, b: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """The table-frame commands ``[(pos (A, 3), rot (A, 3, 3), grip (A,)), ...]`` of environment ``b``'s demo."""
+        from . import make_env
+
+        env = self._envs[b]
+        if self._demo_env is None or self._demo_env.task.name != env.task.name:
+            if self._demo_env is not None:
+                self._demo_env.close()
+            self._demo_env = make_env(env.task.name, tilt_deg=0.0, n_points=16, point_cloud=False)
+        demo = self._demo_env
+        demo.reset(seed=int(env.episode.get("seed") or 0) + self.offset)
+        expert, R, o = demo.make_expert(), demo.table.R, demo.table.origin
+        steps = []
+        for _ in range(demo.max_episode_steps):
+            a = expert.act()
+            p, r, g = _unpack(a)
+            steps.append(((p - o) @ R, np.einsum("ji,ajk->aik", R, r), g))
+            *_, terminated, truncated, _ = demo.step(a)
+            if terminated or truncated:
+                break
+        return steps
+
+    def _start(self, b, rng, pos, rot):
+        if b >= len(self._envs):
+            raise RuntimeError("OpenLoopReplayPolicy needs the environments (attach_envs) to know the task")
+        return {"demo": self._demo(b), "t": 0}
+
+    def _act(self, b, rng, pos, rot):
+        s = self._state[b]
+        p_tab, r_tab, g = s["demo"][min(s["t"], len(s["demo"]) - 1)]
+        s["t"] += 1
+        R_tab, origin = self._table(b)
+        return origin + p_tab @ R_tab.T, np.einsum("ij,ajk->aik", R_tab, r_tab), g
+
+    def close(self) -> None:
+        if self._demo_env is not None:
+            self._demo_env.close()
+            self._demo_env = None
+
+
+class FrozenGripperExpert(ExpertPolicy):
+    """The episode's scripted expert (:class:`~sdp.envs.experts.policy.ExpertPolicy`) with every gripper command
+    replaced by -1 (open): the expert's reaching, pushing and lifting motions without a grasp."""
+
+    def __init__(self, n_arms: int = 1, n_points: int = 1024, seed: int = 0):
+        super().__init__(n_arms, n_points)
+
+    def predict_action(self, obs: dict, initial_noise=None) -> dict:
+        out = super().predict_action(obs, initial_noise)
+        out["action"][..., 12] = -1.0
+        return out
+
+
 CONTROLS: dict[str, type] = {"hold": HoldPolicy, "sweep": RandomSweepPolicy, "walk": RandomWalkPolicy,
-                             "slam": WorkspaceSlamPolicy}
+                             "slam": WorkspaceSlamPolicy, "replay": OpenLoopReplayPolicy,
+                             "frozen-gripper": FrozenGripperExpert}
 
 
-def chance_levels(task: str, tilts: Sequence[float] = (0.0, 30.0), episodes: int = 50, seed: int = 100_000,
-                  controls: Sequence[str] = tuple(CONTROLS), n_envs: int = 10, progress: bool = False) -> dict:
-    """Success rates of the controls on ``task``: ``{control: run_episodes(...)["results"]}`` (one entry per tilt
-    level).
+def measure_chance(task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), episodes: int = 100,
+                   seed: int = EVAL_SEED, controls: Sequence[str] = tuple(CONTROLS), n_envs: int = 10,
+                   progress: bool = False, success_rule=None) -> dict[str, dict]:
+    """Every control's episodes on ``task``: ``{control: run_episodes(...)}`` (per-episode records included).
 
     Runs each control for ``episodes`` episodes per tilt level (degrees) through :func:`sdp.envs.runner.run_episodes`
-    from the evaluation seeds (``seed + e``), without point clouds (the controls do not look).
+    from ``seed`` (episode ``e``: ``seed + e``; default the evaluation seeds, so a chance row meets the scenes of the
+    table it sits in), without point clouds (no control looks at them), under ``success_rule`` (default: the
+    environments' default rule).
     """
     from . import task_info
     from .runner import run_episodes
 
     A = task_info(task)["n_arms"]
+    env_kwargs = {"point_cloud": False} if success_rule is None else {"point_cloud": False,
+                                                                       "success_rule": success_rule}
     out = {}
     for name in controls:
-        res = run_episodes(CONTROLS[name](n_arms=A), task, tilts=tilts, episodes=episodes, seed=seed, n_envs=n_envs,
-                       progress=progress, env_kwargs={"point_cloud": False})
-        out[name] = res["results"]
+        control = CONTROLS[name](n_arms=A)
+        try:
+            out[name] = run_episodes(control, task, tilts=tilts, episodes=episodes, seed=seed, n_envs=n_envs,
+                                     progress=progress, env_kwargs=env_kwargs)
+        finally:
+            if hasattr(control, "close"):
+                control.close()
     return out

@@ -11,8 +11,11 @@ projected to the nearest rotation (SVD), ``g`` in [-1 open, +1 closed] sets the 
 
 Episode: ``reset(seed=s)`` draws the table tilt (level ``tilt_deg``, see :mod:`sdp.envs.tilt`), small offsets of the
 gripper start (upright, within 1.5 cm of home), the task's object poses, and lets the objects settle for 0.3 s.
-``info["success"]`` is the task's check at this step; ``terminated`` is ``success`` (unless ``terminate_on_success``
-is off); ``truncated`` is set at ``max_episode_steps``. Reward: 1 on success, else 0.
+``info["success"]`` is the success rule of :mod:`sdp.envs.success` (``success_rule``, default: the task's check held for
+half a second (10 control steps) with its objects not in free flight, sticky once reached); ``info["check"]`` is the
+task's check at this step alone and ``info["success_hold1"]`` whether it passed at any step so far (the instantaneous
+test of earlier results); ``info["phases"]`` the task's stages reached so far. ``terminated`` is ``success`` (unless
+``terminate_on_success`` is off); ``truncated`` is set at ``max_episode_steps``. Reward: 1 on success, else 0.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from .gripper import MAX_OPENING, UPRIGHT
 from .observation import PointCloudObserver, robot_state
 from .scene import CONTROL_HZ, DEFAULT_CAMERAS, OVERVIEW_CAMERA, build_scene_xml
 from .sim import Sim
+from .success import DEFAULT_RULE, HoldCounter, SuccessRule
 from .tasks import get_task
 from .tasks.base import Task
 from .tilt import TableTilt, sample_tilt, tilt_matrix
@@ -45,8 +49,13 @@ class TableEnvBase(gym.Env):
     defines ``reset``, ``render_camera``, ``_observe`` and ``_info``."""
 
     def _set_task(self, task, tilt_deg: float, n_points: int, render_mode: str | None,
-                  terminate_on_success: bool) -> None:
+                  terminate_on_success: bool, success_rule: SuccessRule | None = None) -> None:
         """The constructor arguments every environment shares, checked; arms and step limit from ``task``."""
+        rule = DEFAULT_RULE if success_rule is None else success_rule
+        if not isinstance(rule, SuccessRule):
+            raise TypeError(f"success_rule must be a sdp.envs.success.SuccessRule, got {type(rule).__name__}")
+        self.success_rule = rule
+        self._hold = HoldCounter(rule)
         if not 0.0 <= float(tilt_deg) <= 90.0:
             raise ValueError(f"tilt_deg must be in [0, 90], got {tilt_deg}")
         if render_mode not in (None, "rgb_array"):
@@ -69,10 +78,12 @@ class TableEnvBase(gym.Env):
         rot = project_to_rotation(np.swapaxes(action[:, 3:12].reshape(self.n_arms, 3, 3), -1, -2))
         self.sim.control(action[:, :3], rot, action[:, 12])
         self._steps += 1
-        success = bool(self.task.success(self.sim))
+        check = bool(self.task.success(self.sim))
+        supported = check and bool(self.task.supported(self.sim))
+        success = self._hold.update(self._steps, check, supported, self.task.phases(self.sim))
         terminated = success and self.terminate_on_success
         truncated = self._steps >= self.max_episode_steps and not terminated
-        return self._observe(), float(success), terminated, truncated, self._info(success)
+        return self._observe(), float(success), terminated, truncated, {**self._info(success), "check": check}
 
     def _start_episode(self, rng, seed: int | None, tilt: TableTilt, facts: dict):
         """The end of every reset, once the objects are placed: the expert's seed (the episode stream's next draw),
@@ -84,9 +95,16 @@ class TableEnvBase(gym.Env):
         for _ in range(int(round(SETTLE_SECONDS * CONTROL_HZ))):
             self.sim.control(hold_pos, hold_rot, -np.ones(self.n_arms))
         self._steps = 0
+        self._hold.reset()
         self._episode = {"seed": seed, "tilt_deg": float(np.rad2deg(tilt.t)),
                          "tilt_axis_deg": float(np.rad2deg(tilt.d)), "tilt_level_deg": self.tilt_deg, **facts}
-        return self._observe(), self._info(False)
+        return self._observe(), {**self._info(False), "check": False}
+
+    def _rule_info(self) -> dict:
+        """The success rule's facts of the episode so far (``info`` keys; :meth:`HoldCounter.facts`)."""
+        f = self._hold.facts()
+        return {"success_hold1": f["success_hold1"], "first_check_step": f["first_check_step"],
+                "success_step": f["success_step"], "phases": f["phases"]}
 
     def close(self):
         """Free the renderers (call it: EGL complains at exit about contexts left open)."""
@@ -133,17 +151,19 @@ class TiltedTableEnv(TableEnvBase):
         cameras: observation camera names (default: the scene's two fixed cameras).
         image_size: ``(width, height)`` of each observation camera.
         render_mode: ``"rgb_array"`` for :meth:`render` (overview camera, ``render_size``).
-        terminate_on_success: end the episode at the first success.
+        terminate_on_success: end the episode once the success rule holds.
+        success_rule: the rule (:class:`~sdp.envs.success.SuccessRule`; default: held 10 control steps, objects
+            supported).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
 
     def __init__(self, task: str | Task = "lift", tilt_deg: float = 0.0, n_points: int = 1024, point_cloud: bool = True,
                  cameras=None, image_size=(256, 192), render_mode: str | None = None, render_size=(480, 360),
-                 terminate_on_success: bool = True):
+                 terminate_on_success: bool = True, success_rule: SuccessRule | None = None):
         super().__init__()
         self._set_task(get_task(task) if isinstance(task, str) else task, tilt_deg, n_points, render_mode,
-                       terminate_on_success)
+                       terminate_on_success, success_rule)
         frag = self.task.xml()
         xml = build_scene_xml(n_arms=self.n_arms, arm_homes=self.task.homes(), assets=frag.get("assets", ""),
                               table_children=frag.get("table_children", ""), objects=frag.get("objects", ""),
@@ -215,4 +235,4 @@ class TiltedTableEnv(TableEnvBase):
 
     def _info(self, success: bool) -> dict:
         return {"success": success, "step": self._steps, **self._episode, **self.task.metrics(self.sim),
-                "physics_recoveries": self.sim.recoveries}
+                "physics_recoveries": self.sim.recoveries, **self._rule_info()}

@@ -7,7 +7,8 @@ optionally ``n_points``), ``reset()`` and ``predict_action(obs) -> {"action": (B
     each wave:           policy.reset(); each env's history holds its last To observations (the first one repeated)
     until all are done:  action = policy.predict_action(history of every env)          (one batch of B)
                          execute action[:, To-1 : To-1+n_action_steps] in every running env, then predict again
-    an episode ends at its first success (success = the task's check at any step) or at the task's step limit
+    an episode ends when the success rule holds (:mod:`sdp.envs.success`: the task's check held 10 steps, objects
+    not in free flight) or at the task's step limit; its record keeps the instantaneous test too (``success_hold1``)
 
 Episode ``e`` meets the same object placement (in the table frame) at every tilt level: only the table pose changes.
 ``seeds`` replaces ``seed + e`` by an explicit list (for example the seeds a demonstration file was collected with:
@@ -32,13 +33,13 @@ import numpy as np
 
 from .recording import caption_frames, save_gif, save_mp4, save_strip, video_caption
 from .scene import OVERVIEW_CAMERA
+from .seeds import EVAL_SEED
 
 __all__ = ["run_episodes", "OBS_KEYS", "EVAL_SEED"]
 
 log = logging.getLogger(__name__)
 
 OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")
-EVAL_SEED = 100_000  # far from the collection seeds (0, 1, 2, ...) so that evaluation scenes are unseen
 
 
 def _policy_device(policy):
@@ -70,7 +71,8 @@ def run_episodes(policy, task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), 
 
     Returns:
         ``{"task", "results": [{"tilt_deg", "episodes", "successes", "success_rate", "mean_steps", "wall_s"}, ...],
-        "episodes": [{"tilt_level_deg", "episode", "seed", "success", "steps", "tilt_deg", "tilt_axis_deg"}, ...],
+        "episodes": [{"tilt_level_deg", "episode", "seed", "success", "steps", "tilt_deg", "tilt_axis_deg",
+        "success_hold1", "success_step", "first_check_step", "phases"}, ...],
         "videos": [paths]}``.
     """
     s = _settings(policy, task, episodes, seed, seeds, n_envs, workers, n_points, device, dtype, step_api)
@@ -262,16 +264,21 @@ def _run_tilt(policy, s: _Settings, task: str, tilt: float, episodes: int, worke
     t0 = time.perf_counter()
     pool = make_pool(s.B, workers, task, float(tilt), s.N, env_kwargs)
     bar = tqdm(total=episodes, desc=f"eval {task} tilt {float(tilt):g}", unit="ep", disable=not progress)
-    succ_tilt, steps_tilt = [], []
+    succ_tilt, steps_tilt, hold1_tilt = [], [], []
     try:
         for first in range(0, episodes, s.B):
             ids = list(range(first, min(episodes, first + s.B)))
             wave = _run_wave(policy, s, pool, ids, video)
             for b, e in enumerate(ids):
+                info = wave.infos[b]
                 records.append({"tilt_level_deg": float(tilt), "episode": e, "seed": s.seed_of(e),
                                 "success": wave.success[b], "steps": wave.steps[b],
-                                "tilt_deg": wave.infos[b].get("tilt_deg"),
-                                "tilt_axis_deg": wave.infos[b].get("tilt_axis_deg")})
+                                "tilt_deg": info.get("tilt_deg"), "tilt_axis_deg": info.get("tilt_axis_deg"),
+                                "success_hold1": bool(info.get("success_hold1", wave.success[b])),
+                                "success_step": info.get("success_step"),
+                                "first_check_step": info.get("first_check_step"),
+                                "phases": list(info.get("phases", []))})
+                hold1_tilt.append(records[-1]["success_hold1"])
                 succ_tilt.append(wave.success[b])
                 steps_tilt.append(wave.steps[b])
             videos.extend(_save_videos(wave, task, tilt, video_dir))
@@ -282,6 +289,7 @@ def _run_tilt(policy, s: _Settings, task: str, tilt: float, episodes: int, worke
         pool.close()
     k = int(sum(succ_tilt))
     result = {"tilt_deg": float(tilt), "episodes": episodes, "successes": k, "success_rate": k / episodes,
+              "successes_hold1": int(sum(hold1_tilt)),
               "mean_steps": float(np.mean(steps_tilt)), "wall_s": round(time.perf_counter() - t0, 2)}
     log.info("%s tilt %g: %d/%d successful", task, tilt, k, episodes)
     return result

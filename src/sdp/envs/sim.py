@@ -18,6 +18,7 @@ from sdp.geometry.rotations import matrix_to_quat, quat_to_matrix
 
 from .gripper import MAX_OPENING, command_to_opening
 from .scene import CONTROL_HZ, PHYSICS_DT
+from .success import touching
 from .tilt import TableTilt
 
 __all__ = ["Sim", "MAX_LINEAR_SPEED", "MAX_ANGULAR_SPEED"]
@@ -176,13 +177,7 @@ class Sim:
 
     def touching(self, geoms_a, geoms_b) -> bool:
         """Whether any active contact joins a geom of ``geoms_a`` and a geom of ``geoms_b`` (sets of ids)."""
-        n = self.data.ncon
-        if n == 0:
-            return False
-        g1, g2 = self.data.contact.geom1[:n], self.data.contact.geom2[:n]
-        a, b = np.fromiter(geoms_a, dtype=np.int64), np.fromiter(geoms_b, dtype=np.int64)
-        hit = (np.isin(g1, a) & np.isin(g2, b)) | (np.isin(g2, a) & np.isin(g1, b))
-        return bool(hit.any())
+        return touching(self.data, geoms_a, geoms_b)
 
     def grasping(self, arm: int, geoms) -> bool:
         """Both finger pads of ``arm`` touch ``geoms``."""

@@ -129,7 +129,7 @@ class TrainConfig:
     eval_every: int = _field(0, "steps between evaluations (default {default}: only at the end)")
     eval_episodes: int = _field(10, "episodes per tilt level in those evaluations")
     eval_tilts: tuple[float, ...] = _field((0.0,), "tilt levels of those evaluations in degrees")
-    eval_seed: int = 100_000
+    eval_seed: int = 100_000  # the tuning range (sdp.envs.seeds): these evaluations choose policy_best
     resume: bool = _field(False, "continue the run in --out from its last checkpoint")
     cpu: bool = _field(False, "train on the CPU even if a GPU is present")
     mixed_precision: str = _field("no", "autocast precision on GPUs", choices=_PRECISIONS)

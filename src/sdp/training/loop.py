@@ -30,6 +30,7 @@ import torch
 from torch import nn
 
 from sdp._atomic import atomic_write_bytes
+from sdp._provenance import source_commit
 from sdp.data.dataset import DemoDataset
 from sdp.data.sampler import BatchStream
 from sdp.policies import make_policy, policy_class
@@ -508,7 +509,8 @@ def _finish(run: _Run) -> TrainResult:
         run.logger.close()
         summary = {"steps": max(run.start, config.steps), **{k: round(v, 1) for k, v in run.totals().items()},
                    "threads": torch.get_num_threads(), "processes": run.accelerator.num_processes,
-                   "final_loss": run.mean_loss, "windows": len(run.dataset), "demos": run.dataset.n_episodes}
+                   "final_loss": run.mean_loss, "windows": len(run.dataset), "demos": run.dataset.n_episodes,
+                   "commit": source_commit()}
         atomic_write_bytes(out / SUMMARY_FILE, json.dumps(summary, indent=2).encode())
     run.accelerator.wait_for_everyone()
     return TrainResult(run_dir=out, policy_dir=policy_dir, step=max(run.start, config.steps), losses=run.losses,

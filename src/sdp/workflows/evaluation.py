@@ -26,10 +26,13 @@ from sdp._atomic import atomic_write_bytes
 from sdp._plot import pyplot, save_figure
 from sdp.envs.records import evaluate_policy
 from sdp.envs.runner import EVAL_SEED
+from sdp.envs.success import DEFAULT_RULE, SuccessRule
 from sdp.stats import format_rate, wilson_interval
 
+from .results import chance_upper_bounds, policy_record, write_record
+
 __all__ = ["evaluate_run", "evaluate_runs", "plot_success_vs_tilt",
-           "format_table", "record_path", "inference_tag", "chance_levels"]
+           "format_table", "record_path", "records_path", "inference_tag", "chance_levels"]
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +47,11 @@ def record_path(run_dir: str | Path, task: str, tilt_deg: float, tag: str = "") 
     return Path(run_dir) / "eval" / f"{task}_tilt{float(tilt_deg):g}{tag}.json"
 
 
+def records_path(run_dir: str | Path, task: str, tag: str = "") -> Path:
+    """``RUN_DIR/eval/records_{task}{tag}.json``: the run's records file (:mod:`sdp.workflows.results`)."""
+    return Path(run_dir) / "eval" / f"records_{task}{tag}.json"
+
+
 def _checkpoint_step(run_dir: Path) -> int | None:
     info = run_dir / "checkpoints" / "last.json"
     try:
@@ -55,12 +63,16 @@ def _checkpoint_step(run_dir: Path) -> int | None:
 def evaluate_run(run_dir: str | Path, task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), episodes: int = 50,
                  seed: int = EVAL_SEED, video: int = 0, device: str = "cpu", runner: Callable | None = None,
                  policy_subdir: str = "policy", inference: dict[str, Any] | None = None,
+                 rule: SuccessRule = DEFAULT_RULE, records_file: str | Path | None = None, label: str | None = None,
                  **runner_kwargs: Any) -> list[dict[str, Any]]:
     """Load ``RUN_DIR/policy``, evaluate it, write the records into ``RUN_DIR/eval/`` and return them.
 
     ``inference``: sampling settings to change first (:meth:`sdp.policies.base.Policy.set_inference`, e.g.
     ``{"sampler": "ddpm", "num_inference_steps": "100"}``); the records then carry them and their file names a tag,
-    so the default evaluation's records are kept."""
+    so the default evaluation's records are kept. ``rule``: the success rule (default: held 10 control steps,
+    supported).
+    The run's records file (per episode, with the run's facts; :mod:`sdp.workflows.results`) goes to
+    :func:`records_path` and, if given, to ``records_file`` too (e.g. under ``results/``); ``label`` names its row."""
     from sdp.policies import load_policy
 
     run_dir = Path(run_dir)
@@ -70,11 +82,19 @@ def evaluate_run(run_dir: str | Path, task: str, tilts: Sequence[float] = (0.0, 
     policy = load_policy(policy_dir, map_location=device)
     if inference:
         policy.set_inference(inference)
+    if runner is None:  # the benchmark's runner: its environments apply the rule
+        runner_kwargs["env_kwargs"] = {**(runner_kwargs.get("env_kwargs") or {}), "success_rule": rule}
     records = evaluate_policy(policy, task, tilts, episodes, seed, video=video,
                              video_dir=run_dir / "eval" / "videos", runner=runner, **runner_kwargs)
     stamp = time.strftime("%Y-%m-%dT%H:%M:%S")
+    if all(r.get("per_episode") for r in records):
+        n_params = sum(p.numel() for p in policy.parameters()) if hasattr(policy, "parameters") else None
+        full = policy_record(run_dir, task, records, label=label, rule=rule, inference=inference, parameters=n_params)
+        for path in [records_path(run_dir, task, inference_tag(inference))] + ([records_file] if records_file else []):
+            write_record(path, full)
     for r in records:
-        r.update(policy=policy.name, run=str(run_dir), checkpoint_step=_checkpoint_step(run_dir), time=stamp)
+        r.update(policy=policy.name, run=str(run_dir), checkpoint_step=_checkpoint_step(run_dir), time=stamp,
+                 rule=rule.name)
         if inference:
             r["inference"] = {k: getattr(policy.config, k) for k in sorted(inference)}
         atomic_write_bytes(record_path(run_dir, task, r["tilt_deg"], inference_tag(inference)),
@@ -122,15 +142,22 @@ def _labels(run_dirs: Sequence[Path], names: Sequence[str]) -> list[str]:
 def evaluate_runs(run_dirs: Sequence[str | Path], task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0),
                   episodes: int = 50, seed: int = EVAL_SEED, video: int = 0, device: str = "cpu",
                   runner: Callable | None = None, plot_path: str | Path | None = None, policy_subdir: str = "policy",
-                  inference: dict[str, Any] | None = None,
+                  inference: dict[str, Any] | None = None, rule: SuccessRule = DEFAULT_RULE,
+                  records_files: Sequence[str | Path] | None = None, label: str | None = None,
                   **runner_kwargs: Any) -> tuple[dict[str, list[dict[str, Any]]], list[Path]]:
     """Evaluate every run on the same seeds; returns ``({label: records}, [plot paths])``.
+
+    ``records_files``: one extra path per run for its records file (see :func:`evaluate_run`).
 
     The plot (one line per run) goes to each ``RUN_DIR/eval/{task}_success_vs_tilt.png`` and to ``plot_path`` if given.
     """
     dirs = [Path(d) for d in run_dirs]
+    files = list(records_files) if records_files else [None] * len(dirs)
+    if len(files) != len(dirs):
+        raise ValueError(f"records_files: {len(files)} paths for {len(dirs)} runs")
     per_run = [evaluate_run(d, task, tilts, episodes, seed, video=video, device=device, runner=runner,
-                            policy_subdir=policy_subdir, inference=inference, **runner_kwargs) for d in dirs]
+                            policy_subdir=policy_subdir, inference=inference, rule=rule, records_file=f, label=label,
+                            **runner_kwargs) for d, f in zip(dirs, files)]
     results = dict(zip(_labels(dirs, [r[0]["policy"] for r in per_run]), per_run))
     tag = inference_tag(inference)
     targets = [d / "eval" / f"{task}_success_vs_tilt{tag}.png" for d in dirs] + ([Path(plot_path)] if plot_path else [])
@@ -145,10 +172,11 @@ def _cell(r: dict[str, Any]) -> str:
     return f"{100 * r['success_rate']:.0f}%"
 
 
-def format_table(results: dict[str, list[dict[str, Any]]], chance: dict[str, dict[float, float]] | None = None) -> str:
+def format_table(results: dict[str, list[dict[str, Any]]], chance: dict[str, dict[float, float]] | None = None,
+                 rule: SuccessRule | None = None) -> str:
     """Plain-text table: one row per label and task, one column per tilt level: success rate and its 95 % Wilson
-    interval in percent; ``chance`` (``{task: {tilt: rate}}``, e.g. :func:`chance_levels`) adds a row per task with
-    the chance level where it is known."""
+    interval in percent; ``chance`` (``{task: {tilt: upper bound}}``, e.g. :func:`chance_levels`) adds a row per task
+    with the chance level's upper bound where it is known; ``rule`` adds a last line naming the success rule."""
     tilts = sorted({r["tilt_deg"] for recs in results.values() for r in recs})
     tasks = sorted({r["task"] for recs in results.values() for r in recs})
     width = max([len("policy (run)"), len("chance (scripted controls)")] + [len(k) for k in results])
@@ -161,19 +189,18 @@ def format_table(results: dict[str, list[dict[str, Any]]], chance: dict[str, dic
             lines.append(f"{label:<{width}}  {task:<10}{cells}")
     for task in tasks:
         known = (chance or {}).get(task, {})
+        if task in (chance or {}) and not known:
+            lines.append(f"{'chance (scripted controls)':<{width}}  {task:<10}  not measured "
+                         f"(sdp results chance --task {task})")
         if known:
             cells = "".join(f"  {f'<= {100 * known[t]:.0f}%' if t in known else '-':>13}" for t in tilts)
             lines.append(f"{'chance (scripted controls)':<{width}}  {task:<10}{cells}")
+    if rule is not None:
+        lines.append(f"rule: {rule.describe()}")
     return "\n".join(lines)
 
 
 def chance_levels(task: str) -> dict[float, float]:
-    """The task's measured chance level per tilt level (the best scripted control that never looks at the objects;
-    docs/benchmark.md), ``{}`` if it has none."""
-    from sdp.envs import task_spec
-
-    try:
-        spec = task_spec(task)
-    except ValueError:
-        return {}
-    return dict(getattr(spec, "chance_levels", {}) or {})
+    """The task's chance level per tilt level: the highest upper end of the 95 % interval over the scripted controls
+    measured in the chance records (:func:`sdp.workflows.results.chance_upper_bounds`), ``{}`` if it has none."""
+    return chance_upper_bounds(task)

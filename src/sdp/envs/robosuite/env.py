@@ -70,20 +70,21 @@ class RobosuiteTiltedEnv(TableEnvBase):
     """A robosuite task on the tilted table (``task``: a name of :data:`sdp.envs.robosuite.ROBOSUITE_TASKS`).
 
     Args: as :class:`~sdp.envs.env.TiltedTableEnv` (``tilt_deg``, ``n_points``, ``point_cloud``, ``cameras``,
-    ``image_size``, ``render_mode``, ``render_size``, ``terminate_on_success``), and ``robosuite_seed``: the seed of
-    robosuite's own generator, which draws the object sizes once when the environment is built (fixed, so every
-    process builds the same objects).
+    ``image_size``, ``render_mode``, ``render_size``, ``terminate_on_success``, ``success_rule``), and
+    ``robosuite_seed``: the seed of robosuite's own generator, which draws the object sizes once when the environment
+    is built (fixed, so every process builds the same objects).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
 
     def __init__(self, task: str = "rs-lift", tilt_deg: float = 0.0, n_points: int = 1024, point_cloud: bool = True,
                  cameras=None, image_size=(256, 192), render_mode: str | None = None, render_size=(480, 360),
-                 terminate_on_success: bool = True, robosuite_seed: int = 0):
+                 terminate_on_success: bool = True, robosuite_seed: int = 0, success_rule=None):
         super().__init__()
         robosuite = _import_robosuite()
 
-        self._set_task(get_robosuite_task(task), tilt_deg, n_points, render_mode, terminate_on_success)
+        self._set_task(get_robosuite_task(task), tilt_deg, n_points, render_mode, terminate_on_success,
+                       success_rule)
         kwargs = self.task.make_kwargs()
         self.rs_env = robosuite.make(
             **kwargs, controller_configs=_controller_config(kwargs["robots"]), initialization_noise=None,
@@ -182,5 +183,6 @@ class RobosuiteTiltedEnv(TableEnvBase):
 
     def _info(self, success: bool) -> dict:
         return {"success": success, "robosuite_success": self.task.robosuite_success(self.sim), "step": self._steps,
-                **self._episode, **self.task.metrics(self.sim), "physics_recoveries": self.sim.recoveries}
+                **self._episode, **self.task.metrics(self.sim), "physics_recoveries": self.sim.recoveries,
+                **self._rule_info()}
 

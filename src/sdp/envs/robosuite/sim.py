@@ -43,6 +43,7 @@ from sdp.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 from ..gripper import TIP_OFFSET
 from ..sim import MAX_ANGULAR_SPEED, MAX_LINEAR_SPEED
+from ..success import touching
 from ..tilt import TableTilt
 
 __all__ = ["SuiteSim", "ArmRef", "OBSERVATION_GROUPS", "PICTURE_GROUPS"]
@@ -208,12 +209,13 @@ class SuiteSim:
 
     def touching(self, geoms_a, geoms_b) -> bool:
         """Whether any active contact joins a geom of ``geoms_a`` and a geom of ``geoms_b`` (sets of ids)."""
-        n = self.data.ncon
-        if n == 0:
-            return False
-        g1, g2 = self.data.contact.geom1[:n], self.data.contact.geom2[:n]
-        a, b = np.fromiter(geoms_a, dtype=np.int64), np.fromiter(geoms_b, dtype=np.int64)
-        return bool(((np.isin(g1, a) & np.isin(g2, b)) | (np.isin(g2, a) & np.isin(g1, b))).any())
+        return touching(self.data, geoms_a, geoms_b)
+
+    def grasping(self, arm: int, geoms) -> bool:
+        """robosuite's ``_check_grasp``: a geom of each finger-pad group of ``arm`` touches ``geoms``."""
+        m, gripper = self.model, self.arms[arm].gripper
+        pads = [{m.geom(g).id for g in gripper.important_geoms[k]} for k in ("left_fingerpad", "right_fingerpad")]
+        return all(self.touching(p, geoms) for p in pads)
 
     # ---- grippers ----------------------------------------------------------------------------------------------------
     def site_to_tcp(self, arm: int, p_site: np.ndarray, R_site: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -20,6 +20,7 @@ from sdp.geometry.rotations import rot_z
 
 from ..experts.base import Phase, PhaseExpert, speed_steps
 from ..experts.primitives import hold_phase, in_hand_offset, pick_phases
+from ..success import touches_other
 from ..tasks.objects import planar_yaw
 from .sim import _wxyz
 from .tasks import SETTLE_BEFORE_CLOSE, RobosuiteTask
@@ -127,6 +128,12 @@ class RsSquareTask(RobosuiteTask):
 
     def success(self, sim) -> bool:
         return self.on_peg(sim) and not sim.touching(self.nut_geoms, self.finger_geoms)
+
+    def supported(self, sim) -> bool:
+        return touches_other(sim.data, self.nut_geoms)
+
+    def phases(self, sim) -> dict[str, bool]:
+        return {"grasped": sim.grasping(0, self.nut_geoms), "on_peg": self.on_peg(sim)}
 
     def metrics(self, sim) -> dict:
         p, _ = self.nut_table(sim)

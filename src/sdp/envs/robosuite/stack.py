@@ -55,8 +55,6 @@ class RsStackTask(RobosuiteTask):
         self.b_geoms = {m.geom(g).id for g in env.cubeB.contact_geoms}
         self.half_a = float(m.geom_size[min(self.a_geoms)][2])
         self.half_b = float(m.geom_size[min(self.b_geoms)][2])
-        gripper = sim.arms[0].gripper
-        self.pads = [{m.geom(g).id for g in gripper.important_geoms[k]} for k in ("left_fingerpad", "right_fingerpad")]
 
     def place(self, sim, rng, forced: dict | None = None) -> dict:
         while True:
@@ -82,7 +80,7 @@ class RsStackTask(RobosuiteTask):
 
     def grasped(self, sim) -> bool:
         """robosuite's ``_check_grasp``: a geom of each finger-pad group touches A."""
-        return all(sim.touching(pads, self.a_geoms) for pads in self.pads)
+        return sim.grasping(0, self.a_geoms)
 
     def on_top(self, sim) -> bool:
         d = self.relative(sim)
@@ -91,6 +89,9 @@ class RsStackTask(RobosuiteTask):
 
     def success(self, sim) -> bool:
         return self.on_top(sim) and sim.touching(self.a_geoms, self.b_geoms) and not self.grasped(sim)
+
+    def phases(self, sim) -> dict[str, bool]:
+        return {"grasped": self.grasped(sim), "on_top": self.on_top(sim)}
 
     def metrics(self, sim) -> dict:
         d = self.relative(sim)

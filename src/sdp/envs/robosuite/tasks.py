@@ -18,6 +18,7 @@ from sdp.geometry.rotations import rot_z
 
 from ..experts.base import PhaseExpert
 from ..experts.primitives import hold_phase, lift_phase, pick_phases
+from ..success import touches_other
 from ..tasks.base import Task, sample_in_rect
 from . import ROBOSUITE_TASKS, RobosuiteTaskSpec
 
@@ -80,6 +81,14 @@ class RobosuiteTask:
     def metrics(self, sim) -> dict:
         return {}
 
+    def supported(self, sim) -> bool:
+        """As :meth:`sdp.envs.tasks.base.Task.supported`: the objects not in free flight (default: always)."""
+        return True
+
+    def phases(self, sim) -> dict[str, bool]:
+        """As :meth:`sdp.envs.tasks.base.Task.phases`."""
+        return {}
+
 
 class RsLiftTask(RobosuiteTask):
     """``rs-lift``: robosuite's Lift (a Panda, a red cube of half size 2.0-2.2 cm: robosuite draws it once per
@@ -100,8 +109,8 @@ class RsLiftTask(RobosuiteTask):
         env = sim.env
         self.cube = int(env.cube_body_id)
         self.cube_joint = env.cube.joints[0]
-        geom = sim.model.geom(env.cube.contact_geoms[0]).id
-        self.half = float(sim.model.geom_size[geom][2])
+        self.cube_geoms = {sim.model.geom(g).id for g in env.cube.contact_geoms}
+        self.half = float(sim.model.geom_size[min(self.cube_geoms)][2])
 
     def place(self, sim, rng, forced: dict | None = None) -> dict:
         xy = sample_in_rect(rng, self.HALF_RANGE)
@@ -122,6 +131,12 @@ class RsLiftTask(RobosuiteTask):
 
     def metrics(self, sim) -> dict:
         return {"lift_height": self.height(sim) - self.half}
+
+    def supported(self, sim) -> bool:
+        return touches_other(sim.data, self.cube_geoms)
+
+    def phases(self, sim) -> dict[str, bool]:
+        return {"grasped": sim.grasping(0, self.cube_geoms), "lifted": self.success(sim)}
 
     def expert(self, sim, rng) -> PhaseExpert:
         """The embedded lift expert's motions (pre-grasp, descend, close, lift 10-15 cm along the normal), with a

@@ -21,6 +21,7 @@ from sdp.geometry.rotations import rot_z
 
 from ..experts.base import Phase, PhaseExpert, down_rotation, speed_steps
 from ..experts.primitives import hold_phase
+from ..success import touches_other
 from ..tasks.base import sample_in_rect
 from ..tasks.objects import planar_yaw
 from .tasks import SETTLE_BEFORE_CLOSE, RobosuiteTask
@@ -67,6 +68,7 @@ class RsTwoArmLiftTask(RobosuiteTask):
         self.half = float(pot.body_half_size[2])  # centre to bottom, along the pot's axis
         # the handle bars (the centre geom of each hollow handle): the grasp points
         self.bars = [sim.model.geom(f"{pot.naming_prefix}handle{i}_c").id for i in range(2)]
+        self.pot_geoms = {sim.model.geom(g).id for g in pot.contact_geoms}
 
     def place(self, sim, rng, forced: dict | None = None) -> dict:
         xy = sample_in_rect(rng, self.HALF_RANGE)
@@ -90,6 +92,13 @@ class RsTwoArmLiftTask(RobosuiteTask):
 
     def success(self, sim) -> bool:
         return self.bottom_height(sim) > self.LIFT and self.pot_tilt(sim) < self.MAX_TILT
+
+    def supported(self, sim) -> bool:
+        return touches_other(sim.data, self.pot_geoms)
+
+    def phases(self, sim) -> dict[str, bool]:
+        return {"grasped": any(sim.grasping(a, self.pot_geoms) for a in range(2)),
+                "lifted": self.bottom_height(sim) > self.LIFT}
 
     def metrics(self, sim) -> dict:
         return {"lift_height": self.bottom_height(sim), "pot_tilt_deg": float(np.rad2deg(self.pot_tilt(sim)))}

@@ -37,9 +37,6 @@ class Task:
         max_episode_steps: the step limit (control steps at 20 Hz).
         summary: one line, what the robot has to do.
         success_text: one line, the exact success check.
-        chance_levels: ``{tilt level: success rate}`` of the strongest scripted control that never looks at the
-            objects (:mod:`sdp.envs.controls`, 50 episodes per level, docs/benchmark.md): what a learned policy has to
-            beat clearly.
     """
 
     name: ClassVar[str] = ""
@@ -47,7 +44,6 @@ class Task:
     max_episode_steps: ClassVar[int] = 300
     summary: ClassVar[str] = ""
     success_text: ClassVar[str] = ""
-    chance_levels: ClassVar[dict[float, float]] = {}
 
     def homes(self) -> tuple[tuple[float, float, float], ...]:
         """Home TCP positions (world frame, metres), one per arm; grippers start there, upright."""
@@ -79,6 +75,16 @@ class Task:
 
     def metrics(self, sim) -> dict:
         """Task quantities reported in ``info`` every step (floats), for logs and debugging."""
+        return {}
+
+    def supported(self, sim) -> bool:
+        """Whether the task's objects touch something (not in free flight): the success rule's second condition
+        (:mod:`sdp.envs.success`). Default: always (tasks whose check already needs a contact)."""
+        return True
+
+    def phases(self, sim) -> dict[str, bool]:
+        """Named stages of the task reached at this step (``{"grasped": ..., "lifted": ...}``), for failure analysis:
+        every episode record lists the ones seen."""
         return {}
 
     # ---- helpers shared by tasks -------------------------------------------------------------------------------------

@@ -29,7 +29,6 @@ class BiLiftTask(Task):
     name = "bi-lift"
     n_arms = 2
     max_episode_steps = 300
-    chance_levels = {0.0: 0.04, 30.0: 0.04}  # docs/benchmark.md, chance level
     summary = "pinch the box between both grippers and lift it 10 cm"
     success_text = "box bottom >= 10 cm above the table plane while both grippers touch the box"
 

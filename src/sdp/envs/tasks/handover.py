@@ -39,7 +39,6 @@ class HandoverTask(Task):
     name = "bi-handover"
     n_arms = 2
     max_episode_steps = 400
-    chance_levels = {0.0: 0.0, 30.0: 0.0}  # docs/benchmark.md, chance level
     summary = "arm 0 picks up the bar on its side and hands it over to arm 1, which carries it to its side"
     success_text = ("arm 1 holds the bar (both pads touch it), arm 0 does not touch it, bar centre at world y > 5 cm, "
                     "bar bottom >= 8 cm above the table plane")

@@ -53,7 +53,6 @@ class LeverTask(Task):
     name = "lever"
     n_arms = 1
     max_episode_steps = 250
-    chance_levels = {0.0: 0.06, 30.0: 0.06}  # docs/benchmark.md, chance level
     summary = "turn the hinged lever counter-clockwise into the red sector (65-85 deg) and let go of it"
     success_text = ("hinge angle 65-85 deg counter-clockwise about the table normal (the red sector), lever at rest "
                     "(< 0.1 rad/s), gripper not touching it, all held for 1 s")

@@ -1,8 +1,9 @@
 """``lift``: pick a 5 cm block up 10 cm off the table (one arm).
 
 Block: 5 cm wooden cube (88 g, friction 1.0), placed uniformly in a 24 x 24 cm square around the table centre with a
-uniform yaw. Success: the block's centre is more than 12.5 cm above the table plane (its bottom face 10 cm off the
-surface, measured along the table normal). Step limit 200 (10 s).
+uniform yaw. Check: the block's centre is more than 12.5 cm above the table plane (its bottom face 10 cm off the
+surface, measured along the table normal), with the block touching something (the gripper: not thrown); success is
+the check held for 10 control steps (:mod:`sdp.envs.success`). Step limit 200 (10 s).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import numpy as np
 
 from ..experts.base import PhaseExpert
 from ..experts.primitives import lift_phase, pick_phases
+from ..success import touches_other
 from .base import Task, TaskXML, sample_in_rect
 from .objects import box_body
 
@@ -24,7 +26,6 @@ class LiftTask(Task):
     name = "lift"
     n_arms = 1
     max_episode_steps = 200
-    chance_levels = {0.0: 0.06, 30.0: 0.02}  # docs/benchmark.md, chance level
     summary = "pick the 5 cm block up and lift it 10 cm off the table"
     success_text = "block centre > 12.5 cm above the table plane (bottom face 10 cm off the surface)"
 
@@ -49,6 +50,12 @@ class LiftTask(Task):
 
     def metrics(self, sim) -> dict:
         return {"lift_height": self.lift_height(sim)}
+
+    def supported(self, sim) -> bool:
+        return touches_other(sim.data, self.cube_geoms)
+
+    def phases(self, sim) -> dict[str, bool]:
+        return {"grasped": sim.grasping(0, self.cube_geoms), "lifted": self.success(sim)}
 
     def expert(self, sim, rng) -> PhaseExpert:
         return PhaseExpert(sim, pick_phases(sim, rng, self.cube, HALF, symmetry=4)

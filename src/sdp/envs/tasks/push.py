@@ -68,7 +68,6 @@ class PushTask(Task):
     name = "push"
     n_arms = 1
     max_episode_steps = 250
-    chance_levels = {0.0: 0.08, 30.0: 0.06}  # docs/benchmark.md, chance level
     summary = "push the eraser off the blue mat across its red edge and leave it lying there"
     success_text = ("whole eraser past the red edge (centre <= 12 cm past it, between its ends), lying on the table "
                     "(centre <= 2 cm above it, touching it, < 5 cm/s), gripper not touching it")

@@ -25,7 +25,6 @@ class StackTask(Task):
     name = "stack"
     n_arms = 1
     max_episode_steps = 300
-    chance_levels = {0.0: 0.0, 30.0: 0.0}  # docs/benchmark.md, chance level
     summary = "stack the small red block on the large green block and let go"
     success_text = ("red centre 2.2 +- 1 cm above the green top face, within 3 cm of the green centre in the table "
                     "plane, blocks in contact, no finger pad touching the red block")

@@ -34,8 +34,12 @@ def results_table(records: Sequence[dict[str, Any]], labels: Sequence[str] | Non
     value is the same). ``intervals``: each task cell also gives the 95 % Wilson interval of the successes over all
     episodes of its records (``"63 [49-75]"``).
     """
+    from sdp.envs.seeds import seed_range
     from sdp.stats import wilson_interval
 
+    ranges = sorted({seed_range(r["seed"]) for r in records if "seed" in r})
+    if len(ranges) > 1:
+        raise ValueError(f"the records mix the {' and '.join(ranges)} seed ranges: a table compares one range")
     mean = aggregate(records)
     counts: dict[tuple[str, str, float], list[int]] = {}
     for r in records:

@@ -28,6 +28,8 @@ from pathlib import Path
 from typing import Any
 
 from sdp._atomic import atomic_write_bytes
+from sdp.envs.seeds import EVAL_SEEDS, TUNING_SEEDS, seed_range
+from sdp.envs.success import DEFAULT_RULE
 
 from .plan import CompareConfig, Plan, PolicySpec, plan_comparison
 from .report import plot_results, report_markdown, results_table, steps_text
@@ -97,7 +99,8 @@ def _train_and_evaluate(config: CompareConfig, spec: PolicySpec, task: str, seed
         train_s = time.perf_counter() - t0
         atomic_write_bytes(run_dir / "train_seconds.json", json.dumps({"seconds": train_s}).encode())
     cache = run_dir / "eval" / f"compare_{task}.json"  # what this comparison asked for and got
-    want = {"episodes": plan.episodes, "seed": config.eval_seed, "tilts": list(config.tilts)}
+    want = {"episodes": plan.episodes, "seed": config.eval_seed, "tilts": list(config.tilts),
+            "rule": DEFAULT_RULE.name}
     saved_eval = json.loads(cache.read_text()) if cache.is_file() else {}
     if done and {k: saved_eval.get(k) for k in want} == want:
         records = saved_eval["records"]
@@ -120,6 +123,10 @@ def compare(config: CompareConfig, train_fn: Callable | None = None, evaluate_fn
     (tests and fixed-size runs).
     """
     t_start = time.perf_counter()
+    if seed_range(config.eval_seed) not in ("evaluation", "tuning"):
+        raise ValueError(f"eval_seed {config.eval_seed} is in the {seed_range(config.eval_seed)} range: evaluate on "
+                         f"the evaluation seeds ({EVAL_SEEDS.start} on) or, for a choice, the tuning seeds "
+                         f"({TUNING_SEEDS.start} on)")
     if config.threads is not None:
         import torch
 

@@ -1,0 +1,278 @@
+"""Results as data: one JSON records file per evaluated run or measured control, and the tables made from them.
+
+A records file (``kind`` ``"policy"`` or ``"chance"``, ``schema`` 1)::
+
+    {"schema": 1, "kind": "policy", "label": "sdp (cpu-small)", "task": "lift", "rule": {...SuccessRule...},
+     "run": {"policy", "preset", "policy_config": {...every field...}, "train_config": {...}, "train_seed", "steps",
+             "cpu_minutes", "wall_minutes", "parameters", "train_commit", "demos": [{"path", "sha256", "demos"}],
+             "remake": "sdp train ..."},
+     "eval": {"commit", "time", "seed", "seed_range", "inference": {...}},
+     "levels": [{"tilt_level_deg": 0.0, "episodes": [{"seed", "success", "success_hold1", "success_step",
+                 "first_check_step", "steps", "tilt_deg", "tilt_axis_deg", "phases"}, ...]}, ...]}
+
+A chance file has ``"control"`` instead of ``"run"``. Counts, rates and intervals are never stored: every table
+computes them from the episodes. Weights and videos stay out of git; ``run.remake`` says how to remake them.
+
+:func:`render_table` turns a folder of records (``results/NAME/``) into a Markdown table, :func:`regenerate` rewrites
+every ``<!-- results:NAME -->`` ... ``<!-- /results:NAME -->`` block of the given documents from the records
+(``sdp results``; ``--check`` only compares, for the test that keeps docs and records equal).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from sdp._atomic import atomic_write_bytes
+from sdp._provenance import file_sha256, source_commit
+from sdp.envs.seeds import check_seeds
+from sdp.envs.success import DEFAULT_RULE, SuccessRule
+from sdp.stats import format_rate, wilson_interval
+
+__all__ = ["SCHEMA", "results_dir", "run_facts", "policy_record", "chance_record", "write_record", "load_records",
+           "level_counts", "chance_upper_bounds", "render_table", "render_block", "regenerate", "EPISODE_FIELDS"]
+
+SCHEMA = 1
+EPISODE_FIELDS = ("seed", "success", "success_hold1", "success_step", "first_check_step", "steps", "tilt_deg",
+                  "tilt_axis_deg", "phases")
+_BLOCK = re.compile(r"(<!-- results:(?P<name>[\w./-]+) -->\n)(?P<body>.*?)(<!-- /results:(?P=name) -->)", re.S)
+
+
+def results_dir() -> Path | None:
+    """The records folder: ``$SDP_RESULTS``, else ``results/`` of the source checkout this package runs from (``None``
+    when neither exists, as in an installed wheel)."""
+    env = os.environ.get("SDP_RESULTS")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve().parents[3] / "results"
+    return here if here.is_dir() else None
+
+
+# ---- writing ---------------------------------------------------------------------------------------------------------
+def _json(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def run_facts(run_dir: str | Path) -> dict[str, Any]:
+    """What a policy record says of its training run: configs, seed, steps, CPU minutes, commit, demos and hashes."""
+    run_dir = Path(run_dir)
+    train = _json(run_dir / "train_config.json")
+    policy_cfg = _json(run_dir / "policy" / "config.json")
+    summary = _json(run_dir / "train_summary.json")
+    demos = []
+    for p in train.get("data", []):
+        path = Path(p) if Path(p).is_absolute() else (Path.cwd() / p)
+        if not path.is_file():
+            path = run_dir.parent / p
+        entry = {"path": str(p)}
+        if path.is_file():
+            import h5py
+
+            entry["sha256"] = file_sha256(path)
+            with h5py.File(path, "r") as f:
+                entry["demos"] = sum(1 for k in f["data"] if k.startswith("demo_"))
+                entry["env_args"] = json.loads(f["data"].attrs.get("env_args", "{}"))
+        demos.append(entry)
+    overrides = " ".join(f"--set {k}={v}" for k, v in sorted(train.get("policy_overrides", {}).items()))
+    remake = (f"sdp train --data {' '.join(train.get('data', []))} --policy {train.get('policy')}"
+              + (f" --preset {train['preset']}" if train.get("preset") else "")
+              + f" --steps {train.get('steps')} --batch-size {train.get('batch_size')} --lr {train.get('lr')}"
+              + f" --seed {train.get('seed')} --threads {train.get('threads') or 1}"
+              + (f" {overrides}" if overrides else ""))
+    return {"policy": train.get("policy", policy_cfg.get("name")), "preset": train.get("preset"),
+            "policy_config": policy_cfg, "train_config": train, "train_seed": train.get("seed"),
+            "steps": summary.get("steps", train.get("steps")),
+            "cpu_minutes": round(summary["cpu_s"] / 60.0, 2) if "cpu_s" in summary else None,
+            "wall_minutes": round(summary["wall_s"] / 60.0, 2) if "wall_s" in summary else None,
+            "train_commit": summary.get("commit", "not recorded"), "demos": demos, "remake": remake}
+
+
+def _levels(records: Sequence[dict]) -> list[dict]:
+    levels = []
+    for r in records:
+        eps = r.get("per_episode")
+        if not eps:
+            raise ValueError(f"record of {r.get('task')} at tilt {r.get('tilt_deg')} has no per-episode results")
+        levels.append({"tilt_level_deg": float(r["tilt_deg"]),
+                       "episodes": [{k: e.get(k) for k in EPISODE_FIELDS} for e in eps]})
+    return levels
+
+
+def _eval_facts(seed: int, n: int, inference: dict | None) -> dict:
+    return {"commit": source_commit(), "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "seed": int(seed),
+            "seed_range": check_seeds(seed, n), "inference": dict(inference or {})}
+
+
+def policy_record(run_dir: str | Path, task: str, records: Sequence[dict], label: str | None = None,
+                  rule: SuccessRule = DEFAULT_RULE, inference: dict | None = None,
+                  parameters: int | None = None) -> dict[str, Any]:
+    """The records file of one evaluated run (``records``: :func:`sdp.envs.records.evaluate_policy`'s output)."""
+    run = run_facts(run_dir)
+    run["parameters"] = parameters
+    n = max(len(r.get("per_episode", [])) for r in records)
+    return {"schema": SCHEMA, "kind": "policy", "label": label or f"{run['policy']} ({run['preset'] or 'default'})",
+            "task": task, "rule": rule.to_dict(), "run": run,
+            "eval": _eval_facts(int(records[0]["seed"]), n, inference), "levels": _levels(records)}
+
+
+def chance_record(task: str, control: str, result: dict, seed: int, rule: SuccessRule = DEFAULT_RULE) -> dict:
+    """The records file of one scripted control (``result``: :func:`sdp.envs.runner.run_episodes`'s output)."""
+    from sdp.envs.records import records_from_result
+
+    tilts = [r["tilt_deg"] for r in result["results"]]
+    n = max(r["episodes"] for r in result["results"])
+    recs = records_from_result(result, task, tilts, n, seed)
+    return {"schema": SCHEMA, "kind": "chance", "label": f"chance: {control}", "task": task, "control": control,
+            "rule": rule.to_dict(), "eval": _eval_facts(seed, n, None), "levels": _levels(recs)}
+
+
+def write_record(path: str | Path, record: dict) -> Path:
+    """Write a records file atomically (a crash leaves the old file or the new one, never half of one)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, (json.dumps(record, indent=1, sort_keys=False) + "\n").encode())
+    return path
+
+
+# ---- reading ---------------------------------------------------------------------------------------------------------
+def load_records(folder: str | Path) -> list[dict]:
+    """Every records file (``*.json`` of ``schema`` 1) under ``folder``, sorted by path; raises on another schema."""
+    out = []
+    for p in sorted(Path(folder).rglob("*.json")):
+        rec = json.loads(p.read_text())
+        if rec.get("schema") != SCHEMA or rec.get("kind") not in ("policy", "chance"):
+            raise ValueError(f"{p}: not a records file of schema {SCHEMA} (kind policy or chance)")
+        rec["_path"] = str(p)
+        out.append(rec)
+    return out
+
+
+def level_counts(level: dict, hold1: bool = False) -> tuple[int, int]:
+    """``(successes, episodes)`` of one tilt level of a record, under its rule or (``hold1``) the instantaneous test."""
+    eps = level["episodes"]
+    key = "success_hold1" if hold1 else "success"
+    return sum(bool(e[key]) for e in eps), len(eps)
+
+
+def chance_upper_bounds(task: str, folder: str | Path | None = None) -> dict[float, float]:
+    """``{tilt level: upper bound}`` of the chance level of ``task``: over the controls measured in the chance records
+    (``folder``, default ``results_dir()/chance``), the highest upper end of the 95 % Wilson interval. ``{}`` when the
+    task has no chance records."""
+    if folder is None:
+        base = results_dir()
+        if base is None:
+            return {}
+        folder = base / "chance"
+    if not Path(folder).is_dir():
+        return {}
+    out: dict[float, float] = {}
+    for rec in load_records(folder):
+        if rec["kind"] != "chance" or rec["task"] != task:
+            continue
+        for lv in rec["levels"]:
+            hi = wilson_interval(*level_counts(lv))[1]
+            t = float(lv["tilt_level_deg"])
+            out[t] = max(out.get(t, 0.0), hi)
+    return dict(sorted(out.items()))
+
+
+def _check_mix(records: Sequence[dict]) -> None:
+    """A table's records must share the seed range, the episode seeds and the rule of each task (else: refuse)."""
+    ranges = {r["eval"]["seed_range"] for r in records if r["kind"] == "policy"}
+    if len(ranges) > 1:
+        raise ValueError(f"the records mix seed ranges {sorted(ranges)}: "
+                         + ", ".join(f"{r['_path']}: {r['eval']['seed_range']}" for r in records))
+    rules = {json.dumps(r["rule"], sort_keys=True) for r in records}
+    if len(rules) > 1:
+        raise ValueError(f"the records mix success rules: {sorted(rules)}")
+
+
+def _fmt_minutes(v) -> str:
+    return "-" if v is None else f"{v:.1f}"
+
+
+def render_table(folder: str | Path, chance_folder: str | Path | None = None, hold1: bool = False) -> str:
+    """Markdown table of the policy records under ``folder``: one row per record (sorted by task, label and training
+    seed), one column per tilt level of the record's task: successes under the rule (or ``hold1``), the rate and its
+    95 % interval; then a chance row per task (the highest interval upper bound over the controls)."""
+    recs = [r for r in load_records(folder) if r["kind"] == "policy"]
+    if not recs:
+        raise ValueError(f"{folder}: no policy records")
+    _check_mix(recs)
+    tilts = sorted({float(lv["tilt_level_deg"]) for r in recs for lv in r["levels"]})
+    head = ("| task | policy | train seed | steps | CPU min | " + " | ".join(f"tilt {t:g}" for t in tilts) + " |")
+    lines = [head, "|" + "---|" * 5 + "---|" * len(tilts)]
+    recs.sort(key=lambda r: (r["task"], r["label"], r["run"].get("train_seed") or 0))
+    for r in recs:
+        by = {float(lv["tilt_level_deg"]): lv for lv in r["levels"]}
+        cells = [format_rate(*level_counts(by[t], hold1)) + f" ({level_counts(by[t], hold1)[1]})" if t in by else "-"
+                 for t in tilts]
+        run = r["run"]
+        lines.append(f"| {r['task']} | {r['label']} | {run.get('train_seed')} | {run.get('steps')} | "
+                     f"{_fmt_minutes(run.get('cpu_minutes'))} | " + " | ".join(cells) + " |")
+    if not hold1:
+        for task in sorted({r["task"] for r in recs}):
+            bounds = chance_upper_bounds(task, chance_folder)
+            if bounds:
+                cells = [f"<= {100 * bounds[t]:.0f}%" if t in bounds else "-" for t in tilts]
+                lines.append(f"| {task} | chance (best control, 95 % upper bound) | | | | " + " | ".join(cells) + " |")
+    rule = SuccessRule(**{k: recs[0]["rule"][k] for k in ("hold_steps", "supported")})
+    first = recs[0]["eval"]
+    note = (f"\nRule: {'the instantaneous check at any step (hold-1)' if hold1 else rule.describe()}. Cells: success "
+            f"rate [95 % Wilson interval] (episodes). Episode seeds from {first['seed']} ({first['seed_range']} "
+            f"range). Records: `{Path(folder).as_posix()}/`.\n")
+    return "\n".join(lines) + "\n" + note
+
+
+def render_chance(folder: str | Path) -> str:
+    """Markdown table of the chance records under ``folder``: one row per task and control, successes per tilt level
+    under the rule, with the 95 % interval."""
+    recs = [r for r in load_records(folder) if r["kind"] == "chance"]
+    if not recs:
+        raise ValueError(f"{folder}: no chance records")
+    tilts = sorted({float(lv["tilt_level_deg"]) for r in recs for lv in r["levels"]})
+    lines = ["| task | control | " + " | ".join(f"tilt {t:g}" for t in tilts) + " | hold-1 (any level) |",
+             "|---|---|" + "---|" * (len(tilts) + 1)]
+    for r in sorted(recs, key=lambda r: (r["task"], r["control"])):
+        by = {float(lv["tilt_level_deg"]): lv for lv in r["levels"]}
+        cells = [format_rate(*level_counts(by[t])) + f" ({level_counts(by[t])[1]})" if t in by else "-" for t in tilts]
+        k1 = sum(level_counts(lv, hold1=True)[0] for lv in r["levels"])
+        n1 = sum(level_counts(lv, hold1=True)[1] for lv in r["levels"])
+        lines.append(f"| {r['task']} | {r['control']} | " + " | ".join(cells) + f" | {format_rate(k1, n1)} |")
+    rule = SuccessRule(**{k: recs[0]["rule"][k] for k in ("hold_steps", "supported")})
+    return ("\n".join(lines) + f"\n\nRule: {rule.describe()}. Episode seeds from {recs[0]['eval']['seed']}. "
+            f"Records: `{Path(folder).as_posix()}/`.\n")
+
+
+def render_block(name: str, root: str | Path) -> str:
+    """The generated text of block ``name``: ``chance`` (the chance table), ``NAME`` (the table of ``results/NAME``) or
+    ``NAME:hold1`` (the same under the instantaneous test)."""
+    root = Path(root)
+    folder, _, variant = name.partition(":")
+    if folder == "chance":
+        return render_chance(root / "chance")
+    if variant not in ("", "hold1"):
+        raise ValueError(f"unknown block variant {variant!r} in results:{name}")
+    return render_table(root / folder, root / "chance", hold1=variant == "hold1")
+
+
+def regenerate(docs: Sequence[str | Path], root: str | Path, check: bool = False) -> list[Path]:
+    """Rewrite every results block of ``docs`` from the records under ``root``; returns the documents that changed
+    (with ``check``: that would change, and nothing is written)."""
+    changed = []
+    for doc in map(Path, docs):
+        text = doc.read_text()
+        new = _BLOCK.sub(lambda m: m.group(1) + render_block(m.group("name"), root) + m.group(4), text)
+        if new != text:
+            changed.append(doc)
+            if not check:
+                atomic_write_bytes(doc, new.encode())
+    return changed

@@ -1,0 +1,86 @@
+"""Results as data (sdp.workflows.results): tables computed from per-episode records, docs regenerated from them."""
+
+import json
+
+import pytest
+
+from sdp.envs.success import DEFAULT_RULE
+from sdp.workflows import results as R
+
+
+def _episodes(seed0, outcomes, hold1=None):
+    hold1 = outcomes if hold1 is None else hold1
+    return [{"seed": seed0 + i, "success": bool(s), "success_hold1": bool(h), "success_step": 50 if s else None,
+             "first_check_step": 40 if h else None, "steps": 50 if s else 200, "tilt_deg": 1.0,
+             "tilt_axis_deg": 0.0, "phases": ["grasped"] * bool(h)} for i, (s, h) in enumerate(zip(outcomes, hold1))]
+
+
+def _policy(label, seed0=200_000, k=(8, 5), n=10, train_seed=0):
+    levels = [{"tilt_level_deg": t, "episodes": _episodes(seed0, [1] * ki + [0] * (n - ki), [1] * min(n, ki + 1)
+                                                          + [0] * (n - min(n, ki + 1)))}
+              for t, ki in zip((0.0, 30.0), k)]
+    return {"schema": 1, "kind": "policy", "label": label, "task": "lift", "rule": DEFAULT_RULE.to_dict(),
+            "run": {"train_seed": train_seed, "steps": 2400, "cpu_minutes": 12.5},
+            "eval": {"seed": seed0, "seed_range": R.check_seeds(seed0, n)}, "levels": levels}
+
+
+def _chance(control, k=(0, 2), n=100):
+    levels = [{"tilt_level_deg": t, "episodes": _episodes(200_000, [1] * ki + [0] * (n - ki))}
+              for t, ki in zip((0.0, 30.0), k)]
+    return {"schema": 1, "kind": "chance", "label": f"chance: {control}", "task": "lift", "control": control,
+            "rule": DEFAULT_RULE.to_dict(), "eval": {"seed": 200_000, "seed_range": "evaluation"}, "levels": levels}
+
+
+@pytest.fixture
+def root(tmp_path):
+    R.write_record(tmp_path / "lift" / "sdp_s0.json", _policy("sdp (cpu-small)"))
+    R.write_record(tmp_path / "lift" / "sdp_s1.json", _policy("sdp (cpu-small)", k=(9, 7), train_seed=1))
+    R.write_record(tmp_path / "chance" / "lift_slam.json", _chance("slam"))
+    R.write_record(tmp_path / "chance" / "lift_hold.json", _chance("hold", k=(0, 0)))
+    return tmp_path
+
+
+def test_table_counts_come_from_the_episodes(root):
+    table = R.render_table(root / "lift", root / "chance")
+    rows = [line for line in table.splitlines() if line.startswith("| lift")]
+    assert "80% [49-94] (10)" in rows[0] and "50% [24-76] (10)" in rows[0] and "| 0 |" in rows[0]
+    assert "90% [60-98] (10)" in rows[1] and "| 1 |" in rows[1]
+    # the chance row: the highest Wilson upper bound over the controls (0/100 -> 3.7 %, 2/100 -> 7.0 %)
+    assert rows[2].split("|")[-3].strip() == "<= 4%" and rows[2].split("|")[-2].strip() == "<= 7%"
+    hold1 = R.render_table(root / "lift", hold1=True)
+    assert "90% [60-98] (10)" in hold1.splitlines()[2] and "hold-1" in hold1
+
+
+def test_chance_upper_bounds(root):
+    bounds = R.chance_upper_bounds("lift", root / "chance")
+    assert bounds[0.0] == pytest.approx(R.wilson_interval(0, 100)[1])
+    assert bounds[30.0] == pytest.approx(R.wilson_interval(2, 100)[1])
+    assert R.chance_upper_bounds("push", root / "chance") == {}
+
+
+def test_tables_refuse_mixed_seed_ranges(root):
+    R.write_record(root / "lift" / "tuned.json", _policy("diffpo", seed0=100_000))
+    with pytest.raises(ValueError, match="mix seed ranges"):
+        R.render_table(root / "lift")
+
+
+def test_regenerate_rewrites_blocks_and_check_finds_stale_docs(root, tmp_path):
+    doc = tmp_path / "doc.md"
+    doc.write_text("intro\n<!-- results:lift -->\nstale\n<!-- /results:lift -->\nmiddle\n"
+                   "<!-- results:chance -->\n<!-- /results:chance -->\nend\n")
+    assert R.regenerate([doc], root, check=True) == [doc] and "stale" in doc.read_text()
+    assert R.regenerate([doc], root) == [doc]
+    text = doc.read_text()
+    assert "stale" not in text and text.startswith("intro\n") and text.endswith("end\n") and "| lift | slam |" in text
+    assert R.regenerate([doc], root, check=True) == []
+    # a changed record makes the document stale again
+    rec = json.loads((root / "lift" / "sdp_s0.json").read_text())
+    rec["levels"][0]["episodes"][0]["success"] = False
+    R.write_record(root / "lift" / "sdp_s0.json", rec)
+    assert R.regenerate([doc], root, check=True) == [doc]
+
+
+def test_load_records_refuses_other_files(tmp_path):
+    (tmp_path / "x.json").write_text(json.dumps({"schema": 0}))
+    with pytest.raises(ValueError, match="not a records file"):
+        R.load_records(tmp_path)
