@@ -71,3 +71,18 @@ def test_a_thrown_block_is_no_success():
         assert not task.supported(sim) or not task.success(sim)
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("task, phases", [("lift", ["grasped", "lifted"]), ("stack", ["grasped", "on_top"]),
+                                          ("push", ["touched", "past_edge"]), ("bi-lift", ["held", "lifted"])])
+def test_expert_episodes_reach_every_phase(task, phases):
+    """The runner's records name the task's stages an episode reached (failure analysis), in the order reached."""
+    from sdp.envs.experts.policy import ExpertPolicy
+    from sdp.envs.runner import run_episodes
+
+    res = run_episodes(ExpertPolicy(2 if task.startswith("bi") else 1), task, tilts=[15.0], episodes=2, seed=0,
+                       progress=False, env_kwargs={"point_cloud": False})
+    for ep in res["episodes"]:
+        assert ep["success"] and ep["success_hold1"] and set(phases) <= set(ep["phases"]), ep
+        assert ep["first_check_step"] <= ep["success_step"] - DEFAULT_RULE.hold_steps + 1
+    assert res["results"][0]["successes_hold1"] == 2

@@ -139,6 +139,7 @@ def write_record(path: str | Path, record: dict) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, (json.dumps(record, indent=1, sort_keys=False) + "\n").encode())
+    os.chmod(path, 0o644)  # a records file is for everyone to read (the temporary file it came from was private)
     return path
 
 
@@ -199,40 +200,46 @@ def _fmt_minutes(v) -> str:
     return "-" if v is None else f"{v:.1f}"
 
 
-def render_table(folder: str | Path, chance_folder: str | Path | None = None, hold1: bool = False) -> str:
+def render_table(folder: str | Path, chance_folder: str | Path | None = None, hold1: bool = False,
+                 shown_as: str | None = None) -> str:
     """Markdown table of the policy records under ``folder``: one row per record (sorted by task, label and training
     seed), one column per tilt level of the record's task: successes under the rule (or ``hold1``), the rate and its
-    95 % interval; then a chance row per task (the highest interval upper bound over the controls)."""
+    95 % interval; then a chance row per task (the highest interval upper bound over the controls). ``shown_as``: the
+    folder's name in the note under the table (default: ``folder`` as given)."""
     recs = [r for r in load_records(folder) if r["kind"] == "policy"]
     if not recs:
         raise ValueError(f"{folder}: no policy records")
     _check_mix(recs)
     tilts = sorted({float(lv["tilt_level_deg"]) for r in recs for lv in r["levels"]})
-    head = ("| task | policy | train seed | steps | CPU min | " + " | ".join(f"tilt {t:g}" for t in tilts) + " |")
-    lines = [head, "|" + "---|" * 5 + "---|" * len(tilts)]
+    head = ("| task | policy | parameters | train seed | steps | CPU min | " + " | ".join(f"tilt {t:g}" for t in tilts)
+            + " |")
+    lines = [head, "|" + "---|" * 6 + "---|" * len(tilts)]
     recs.sort(key=lambda r: (r["task"], r["label"], r["run"].get("train_seed") or 0))
     for r in recs:
         by = {float(lv["tilt_level_deg"]): lv for lv in r["levels"]}
         cells = [format_rate(*level_counts(by[t], hold1)) + f" ({level_counts(by[t], hold1)[1]})" if t in by else "-"
                  for t in tilts]
         run = r["run"]
-        lines.append(f"| {r['task']} | {r['label']} | {run.get('train_seed')} | {run.get('steps')} | "
-                     f"{_fmt_minutes(run.get('cpu_minutes'))} | " + " | ".join(cells) + " |")
+        params = run.get("parameters")
+        lines.append(f"| {r['task']} | {r['label']} | {'-' if params is None else f'{params / 1e6:.2f} M'} | "
+                     f"{run.get('train_seed')} | {run.get('steps')} | {_fmt_minutes(run.get('cpu_minutes'))} | "
+                     + " | ".join(cells) + " |")
     if not hold1:
         for task in sorted({r["task"] for r in recs}):
             bounds = chance_upper_bounds(task, chance_folder)
             if bounds:
                 cells = [f"<= {100 * bounds[t]:.0f}%" if t in bounds else "-" for t in tilts]
-                lines.append(f"| {task} | chance (best control, 95 % upper bound) | | | | " + " | ".join(cells) + " |")
+                lines.append(f"| {task} | chance (best control, 95 % upper bound) | | | | | " + " | ".join(cells)
+                             + " |")
     rule = SuccessRule(**{k: recs[0]["rule"][k] for k in ("hold_steps", "supported")})
     first = recs[0]["eval"]
     note = (f"\nRule: {'the instantaneous check at any step (hold-1)' if hold1 else rule.describe()}. Cells: success "
             f"rate [95 % Wilson interval] (episodes). Episode seeds from {first['seed']} ({first['seed_range']} "
-            f"range). Records: `{Path(folder).as_posix()}/`.\n")
+            f"range). Records: `{shown_as or Path(folder).as_posix()}/`.\n")
     return "\n".join(lines) + "\n" + note
 
 
-def render_chance(folder: str | Path) -> str:
+def render_chance(folder: str | Path, shown_as: str | None = None) -> str:
     """Markdown table of the chance records under ``folder``: one row per task and control, successes per tilt level
     under the rule, with the 95 % interval."""
     recs = [r for r in load_records(folder) if r["kind"] == "chance"]
@@ -249,7 +256,7 @@ def render_chance(folder: str | Path) -> str:
         lines.append(f"| {r['task']} | {r['control']} | " + " | ".join(cells) + f" | {format_rate(k1, n1)} |")
     rule = SuccessRule(**{k: recs[0]["rule"][k] for k in ("hold_steps", "supported")})
     return ("\n".join(lines) + f"\n\nRule: {rule.describe()}. Episode seeds from {recs[0]['eval']['seed']}. "
-            f"Records: `{Path(folder).as_posix()}/`.\n")
+            f"Records: `{shown_as or Path(folder).as_posix()}/`.\n")
 
 
 def render_block(name: str, root: str | Path) -> str:
@@ -258,10 +265,10 @@ def render_block(name: str, root: str | Path) -> str:
     root = Path(root)
     folder, _, variant = name.partition(":")
     if folder == "chance":
-        return render_chance(root / "chance")
+        return render_chance(root / "chance", shown_as="results/chance")
     if variant not in ("", "hold1"):
         raise ValueError(f"unknown block variant {variant!r} in results:{name}")
-    return render_table(root / folder, root / "chance", hold1=variant == "hold1")
+    return render_table(root / folder, root / "chance", hold1=variant == "hold1", shown_as=f"results/{folder}")
 
 
 def regenerate(docs: Sequence[str | Path], root: str | Path, check: bool = False) -> list[Path]:

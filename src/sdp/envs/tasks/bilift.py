@@ -57,6 +57,9 @@ class BiLiftTask(Task):
     def metrics(self, sim) -> dict:
         return {"lift_height": self.lift_height(sim)}
 
+    def phases(self, sim) -> dict[str, bool]:
+        return {"held": self.held(sim), "lifted": self.lift_height(sim) >= LIFT}
+
     def expert(self, sim, rng) -> PhaseExpert:
         tab = sim.table
         speed = rng.uniform(0.8, 1.25)

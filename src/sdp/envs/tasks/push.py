@@ -139,6 +139,10 @@ class PushTask(Task):
     def metrics(self, sim) -> dict:
         return {"outside": self.outside(sim), "past_edge": self.past_edge(sim)}
 
+    def phases(self, sim) -> dict[str, bool]:
+        return {"touched": sim.touching(self.eraser_geoms, self.gripper_geoms),
+                "past_edge": self.past_edge(sim) >= CLEAR}
+
     # ---- expert ------------------------------------------------------------------------------------------------------
     def expert(self, sim, rng) -> PhaseExpert:
         speed = rng.uniform(0.8, 1.25)

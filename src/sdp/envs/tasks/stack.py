@@ -52,12 +52,17 @@ class StackTask(Task):
         tab = sim.table
         return tab.R.T @ (sim.data.xpos[self.a] - sim.data.xpos[self.b])
 
-    def success(self, sim) -> bool:
+    def on_top(self, sim) -> bool:
         d = self.relative(sim)
-        on_top = abs(d[2] - (HALF_B + HALF_A)) < 0.01 and np.hypot(d[0], d[1]) < HALF_B
-        if not on_top or not sim.touching(self.a_geoms, self.b_geoms):
+        return abs(d[2] - (HALF_B + HALF_A)) < 0.01 and np.hypot(d[0], d[1]) < HALF_B
+
+    def success(self, sim) -> bool:
+        if not self.on_top(sim) or not sim.touching(self.a_geoms, self.b_geoms):
             return False
         return not sim.touching(self.a_geoms, set(sim.pad_geoms[0]))
+
+    def phases(self, sim) -> dict[str, bool]:
+        return {"grasped": sim.grasping(0, self.a_geoms), "on_top": self.on_top(sim)}
 
     def metrics(self, sim) -> dict:
         d = self.relative(sim)
