@@ -84,3 +84,8 @@ def test_load_records_refuses_other_files(tmp_path):
     (tmp_path / "x.json").write_text(json.dumps({"schema": 0}))
     with pytest.raises(ValueError, match="not a records file"):
         R.load_records(tmp_path)
+
+
+def test_plot_table_draws_a_png(root, tmp_path):
+    path = R.plot_table(root / "lift", tmp_path / "lift.png")
+    assert path.read_bytes()[:4] == b"\x89PNG"

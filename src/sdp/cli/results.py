@@ -1,8 +1,9 @@
 """``sdp results``: the records under ``results/`` and the documents made from them.
 
 ``sdp results`` rewrites every ``<!-- results:NAME -->`` block of docs/results.md, docs/benchmark.md and README.md
-from the records (tables with 95 % intervals, chance rows as interval upper bounds); ``--check`` only says which
-documents differ (exit 1), as the test does. ``sdp results chance --task T`` measures the scripted controls of a task
+from the records (tables with 95 % intervals, chance rows as interval upper bounds) and draws
+``docs/results_NAME.png`` for each folder of policy records; ``--check`` only says which documents differ (exit 1),
+as the test does. ``sdp results chance --task T`` measures the scripted controls of a task
 (100 episodes per tilt level by default, on the evaluation seeds) and writes one records file per control into
 ``results/chance/``.
 """
@@ -23,6 +24,7 @@ def add_arguments(parser) -> None:
     a("--results", default="results", metavar="DIR", help="the records folder (default results)")
     a("--docs", nargs="+", default=list(DOCS), metavar="FILE", help=f"documents to rewrite (default {' '.join(DOCS)})")
     a("--check", action="store_true", help="only compare: exit 1 when a document differs from its records")
+    a("--figures", default="docs", metavar="DIR", help="where the plots go: DIR/results_NAME.png (default docs)")
     a("--task", action="append", help="chance: task to measure (repeatable)")
     a("--controls", nargs="+", metavar="NAME", help="chance: controls to run (default all of sdp.envs.controls)")
     a("--episodes", type=int, default=100, help="chance: episodes per tilt level (default 100)")
@@ -64,6 +66,14 @@ def run(args) -> int:
     changed = regenerate(args.docs, args.results, check=args.check)
     for doc in changed:
         print(f"{'differs from its records' if args.check else 'rewrote'}: {doc}")
+    if not args.check:
+        from pathlib import Path
+
+        from sdp.workflows.results import load_records, plot_table
+
+        for folder in sorted(p for p in Path(args.results).iterdir() if p.is_dir() and p.name != "chance"):
+            if any(r["kind"] == "policy" for r in load_records(folder)):
+                print(f"plot: {plot_table(folder, Path(args.figures) / f'results_{folder.name}.png')}")
     if not changed:
         print("every results block matches its records")
     return 1 if (args.check and changed) else 0

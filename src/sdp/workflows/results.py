@@ -35,7 +35,8 @@ from sdp.envs.success import DEFAULT_RULE, SuccessRule
 from sdp.stats import format_rate, wilson_interval
 
 __all__ = ["SCHEMA", "results_dir", "run_facts", "policy_record", "chance_record", "write_record", "load_records",
-           "level_counts", "chance_upper_bounds", "render_table", "render_block", "regenerate", "EPISODE_FIELDS"]
+           "level_counts", "chance_upper_bounds", "render_table", "render_chance", "render_block", "plot_table",
+           "regenerate", "EPISODE_FIELDS"]
 
 SCHEMA = 1
 EPISODE_FIELDS = ("seed", "success", "success_hold1", "success_step", "first_check_step", "steps", "tilt_deg",
@@ -269,6 +270,22 @@ def render_block(name: str, root: str | Path) -> str:
     if variant not in ("", "hold1"):
         raise ValueError(f"unknown block variant {variant!r} in results:{name}")
     return render_table(root / folder, root / "chance", hold1=variant == "hold1", shown_as=f"results/{folder}")
+
+
+def plot_table(folder: str | Path, path: str | Path) -> Path:
+    """PNG of success rate against tilt level for the policy records under ``folder`` (one line per record, with 95 %
+    intervals, and the chance level's upper bound dashed where it has records)."""
+    from .evaluation import plot_success_vs_tilt
+
+    recs = [r for r in load_records(folder) if r["kind"] == "policy"]
+    lines = {}
+    for r in recs:
+        label = f"{r['label']}, seed {r['run'].get('train_seed')}"
+        lines[label] = [{"task": r["task"], "tilt_deg": float(lv["tilt_level_deg"]),
+                         "successes": level_counts(lv)[0], "episodes": level_counts(lv)[1],
+                         "success_rate": level_counts(lv)[0] / level_counts(lv)[1]} for lv in r["levels"]]
+    tasks = sorted({r["task"] for r in recs})
+    return plot_success_vs_tilt(lines, path, title=f"{', '.join(tasks)}: {recs[0]['rule']['name']}, 95 % intervals")
 
 
 def regenerate(docs: Sequence[str | Path], root: str | Path, check: bool = False) -> list[Path]:
