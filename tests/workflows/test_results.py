@@ -89,3 +89,19 @@ def test_load_records_refuses_other_files(tmp_path):
 def test_plot_table_draws_a_png(root, tmp_path):
     path = R.plot_table(root / "lift", tmp_path / "lift.png")
     assert path.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_sdp_results_chance_writes_records_the_tables_read(tmp_path, capsys):
+    from sdp.cli import main
+
+    out = tmp_path / "results"
+    assert main(["results", "chance", "--task", "lift", "--episodes", "2", "--tilt", "0", "30", "--controls", "replay",
+                 "frozen-gripper", "--results", str(out), "--no-progress"]) == 0
+    recs = R.load_records(out / "chance")
+    assert sorted(r["control"] for r in recs) == ["frozen-gripper", "replay"]
+    assert all(r["eval"]["seed_range"] == "evaluation" and len(r["levels"]) == 2 for r in recs)
+    bounds = R.chance_upper_bounds("lift", out / "chance")
+    assert set(bounds) == {0.0, 30.0} and all(0 < b <= 1 for b in bounds.values())
+    assert "| lift | replay |" in R.render_chance(out / "chance")
+    with pytest.raises(SystemExit, match="unknown controls"):
+        main(["results", "chance", "--task", "lift", "--controls", "nope", "--results", str(out)])
