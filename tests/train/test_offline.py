@@ -130,6 +130,7 @@ def test_training_loop_writes_offline_metrics_and_curves(tmp_path):
     assert (tmp_path / "run" / "learning_curves.png").stat().st_size > 1000
     summary = json.loads((tmp_path / "run" / "train_summary.json").read_text())
     assert summary["steps"] == 4 and summary["demos"] == 3 and summary["cpu_s"] > 0 and summary["wall_s"] > 0
+    assert summary["commit"] == "unknown" or len(summary["commit"].removesuffix("+dirty")) == 40  # the code's commit
     before = (tmp_path / "run" / "learning_curves.png").read_bytes()
     records.append({**records[-1], "train_step": 6, "position_cm": 100.0})
     (tmp_path / "run" / "offline_metrics.json").write_text(json.dumps(records))

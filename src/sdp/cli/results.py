@@ -46,13 +46,16 @@ def _chance(args) -> int:
     unknown = [c for c in controls if c not in CONTROLS]
     if unknown:
         raise SystemExit(f"sdp results chance: unknown controls {unknown}; known: {', '.join(CONTROLS)}")
+    from sdp._provenance import source_commit
+
     seed = EVAL_SEED if args.seed is None else args.seed
+    commit = source_commit()
     for task in args.task:
         for control in controls:
             res = measure_chance(task, tilts=args.tilt, episodes=args.episodes, seed=seed, controls=[control],
                                  progress=not args.no_progress)[control]
             path = write_record(Path(args.results) / "chance" / f"{task}_{control}.json",
-                                chance_record(task, control, res, seed))
+                                chance_record(task, control, res, seed, commit=commit))
             rates = " / ".join(f"{r['successes']}/{r['episodes']}" for r in res["results"])
             print(f"{task:<16} {control:<15} {rates}  -> {path}", flush=True)
     return 0

@@ -231,6 +231,7 @@ class _Run:
     runner: Any
     t_start: float
     cpu_start: float
+    commit: str = dataclasses.field(default_factory=source_commit)  # the code of this call, taken at its start
     start: int = 0
     best: dict[str, Any] = dataclasses.field(default_factory=lambda: {"score": -1.0, "step": None})
     evaluations: list[dict[str, Any]] = dataclasses.field(default_factory=list)
@@ -510,7 +511,7 @@ def _finish(run: _Run) -> TrainResult:
         summary = {"steps": max(run.start, config.steps), **{k: round(v, 1) for k, v in run.totals().items()},
                    "threads": torch.get_num_threads(), "processes": run.accelerator.num_processes,
                    "final_loss": run.mean_loss, "windows": len(run.dataset), "demos": run.dataset.n_episodes,
-                   "commit": source_commit()}
+                   "commit": run.commit}
         atomic_write_bytes(out / SUMMARY_FILE, json.dumps(summary, indent=2).encode())
     run.accelerator.wait_for_everyone()
     return TrainResult(run_dir=out, policy_dir=policy_dir, step=max(run.start, config.steps), losses=run.losses,

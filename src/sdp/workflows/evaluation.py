@@ -24,6 +24,7 @@ from typing import Any
 
 from sdp._atomic import atomic_write_bytes
 from sdp._plot import pyplot, save_figure
+from sdp._provenance import source_commit
 from sdp.envs.records import evaluate_policy
 from sdp.envs.runner import EVAL_SEED
 from sdp.envs.success import DEFAULT_RULE, SuccessRule
@@ -82,6 +83,7 @@ def evaluate_run(run_dir: str | Path, task: str, tilts: Sequence[float] = (0.0, 
     policy = load_policy(policy_dir, map_location=device)
     if inference:
         policy.set_inference(inference)
+    commit = source_commit()  # the code this evaluation runs, before it runs
     if runner is None:  # the benchmark's runner: its environments apply the rule
         runner_kwargs["env_kwargs"] = {**(runner_kwargs.get("env_kwargs") or {}), "success_rule": rule}
     records = evaluate_policy(policy, task, tilts, episodes, seed, video=video,
@@ -89,7 +91,8 @@ def evaluate_run(run_dir: str | Path, task: str, tilts: Sequence[float] = (0.0, 
     stamp = time.strftime("%Y-%m-%dT%H:%M:%S")
     if all(r.get("per_episode") for r in records):
         n_params = sum(p.numel() for p in policy.parameters()) if hasattr(policy, "parameters") else None
-        full = policy_record(run_dir, task, records, label=label, rule=rule, inference=inference, parameters=n_params)
+        full = policy_record(run_dir, task, records, label=label, rule=rule, inference=inference, parameters=n_params,
+                             commit=commit)
         for path in [records_path(run_dir, task, inference_tag(inference))] + ([records_file] if records_file else []):
             write_record(path, full)
     for r in records:

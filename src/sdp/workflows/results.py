@@ -107,24 +107,26 @@ def _levels(records: Sequence[dict]) -> list[dict]:
     return levels
 
 
-def _eval_facts(seed: int, n: int, inference: dict | None) -> dict:
-    return {"commit": source_commit(), "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "seed": int(seed),
+def _eval_facts(seed: int, n: int, inference: dict | None, commit: str | None) -> dict:
+    return {"commit": commit or source_commit(), "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "seed": int(seed),
             "seed_range": check_seeds(seed, n), "inference": dict(inference or {})}
 
 
 def policy_record(run_dir: str | Path, task: str, records: Sequence[dict], label: str | None = None,
                   rule: SuccessRule = DEFAULT_RULE, inference: dict | None = None,
-                  parameters: int | None = None) -> dict[str, Any]:
-    """The records file of one evaluated run (``records``: :func:`sdp.envs.records.evaluate_policy`'s output)."""
+                  parameters: int | None = None, commit: str | None = None) -> dict[str, Any]:
+    """The records file of one evaluated run (``records``: :func:`sdp.envs.records.evaluate_policy`'s output;
+    ``commit``: of the code that ran the evaluation, taken before it started; default: now)."""
     run = run_facts(run_dir)
     run["parameters"] = parameters
     n = max(len(r.get("per_episode", [])) for r in records)
     return {"schema": SCHEMA, "kind": "policy", "label": label or f"{run['policy']} ({run['preset'] or 'default'})",
             "task": task, "rule": rule.to_dict(), "run": run,
-            "eval": _eval_facts(int(records[0]["seed"]), n, inference), "levels": _levels(records)}
+            "eval": _eval_facts(int(records[0]["seed"]), n, inference, commit), "levels": _levels(records)}
 
 
-def chance_record(task: str, control: str, result: dict, seed: int, rule: SuccessRule = DEFAULT_RULE) -> dict:
+def chance_record(task: str, control: str, result: dict, seed: int, rule: SuccessRule = DEFAULT_RULE,
+                  commit: str | None = None) -> dict:
     """The records file of one scripted control (``result``: :func:`sdp.envs.runner.run_episodes`'s output)."""
     from sdp.envs.records import records_from_result
 
@@ -132,7 +134,7 @@ def chance_record(task: str, control: str, result: dict, seed: int, rule: Succes
     n = max(r["episodes"] for r in result["results"])
     recs = records_from_result(result, task, tilts, n, seed)
     return {"schema": SCHEMA, "kind": "chance", "label": f"chance: {control}", "task": task, "control": control,
-            "rule": rule.to_dict(), "eval": _eval_facts(seed, n, None), "levels": _levels(recs)}
+            "rule": rule.to_dict(), "eval": _eval_facts(seed, n, None, commit), "levels": _levels(recs)}
 
 
 def write_record(path: str | Path, record: dict) -> Path:
