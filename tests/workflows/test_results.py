@@ -67,11 +67,13 @@ def test_tables_refuse_mixed_seed_ranges(root):
 def test_regenerate_rewrites_blocks_and_check_finds_stale_docs(root, tmp_path):
     doc = tmp_path / "doc.md"
     doc.write_text("intro\n<!-- results:lift -->\nstale\n<!-- /results:lift -->\nmiddle\n"
-                   "<!-- results:chance -->\n<!-- /results:chance -->\nend\n")
+                   "<!-- results:chance -->\n<!-- /results:chance -->\n<!-- results:lift:hold1 -->\n"
+                   "<!-- /results:lift:hold1 -->\nend\n")
     assert R.regenerate([doc], root, check=True) == [doc] and "stale" in doc.read_text()
     assert R.regenerate([doc], root) == [doc]
     text = doc.read_text()
     assert "stale" not in text and text.startswith("intro\n") and text.endswith("end\n") and "| lift | slam |" in text
+    assert "instantaneous check at any step (hold-1)" in text
     assert R.regenerate([doc], root, check=True) == []
     # a changed record makes the document stale again
     rec = json.loads((root / "lift" / "sdp_s0.json").read_text())
@@ -105,3 +107,10 @@ def test_sdp_results_chance_writes_records_the_tables_read(tmp_path, capsys):
     assert "| lift | replay |" in R.render_chance(out / "chance")
     with pytest.raises(SystemExit, match="unknown controls"):
         main(["results", "chance", "--task", "lift", "--controls", "nope", "--results", str(out)])
+
+
+def test_failures_table_groups_failed_episodes_by_phase(root):
+    text = R.render_block("lift:failures", root)
+    row = next(line for line in text.splitlines() if line.startswith("| lift | sdp (cpu-small) | 0 | 0 |"))
+    # 2 failures at tilt 0; the first of them passed hold-1 (and so reached "grasped" in the fixture)
+    assert "| 2 of 10 | grasped: 1; none: 1 | 1 |" in row

@@ -35,13 +35,14 @@ from sdp.envs.success import DEFAULT_RULE, SuccessRule
 from sdp.stats import format_rate, wilson_interval
 
 __all__ = ["SCHEMA", "results_dir", "run_facts", "policy_record", "chance_record", "write_record", "load_records",
-           "level_counts", "chance_upper_bounds", "render_table", "render_chance", "render_block", "plot_table",
+           "level_counts", "chance_upper_bounds", "render_table", "render_chance", "render_failures", "render_block",
+           "plot_table",
            "regenerate", "EPISODE_FIELDS"]
 
 SCHEMA = 1
 EPISODE_FIELDS = ("seed", "success", "success_hold1", "success_step", "first_check_step", "steps", "tilt_deg",
                   "tilt_axis_deg", "phases")
-_BLOCK = re.compile(r"(<!-- results:(?P<name>[\w./-]+) -->\n)(?P<body>.*?)(<!-- /results:(?P=name) -->)", re.S)
+_BLOCK = re.compile(r"(<!-- results:(?P<name>[\w./:-]+) -->\n)(?P<body>.*?)(<!-- /results:(?P=name) -->)", re.S)
 
 
 def results_dir() -> Path | None:
@@ -262,13 +263,39 @@ def render_chance(folder: str | Path, shown_as: str | None = None) -> str:
             f"Records: `{shown_as or Path(folder).as_posix()}/`.\n")
 
 
+def render_failures(folder: str | Path, shown_as: str | None = None) -> str:
+    """Markdown table of the failed episodes of every policy record under ``folder``, per tilt level, grouped by the
+    task's phases they reached (``grasped, lifted: 2`` = two failures that grasped and lifted but never held the rule's
+    success; ``none`` = no phase reached), and how many failures passed the instantaneous check (hold-1)."""
+    recs = sorted((r for r in load_records(folder) if r["kind"] == "policy"),
+                  key=lambda r: (r["task"], r["label"], r["run"].get("train_seed") or 0))
+    if not recs:
+        raise ValueError(f"{folder}: no policy records")
+    lines = ["| task | policy | train seed | tilt | failures | by phases reached | of them hold-1 |",
+             "|---|---|---|---|---|---|---|"]
+    for r in recs:
+        for lv in r["levels"]:
+            fails = [e for e in lv["episodes"] if not e["success"]]
+            groups: dict[str, int] = {}
+            for e in fails:
+                key = ", ".join(e.get("phases") or []) or "none"
+                groups[key] = groups.get(key, 0) + 1
+            by = "; ".join(f"{k}: {v}" for k, v in sorted(groups.items(), key=lambda kv: (-kv[1], kv[0]))) or "-"
+            lines.append(f"| {r['task']} | {r['label']} | {r['run'].get('train_seed')} | {lv['tilt_level_deg']:g} | "
+                         f"{len(fails)} of {len(lv['episodes'])} | {by} | "
+                         f"{sum(bool(e['success_hold1']) for e in fails)} |")
+    return "\n".join(lines) + f"\n\nRecords: `{shown_as or Path(folder).as_posix()}/`.\n"
+
+
 def render_block(name: str, root: str | Path) -> str:
-    """The generated text of block ``name``: ``chance`` (the chance table), ``NAME`` (the table of ``results/NAME``) or
-    ``NAME:hold1`` (the same under the instantaneous test)."""
+    """The generated text of block ``name``: ``chance`` (the chance table), ``NAME`` (the table of ``results/NAME``),
+    ``NAME:hold1`` (the same under the instantaneous test) or ``NAME:failures`` (the failed episodes by phase)."""
     root = Path(root)
     folder, _, variant = name.partition(":")
     if folder == "chance":
         return render_chance(root / "chance", shown_as="results/chance")
+    if variant == "failures":
+        return render_failures(root / folder, shown_as=f"results/{folder}")
     if variant not in ("", "hold1"):
         raise ValueError(f"unknown block variant {variant!r} in results:{name}")
     return render_table(root / folder, root / "chance", hold1=variant == "hold1", shown_as=f"results/{folder}")
