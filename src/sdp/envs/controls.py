@@ -43,6 +43,7 @@ from .experts.base import pack_action
 from .experts.policy import ExpertPolicy, HoldPolicy, ScriptedConfig
 from .gripper import TIP_OFFSET, UPRIGHT
 from .seeds import EVAL_SEED
+from .success import DEFAULT_RULE
 
 __all__ = ["HoldPolicy", "RandomSweepPolicy", "RandomWalkPolicy", "WorkspaceSlamPolicy", "OpenLoopReplayPolicy",
            "FrozenGripperExpert", "CONTROLS", "measure_chance"]
@@ -312,9 +313,6 @@ class FrozenGripperExpert(ExpertPolicy):
     """The episode's scripted expert (:class:`~sdp.envs.experts.policy.ExpertPolicy`) with every gripper command
     replaced by -1 (open): the expert's reaching, pushing and lifting motions without a grasp."""
 
-    def __init__(self, n_arms: int = 1, n_points: int = 1024, seed: int = 0):
-        super().__init__(n_arms, n_points)
-
     def predict_action(self, obs: dict, initial_noise=None) -> dict:
         out = super().predict_action(obs, initial_noise)
         out["action"][..., 12] = -1.0
@@ -328,20 +326,18 @@ CONTROLS: dict[str, type] = {"hold": HoldPolicy, "sweep": RandomSweepPolicy, "wa
 
 def measure_chance(task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), episodes: int = 100,
                    seed: int = EVAL_SEED, controls: Sequence[str] = tuple(CONTROLS), n_envs: int = 10,
-                   progress: bool = False, success_rule=None) -> dict[str, dict]:
+                   progress: bool = False, success_rule=DEFAULT_RULE) -> dict[str, dict]:
     """Every control's episodes on ``task``: ``{control: run_episodes(...)}`` (per-episode records included).
 
     Runs each control for ``episodes`` episodes per tilt level (degrees) through :func:`sdp.envs.runner.run_episodes`
     from ``seed`` (episode ``e``: ``seed + e``; default the evaluation seeds, so a chance row meets the scenes of the
-    table it sits in), without point clouds (no control looks at them), under ``success_rule`` (default: the
-    environments' default rule).
+    table it sits in), without point clouds (no control looks at them), under ``success_rule``.
     """
     from . import task_info
     from .runner import run_episodes
 
     A = task_info(task)["n_arms"]
-    env_kwargs = {"point_cloud": False} if success_rule is None else {"point_cloud": False,
-                                                                       "success_rule": success_rule}
+    env_kwargs = {"point_cloud": False, "success_rule": success_rule}
     out = {}
     for name in controls:
         control = CONTROLS[name](n_arms=A)

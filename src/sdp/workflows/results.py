@@ -167,6 +167,14 @@ def level_counts(level: dict, hold1: bool = False) -> tuple[int, int]:
     return sum(bool(e[key]) for e in eps), len(eps)
 
 
+def _cell(level: dict | None, hold1: bool = False) -> str:
+    """``"62% [48-74] (50)"``: the level's rate, its 95 % interval and its episodes (``"-"`` for no level)."""
+    if level is None:
+        return "-"
+    k, n = level_counts(level, hold1)
+    return f"{format_rate(k, n)} ({n})"
+
+
 def chance_upper_bounds(task: str, folder: str | Path | None = None) -> dict[float, float]:
     """``{tilt level: upper bound}`` of the chance level of ``task``: over the controls measured in the chance records
     (``folder``, default ``results_dir()/chance``), the highest upper end of the 95 % Wilson interval. ``{}`` when the
@@ -221,8 +229,7 @@ def render_table(folder: str | Path, chance_folder: str | Path | None = None, ho
     recs.sort(key=lambda r: (r["task"], r["label"], r["run"].get("train_seed") or 0))
     for r in recs:
         by = {float(lv["tilt_level_deg"]): lv for lv in r["levels"]}
-        cells = [format_rate(*level_counts(by[t], hold1)) + f" ({level_counts(by[t], hold1)[1]})" if t in by else "-"
-                 for t in tilts]
+        cells = [_cell(by.get(t), hold1) for t in tilts]
         run = r["run"]
         params = run.get("parameters")
         lines.append(f"| {r['task']} | {r['label']} | {'-' if params is None else f'{params / 1e6:.2f} M'} | "
@@ -254,9 +261,9 @@ def render_chance(folder: str | Path, shown_as: str | None = None) -> str:
              "|---|---|" + "---|" * (len(tilts) + 1)]
     for r in sorted(recs, key=lambda r: (r["task"], r["control"])):
         by = {float(lv["tilt_level_deg"]): lv for lv in r["levels"]}
-        cells = [format_rate(*level_counts(by[t])) + f" ({level_counts(by[t])[1]})" if t in by else "-" for t in tilts]
-        k1 = sum(level_counts(lv, hold1=True)[0] for lv in r["levels"])
-        n1 = sum(level_counts(lv, hold1=True)[1] for lv in r["levels"])
+        cells = [_cell(by.get(t)) for t in tilts]
+        counts = [level_counts(lv, hold1=True) for lv in r["levels"]]
+        k1, n1 = sum(k for k, _ in counts), sum(n for _, n in counts)
         lines.append(f"| {r['task']} | {r['control']} | " + " | ".join(cells) + f" | {format_rate(k1, n1)} |")
     rule = SuccessRule(**{k: recs[0]["rule"][k] for k in ("hold_steps", "supported")})
     return ("\n".join(lines) + f"\n\nRule: {rule.describe()}. Episode seeds from {recs[0]['eval']['seed']}. "
@@ -310,9 +317,8 @@ def plot_table(folder: str | Path, path: str | Path) -> Path:
     lines = {}
     for r in recs:
         label = f"{r['label']}, seed {r['run'].get('train_seed')}"
-        lines[label] = [{"task": r["task"], "tilt_deg": float(lv["tilt_level_deg"]),
-                         "successes": level_counts(lv)[0], "episodes": level_counts(lv)[1],
-                         "success_rate": level_counts(lv)[0] / level_counts(lv)[1]} for lv in r["levels"]]
+        lines[label] = [{"task": r["task"], "tilt_deg": float(lv["tilt_level_deg"]), "successes": k, "episodes": n,
+                         "success_rate": k / n} for lv in r["levels"] for k, n in [level_counts(lv)]]
     tasks = sorted({r["task"] for r in recs})
     return plot_success_vs_tilt(lines, path, title=f"{', '.join(tasks)}: {recs[0]['rule']['name']}, 95 % intervals")
 

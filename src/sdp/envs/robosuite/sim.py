@@ -84,6 +84,8 @@ class ArmRef:
         self.finger_range = np.array([model.jnt_range[model.joint(j).id] for j in fingers])
         self.finger_bodies = [int(model.jnt_bodyid[model.joint(j).id]) for j in fingers]
         self.gripper = robot.gripper[arm]
+        self.pad_geoms = [{model.geom(g).id for g in self.gripper.important_geoms[k]}
+                          for k in ("left_fingerpad", "right_fingerpad")]  # robosuite's two finger-pad groups
         self.R_site_tcp, self.p_site_tcp = self._tcp_transform(model, data)
 
     def _tcp_transform(self, model, data) -> tuple[np.ndarray, np.ndarray]:
@@ -213,9 +215,7 @@ class SuiteSim:
 
     def grasping(self, arm: int, geoms) -> bool:
         """robosuite's ``_check_grasp``: a geom of each finger-pad group of ``arm`` touches ``geoms``."""
-        m, gripper = self.model, self.arms[arm].gripper
-        pads = [{m.geom(g).id for g in gripper.important_geoms[k]} for k in ("left_fingerpad", "right_fingerpad")]
-        return all(self.touching(p, geoms) for p in pads)
+        return all(self.touching(p, geoms) for p in self.arms[arm].pad_geoms)
 
     # ---- grippers ----------------------------------------------------------------------------------------------------
     def site_to_tcp(self, arm: int, p_site: np.ndarray, R_site: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
