@@ -68,6 +68,23 @@ def test_sdp_trace_follows_weight_changes_and_batch_sizes():
     assert torch.allclose(one, actions(p, {k: v[:1] for k, v in obs.items()}, noise[:1], False), rtol=0, atol=1e-12)
 
 
+def test_a_frozen_cache_traces_no_new_signature_and_keeps_its_traces():
+    p = sdp()
+    obs, noise = make_obs(b=2, n=64), torch.randn(2, 8, 1, 13, dtype=torch.float64)
+    traced = actions(p, obs, noise, True)
+    n = len(p._traces)
+    assert n > 0
+    p.freeze_traces()
+    one = {k: v[:1] for k, v in obs.items()}  # a new signature: runs eagerly, traces nothing
+    assert torch.allclose(actions(p, one, noise[:1], True), actions(p, one, noise[:1], False), rtol=0, atol=1e-12)
+    assert len(p._traces) == n
+    assert torch.equal(actions(p, obs, noise, True), traced)  # the traced signature still uses its trace
+    with torch.no_grad():  # new weights invalidate the trace: eager from now on, still the new weights' actions
+        for q in p.denoiser.parameters():
+            q.mul_(1.05)
+    assert torch.allclose(actions(p, obs, noise, True), actions(p, obs, noise, False), rtol=0, atol=1e-12)
+
+
 def test_tracing_keeps_training_modes_and_copies_start_without_traces():
     p = sdp()
     p.train()

@@ -11,7 +11,11 @@ optimizer step, ``load_state_dict`` or ``.to()`` makes the next call trace again
 The traced function must be a pure function of its tensor inputs and of the module's state, with no branch on tensor
 values (shape checks are fine: they ran once, while tracing, for the same shapes). The eager function stays the
 reference: ``tests/policies/test_traced.py`` checks that both give the same actions. The traces add to the process'
-memory (measured for the ``paper`` SDP in docs/performance.md).
+memory (measured for the ``paper`` SDP in docs/performance.md), and an evicted trace does not give all of it back:
+TorchScript keeps the types it made for the traced submodules in its global compilation unit (measured per
+``cpu-small`` SDP trace in docs/deployment.md, "Limits"). A process that meets
+unboundedly many signatures (a server) therefore calls :meth:`TraceCache.freeze` once its own shapes are traced:
+new signatures then run eagerly (the same numbers) and memory stays bounded.
 """
 
 from __future__ import annotations
@@ -60,6 +64,7 @@ class TraceCache:
 
     def __init__(self, max_entries: int = 4):
         self.max_entries = max_entries
+        self.frozen = False
         self._traces: OrderedDict[tuple, tuple[tuple, torch.jit.ScriptModule | None]] = OrderedDict()
 
     def __getstate__(self) -> dict:  # copies and pickles of a policy start with no traces (they hold the old weights)
@@ -74,6 +79,10 @@ class TraceCache:
     def clear(self) -> None:
         self._traces.clear()
 
+    def freeze(self) -> None:
+        """Trace nothing new from now on: signatures not traced yet (or whose weights changed) run eagerly."""
+        self.frozen = True
+
     def get(self, name: str, owner: nn.Module, fn: Callable[..., torch.Tensor],
             example: tuple[torch.Tensor, ...]) -> Callable[..., torch.Tensor]:
         """The frozen trace of ``fn`` for inputs shaped like ``example`` and ``owner``'s current weights; ``fn`` itself
@@ -84,6 +93,8 @@ class TraceCache:
         if hit is not None and hit[0] == stamp:
             self._traces.move_to_end(key)
             return fn if hit[1] is None else hit[1]
+        if self.frozen:
+            return fn
         traced = self._trace(owner, fn, example)
         self._traces[key] = (stamp, traced)
         self._traces.move_to_end(key)

@@ -73,6 +73,14 @@ class Policy(nn.Module):
         return torch.where(g > 0, torch.ones_like(g), -torch.ones_like(g))
 
     # ---- deployment -------------------------------------------------------------------------------------------------
+    def freeze_traces(self) -> None:
+        """Trace no new input signatures from now on (:meth:`sdp.policies._traced.TraceCache.freeze`): a server calls
+        this after tracing its own shapes, so that clients sending new shapes cannot grow its memory. A policy
+        without traced inference has nothing to freeze."""
+        cache = getattr(self, "_traces", None)
+        if cache is not None:
+            cache.freeze()
+
     def reset(self) -> None:
         """Clear the observation and action queues (call at the start of every episode)."""
         self._obs_queue.clear()

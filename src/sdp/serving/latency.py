@@ -7,25 +7,11 @@ from __future__ import annotations
 import statistics
 import threading
 import time
-from typing import Any
-
-import numpy as np
 
 from .client import PolicyClient
-from .server import PolicyServer
+from .server import Limits, PolicyServer, synthetic_observation
 
 __all__ = ["synthetic_observation", "measure_latency", "format_latency"]
-
-
-def synthetic_observation(config: dict[str, Any], batch: int = 1, seed: int = 0) -> dict[str, np.ndarray]:
-    """A valid observation history ``(batch, To, ...)`` for a policy config (random cloud, upright grippers)."""
-    rng = np.random.default_rng(seed)
-    to, a, n = int(config["n_obs_steps"]), int(config["n_arms"]), int(config["n_points"])
-    cloud = np.concatenate([rng.uniform(-0.3, 0.3, (batch, to, n, 3)), rng.uniform(0, 1, (batch, to, n, 3))], -1)
-    rot = np.broadcast_to(np.diag([1.0, -1.0, -1.0]), (batch, to, a, 3, 3))
-    return {"point_cloud": cloud.astype(np.float32),
-            "ee_pos": rng.uniform(-0.1, 0.1, (batch, to, a, 3)).astype(np.float32),
-            "ee_rot": np.ascontiguousarray(rot, dtype=np.float32), "gripper": np.zeros((batch, to, a, 1), np.float32)}
 
 
 def _summary(values: list[float]) -> dict[str, float]:
@@ -49,7 +35,7 @@ def measure_latency(policy, requests: int = 20, batch: int = 1, warmup: int = 2)
             if i >= warmup:
                 local.append(time.perf_counter() - t0)
     stop = threading.Event()
-    with PolicyServer(policy, port=0) as server:
+    with PolicyServer(policy, port=0, limits=Limits(max_batch=max(8, batch)), trace_batches=(batch,)) as server:
         thread = threading.Thread(target=server.serve, kwargs={"stop": stop}, daemon=True)
         thread.start()
         try:

@@ -24,8 +24,9 @@ from typing import Any
 import msgpack
 import numpy as np
 
-__all__ = ["VERSION", "OPS", "OBS_KEYS", "DTYPES", "MAX_NDIM", "DEFAULT_MAX_MESSAGE_BYTES", "ProtocolError",
-           "RemoteError", "encode_array", "decode_array", "pack", "unpack", "error_reply"]
+__all__ = ["VERSION", "OPS", "OBS_KEYS", "DTYPES", "MAX_NDIM", "DEFAULT_MAX_MESSAGE_BYTES", "MAX_ERROR_CHARS",
+           "ProtocolError", "RemoteError", "encode_array", "decode_array", "pack", "unpack", "error_text",
+           "error_reply"]
 
 VERSION = 1
 OPS = ("info", "ping", "predict")
@@ -33,6 +34,8 @@ OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")  # the policies' obser
 DTYPES = ("float16", "float32", "float64", "int32", "int64", "uint8", "bool")
 MAX_NDIM = 8
 DEFAULT_MAX_MESSAGE_BYTES = 64 * 2**20  # far above a batch of 32 histories of two 1024-point clouds
+MAX_ERROR_CHARS = 1000  # an error reply's text, at most
+MAX_REPLY_ITEMS = 4096  # entries of one map or list in a reply (info carries the policy's config)
 
 
 class ProtocolError(ValueError):
@@ -87,22 +90,32 @@ def pack(message: dict[str, Any]) -> bytes:
 
 def unpack(payload: bytes, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> dict[str, Any]:
     """A message map from msgpack bytes; raises :class:`ProtocolError` for anything else (garbage, a wrong version,
-    trailing bytes, a message over ``max_bytes``)."""
+    trailing bytes, a message over ``max_bytes``). The client reads replies with it; the server reads requests with
+    the stricter :func:`sdp.serving.bounded.read_request` (depth and lengths bounded, the token checked first)."""
     if len(payload) > max_bytes:
         raise ProtocolError(f"message of {len(payload)} bytes is over the limit of {max_bytes}")
     try:
-        message = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=True)
+        message = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=True, max_str_len=max_bytes,
+                                  max_bin_len=max_bytes, max_array_len=MAX_REPLY_ITEMS, max_map_len=MAX_REPLY_ITEMS,
+                                  max_ext_len=0)
     except Exception as e:  # msgpack raises several types for malformed input (ExtraData, ValueError, ...)
         raise ProtocolError(f"not a msgpack message ({type(e).__name__}: {e})") from None
     if not isinstance(message, dict):
         raise ProtocolError(f"a message must be a map, found {type(message).__name__}")
-    if message.get("v") != VERSION:
-        raise ProtocolError(f"protocol version must be {VERSION}, found {message.get('v')!r}")
+    v = message.get("v")
+    if type(v) is not int or v != VERSION:
+        raise ProtocolError(f"protocol version must be {VERSION} (an int), found {str(v)[:40]!r}")
     return message
 
 
-def error_reply(request_id: Any, error: BaseException) -> bytes:
-    """The error reply for ``error`` (its type name and message)."""
-    rid = request_id if isinstance(request_id, int) and not isinstance(request_id, bool) else None
+def error_text(error: BaseException, limit: int = MAX_ERROR_CHARS) -> str:
+    """``error``'s message, cut to ``limit`` characters (messages can quote a request)."""
     message = str(error.args[0]) if isinstance(error, KeyError) and error.args else str(error)
-    return pack({"id": rid, "ok": False, "kind": type(error).__name__, "error": message})
+    return message if len(message) <= limit else f"{message[:limit]}... ({len(message) - limit} more characters)"
+
+
+def error_reply(request_id: Any, error: BaseException) -> bytes:
+    """The error reply for ``error``: its type name and message (at most :data:`MAX_ERROR_CHARS` characters); the
+    request's id is echoed only where it is an int."""
+    rid = request_id if type(request_id) is int else None
+    return pack({"id": rid, "ok": False, "kind": type(error).__name__, "error": error_text(error)})
