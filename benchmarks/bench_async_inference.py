@@ -25,6 +25,8 @@ def start_server(run: str, steps: int) -> tuple[subprocess.Popen, int]:
            "--set", f"num_inference_steps={steps}"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     line = proc.stdout.readline()
+    while line and not line.startswith("serving"):  # the server's log lines (stderr) may come first
+        line = proc.stdout.readline()
     if not line.startswith("serving"):
         proc.kill()
         raise RuntimeError(f"sdp serve did not start: {line!r}")

@@ -120,7 +120,8 @@ def test_a_map_bomb_is_refused_at_the_token_before_it_is_decoded(server):
     ("float16 observation", _predict(obs=_obs(dtype=np.float16)), "dtype must be one of"),
     ("int noise", _predict(initial_noise=encode_array(np.zeros((1, 4, 1, 13), np.int64))), "'initial_noise': dtype"),
     ("float16 noise", _predict(initial_noise=encode_array(np.zeros((1, 4, 1, 13), np.float16))), "'initial_noise'"),
-    ("scalar noise", _predict(initial_noise={"nd": True, "dtype": "float32", "shape": [], "data": bytes(4)}), "'initial_noise'"),
+    ("scalar noise", _predict(initial_noise={"nd": True, "dtype": "float32", "shape": [], "data": bytes(4)}),
+     "'initial_noise'"),
     ("huge seed", _predict(seed=2**64 - 1), "'seed'"),
     ("duplicate key", _map(v=1, id=1) + msgpack.packb("id") + msgpack.packb(1), "appears twice"),
 ])

@@ -1,8 +1,8 @@
 """Bounded decoding of msgpack messages: what a request may cost the server is fixed before any of it is built.
 
-msgpack's own decoder builds whatever a message describes: a message of one-byte empty maps becomes one Python dict per
-byte, some sixty times the message's size, before any check can run. :class:`BoundedReader` walks a message object by object
-instead, peeking at each object's type byte (the msgpack format: <https://github.com/msgpack/msgpack/blob/master/spec.md>)
+msgpack's own decoder builds whatever a message describes: a message of one-byte empty maps becomes one Python dict
+per byte, some sixty times the message's size, before any check can run. :class:`BoundedReader` walks a message object
+by object instead, peeking at each object's type byte (the msgpack format: <https://github.com/msgpack/msgpack/blob/master/spec.md>)
 and checking, before the object is built, the nesting depth, every map's and array's length and every string's and
 byte string's length (:class:`Bounds`). A message's decoded size is then a small multiple of its own size.
 
