@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from sdp._keys import OBS_KEYS
+
 from . import cache as _cache
 from .episodes import Episode, check_orientation_key, iter_episodes
 from .resample import resample_point_clouds
@@ -34,7 +36,6 @@ from .validate import episode_quaternion_problems, open_demo_file, validate_file
 
 __all__ = ["DemoDataset", "OBS_KEYS", "ACTION_KEY"]
 
-OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")
 ACTION_KEY = "action"
 _LOW_DIM = ("ee_pos", "ee_rot", "gripper", "action")
 

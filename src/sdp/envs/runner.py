@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from sdp._keys import OBS_KEYS
+
 from .recording import caption_frames, save_gif, save_mp4, save_strip, video_caption
 from .scene import OVERVIEW_CAMERA
 from .seeds import EVAL_SEED
@@ -38,8 +40,6 @@ from .seeds import EVAL_SEED
 __all__ = ["run_episodes", "OBS_KEYS", "EVAL_SEED"]
 
 log = logging.getLogger(__name__)
-
-OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")
 
 
 def _policy_device(policy):

@@ -21,12 +21,12 @@ from safetensors.torch import save as save_safetensors
 from torch import nn
 
 from sdp._atomic import atomic_write_bytes
+from sdp._keys import OBS_KEYS
 
 from .config import PolicyConfig
 
 __all__ = ["Policy", "OBS_KEYS", "ACTION_KEY", "INFERENCE_FIELDS"]
 
-OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")
 ACTION_KEY = "action"
 INFERENCE_FIELDS = ("num_inference_steps", "sampler", "clip_sample", "n_action_steps", "jit_inference",
                     "binary_gripper")

@@ -24,13 +24,14 @@ from typing import Any
 import msgpack
 import numpy as np
 
+from sdp._keys import OBS_KEYS
+
 __all__ = ["VERSION", "OPS", "OBS_KEYS", "DTYPES", "MAX_NDIM", "DEFAULT_MAX_MESSAGE_BYTES", "MAX_ERROR_CHARS",
            "ProtocolError", "RemoteError", "encode_array", "decode_array", "pack", "unpack", "error_text",
            "error_reply"]
 
 VERSION = 1
 OPS = ("info", "ping", "predict")
-OBS_KEYS = ("point_cloud", "ee_pos", "ee_rot", "gripper")  # the policies' observation keys (sdp.policies.base)
 DTYPES = ("float16", "float32", "float64", "int32", "int64", "uint8", "bool")
 MAX_NDIM = 8
 DEFAULT_MAX_MESSAGE_BYTES = 64 * 2**20  # far above a batch of 32 histories of two 1024-point clouds
