@@ -1,9 +1,9 @@
 """``sdp results``: the records under ``results/`` and the documents made from them.
 
-``sdp results`` rewrites every ``<!-- results:NAME -->`` block of docs/results.md, docs/benchmark.md and README.md
-from the records (tables with 95 % intervals, chance rows as interval upper bounds) and draws
-``docs/results_NAME.png`` for each folder of policy records; ``--check`` only says which documents differ (exit 1),
-as the test does. ``sdp results chance --task T`` measures the scripted controls of a task
+``sdp results`` rewrites every ``<!-- results:NAME -->`` block of docs/results.md, docs/benchmark.md,
+docs/performance.md and README.md from the records (tables with 95 % intervals, chance rows as interval upper
+bounds) and draws ``docs/results_NAME.png`` for each folder of policy records; ``--check`` only says which documents
+differ (exit 1), as the test does. ``sdp results chance --task T`` measures the scripted controls of a task
 (100 episodes per tilt level by default, on the evaluation seeds) and writes one records file per control into
 ``results/chance/``.
 """
@@ -14,7 +14,7 @@ COMMAND = "results"
 HELP = "regenerate (or --check) the docs' tables from results/ records; measure chance levels"
 DESCRIPTION = __doc__
 
-DOCS = ("docs/results.md", "docs/benchmark.md", "README.md")
+DOCS = ("docs/results.md", "docs/benchmark.md", "docs/performance.md", "README.md")
 
 
 def add_arguments(parser) -> None:
