@@ -74,9 +74,12 @@ def run(args) -> int:
 
         from sdp.workflows.results import load_records, plot_table
 
-        for folder in sorted(p for p in Path(args.results).iterdir() if p.is_dir() and p.name != "chance"):
+        root = Path(args.results)
+        # one plot per folder that holds records itself (results/lift, results/screens/lift, ...), named by its path
+        for folder in sorted({p.parent for p in root.rglob("*.json")} - {root, root / "chance"}):
             if any(r["kind"] == "policy" for r in load_records(folder)):
-                print(f"plot: {plot_table(folder, Path(args.figures) / f'results_{folder.name}.png')}")
+                name = "_".join(folder.relative_to(root).parts)
+                print(f"plot: {plot_table(folder, Path(args.figures) / f'results_{name}.png')}")
     if not changed:
         print("every results block matches its records")
     return 1 if (args.check and changed) else 0
