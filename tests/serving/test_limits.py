@@ -16,10 +16,10 @@ import torch
 import zmq
 
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1] / "policies"))
-from policy_fixtures import SMALL_SDP, make_batch, make_obs  # noqa: E402
+from policy_fixtures import SMALL_SDP, make_obs  # noqa: E402
+from serve_fixtures import small_sdp  # noqa: E402
 
 from sdp.cli import serve as serve_cli  # noqa: E402
-from sdp.policies.sdp import SDPConfig, SphericalDiffusionPolicy  # noqa: E402
 from sdp.serving.protocol import MAX_ERROR_CHARS, encode_array, pack  # noqa: E402
 from sdp.serving.server import Limits, PolicyServer, RefusalLog, is_loopback  # noqa: E402
 
@@ -181,15 +181,8 @@ def test_refusals_are_logged_with_peer_and_reason_and_rate_limited(monkeypatch, 
     assert "PermissionError: token (5 more refused since the last line)" in lines[3]
 
 
-def _small_sdp():
-    torch.manual_seed(0)
-    policy = SphericalDiffusionPolicy(SDPConfig(**SMALL_SDP))
-    policy.fit_normalizer({k: v.float() for k, v in make_batch(b=8).items()})
-    return policy.eval()
-
-
 def test_new_shapes_from_clients_trace_nothing_and_get_the_eager_answer():
-    policy = _small_sdp()
+    policy = small_sdp()
     server = PolicyServer(policy, port=0)
     try:
         traced = len(policy._traces)

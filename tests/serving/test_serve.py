@@ -15,10 +15,10 @@ import torch
 import zmq
 
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1] / "policies"))
-from policy_fixtures import SMALL_SDP, make_batch, make_obs  # noqa: E402
+from policy_fixtures import SMALL_SDP, make_obs  # noqa: E402
+from serve_fixtures import save_run, stop  # noqa: E402
 
 from sdp.client import PolicyClient, RemoteError  # noqa: E402
-from sdp.policies.sdp import SDPConfig, SphericalDiffusionPolicy  # noqa: E402
 from sdp.serving.protocol import OBS_KEYS, encode_array, pack  # noqa: E402
 from sdp.serving.server import PolicyServer  # noqa: E402
 
@@ -31,12 +31,7 @@ def _numpy(obs):
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
-    torch.manual_seed(0)
-    policy = SphericalDiffusionPolicy(SDPConfig(**SMALL_SDP))
-    policy.fit_normalizer({k: v.float() for k, v in make_batch(b=8).items()})
-    run = tmp_path_factory.mktemp("run")
-    policy.save_pretrained(run / "policy")
-    return run
+    return save_run(tmp_path_factory.mktemp("run"))
 
 
 @pytest.fixture(scope="module")
@@ -54,11 +49,7 @@ def served(run_dir):
     assert line.startswith("serving"), f"sdp serve did not start: {line!r}"
     port = int(line.strip().rsplit(":", 1)[1])
     yield port
-    proc.terminate()
-    try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
+    stop(proc)
 
 
 def _local(run_dir):

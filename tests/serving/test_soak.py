@@ -13,10 +13,10 @@ import pytest
 import torch
 
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1] / "policies"))
-from policy_fixtures import SMALL_SDP, make_batch  # noqa: E402
+from policy_fixtures import SMALL_SDP  # noqa: E402
+from serve_fixtures import save_run, stop  # noqa: E402
 
 from sdp.policies import load_policy  # noqa: E402
-from sdp.policies.sdp import SDPConfig, SphericalDiffusionPolicy  # noqa: E402
 from sdp.serving.server import synthetic_observation  # noqa: E402
 from sdp.serving.soak import hostile_requests, new_point_counts, soak  # noqa: E402
 
@@ -26,11 +26,7 @@ MAX_MB, MAX_BATCH, MAX_POINTS = 2, 4, 256
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    torch.manual_seed(0)
-    policy = SphericalDiffusionPolicy(SDPConfig(**SMALL_SDP))
-    policy.fit_normalizer({k: v.float() for k, v in make_batch(b=8).items()})
-    run = tmp_path_factory.mktemp("run")
-    policy.save_pretrained(run / "policy")
+    run = save_run(tmp_path_factory.mktemp("run"))
     log = run / "serve.log"
     with open(log, "w") as err:
         proc = subprocess.Popen([sys.executable, "-m", "sdp", "serve", "--run", str(run), "--port", "0", "--threads",
@@ -39,11 +35,7 @@ def server(tmp_path_factory):
     line = proc.stdout.readline()
     assert line.startswith("serving"), f"sdp serve did not start: {line!r}; log: {log.read_text()[-2000:]}"
     yield proc, int(line.strip().rsplit(":", 1)[1]), run, log
-    proc.terminate()
-    try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
+    stop(proc)
 
 
 def test_soak_under_attack(server):

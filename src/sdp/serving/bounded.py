@@ -178,7 +178,6 @@ class Request:
     op: Any
     token: Any
     seed: Any
-    fields: tuple[str, ...]
     _payload: memoryview
     _spans: dict[str, tuple[int, int]]
 
@@ -229,4 +228,4 @@ def read_request(payload: bytes, max_bytes: int) -> Request:
     if rid is not None and (type(rid) is not int or not 0 <= rid <= MAX_ID):
         raise ProtocolError(f"'id' must be an int in [0, {MAX_ID}] or absent, found {short(rid)}")
     return Request(id=rid, op=small.get("op"), token=small.get("token"), seed=small.get("seed"),
-                   fields=tuple(small) + tuple(spans), _payload=memoryview(payload), _spans=spans)
+                   _payload=memoryview(payload), _spans=spans)
