@@ -24,6 +24,7 @@ from sdp._atomic import atomic_write_bytes
 from sdp._keys import OBS_KEYS
 
 from .config import PolicyConfig
+from .guidance import PrefixGuide
 
 __all__ = ["Policy", "OBS_KEYS", "ACTION_KEY", "INFERENCE_FIELDS"]
 
@@ -55,7 +56,10 @@ class Policy(nn.Module):
         raise NotImplementedError
 
     def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,
-                       generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:  # pragma: no cover
+                       generator: torch.Generator | None = None,
+                       guide: PrefixGuide | None = None) -> dict[str, torch.Tensor]:  # pragma: no cover
+        """``{"action": (B, H, A, 13)}`` world frame; ``guide`` (:class:`~sdp.policies.guidance.PrefixGuide`): sample
+        consistently with a previous plan (real-time chunking)."""
         raise NotImplementedError
 
     def roundtrip_actions(self, obs: dict[str, torch.Tensor], action: torch.Tensor) -> torch.Tensor:

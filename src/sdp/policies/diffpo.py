@@ -36,6 +36,7 @@ from ._traced import TraceCache
 from .base import Policy
 from .diffusion import PREDICTION_TYPES, NoiseScheduler
 from .diffusion_config import CPU_SMALL_SAMPLING, CPU_SMALL_SHARED, DiffusionConfig
+from .guidance import PrefixGuide, guided_denoiser
 from .normalizer import Normalizer
 from .validation import validate_batch
 
@@ -212,10 +213,12 @@ class DiffusionPolicyC(Policy):
 
     @torch.no_grad()
     def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,
-                       generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+                       generator: torch.Generator | None = None,
+                       guide: PrefixGuide | None = None) -> dict[str, torch.Tensor]:
         """Sample an action chunk ``{"action": (B, H, A, 13)}`` in the world frame (rotations on SO(3)).
 
         ``initial_noise (B, H, A, 10)`` is in the internal layout ``[p~, r0, r1, g~]`` of the policy's frame.
+        ``guide``: agree with a previous plan (:mod:`sdp.policies.guidance`).
         """
         obs = validate_batch(obs, self.config, with_action=False)
         c = self.config
@@ -235,7 +238,7 @@ class DiffusionPolicyC(Policy):
 
         x0 = initial_noise.flatten(2)
         traced = None
-        if c.jit_inference and not torch.is_grad_enabled():  # one frozen trace per signature and weights
+        if c.jit_inference and not torch.is_grad_enabled() and not (guide is not None and guide.needs_grad):
             traced = self._traces.get(f"denoise-{c.clip_sample}", self, step,
                                       (x0, torch.zeros(b, dtype=torch.long, device=x0.device), cond))
 
@@ -244,6 +247,10 @@ class DiffusionPolicyC(Policy):
                 return traced(x, t, cond)
             return step(x, t, cond)
 
+        if guide is not None:
+            guide.check(b, c.horizon, c.n_arms)
+            target = self._to_internal(guide.actions.to(x0), origin, axes).flatten(2)
+            denoise = guided_denoiser(self.scheduler, denoise, target, guide.weights, guide.method, guide.max_weight)
         x = self.scheduler.sample(denoise, x0, c.num_inference_steps, c.sampler, generator=generator)
         action = self._to_world(x.unflatten(2, (c.n_arms, INTERNAL_PER_ARM)), origin, axes)
         if not torch.isfinite(action).all():

@@ -95,16 +95,29 @@ class NoiseScheduler:
         ``prediction_type``). For ``epsilon`` returns ``(x - sqrt(abar) clip(x0)) / sqrt(1 - abar)``, which is what
         diffusers does internally with ``clip_sample=True``; ``clip`` decides what is preserved.
         """
-        if self.prediction_type == "sample":
-            return clip(pred)
-        abar = self._abar(t, x)
-        if self.prediction_type == "v_prediction":  # x0 = sqrt(abar) x - sqrt(1 - abar) v
-            x0 = abar.sqrt() * x - (1 - abar).sqrt() * pred
-            return (abar.sqrt() * x - clip(x0)) / (1 - abar).sqrt()
-        x0 = (x - (1 - abar).sqrt() * pred) / abar.sqrt()
-        return (x - abar.sqrt() * clip(x0)) / (1 - abar).sqrt()
+        return self.prediction_from_clean(clip(self.clean_estimate(pred, x, t)), x, t)
 
-    def _abar(self, t: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    def clean_estimate(self, pred: torch.Tensor, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """The clean-sample estimate ``x0`` of the network output ``pred`` at the noisy sample ``x (B, ...)``, steps
+        ``t (B,)``."""
+        if self.prediction_type == "sample":
+            return pred
+        abar = self.signal_level(t, x)
+        if self.prediction_type == "v_prediction":  # x0 = sqrt(abar) x - sqrt(1 - abar) v
+            return abar.sqrt() * x - (1 - abar).sqrt() * pred
+        return (x - (1 - abar).sqrt() * pred) / abar.sqrt()
+
+    def prediction_from_clean(self, x0: torch.Tensor, x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """The network output (``prediction_type``) whose clean-sample estimate at ``x``, ``t`` is ``x0``: the
+        inverse of :meth:`clean_estimate`."""
+        if self.prediction_type == "sample":
+            return x0
+        abar = self.signal_level(t, x)
+        if self.prediction_type == "v_prediction":
+            return (abar.sqrt() * x - x0) / (1 - abar).sqrt()
+        return (x - abar.sqrt() * x0) / (1 - abar).sqrt()
+
+    def signal_level(self, t: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
         """``abar_t`` shaped to broadcast against ``like (B, ...)``."""
         abar = self.ddpm.alphas_cumprod.to(device=like.device, dtype=like.dtype)[t]
         return abar.reshape(-1, *([1] * (like.dim() - 1)))
@@ -117,7 +130,7 @@ class NoiseScheduler:
             return x0
         if t is None:
             raise ValueError("the v_prediction target needs the timesteps t")
-        abar = self._abar(t, x0)
+        abar = self.signal_level(t, x0)
         return abar.sqrt() * noise - (1 - abar).sqrt() * x0
 
     def loss(self, pred: torch.Tensor, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor,

@@ -33,6 +33,7 @@ from .base import Policy
 from .canonical import actions_to_relative, actions_to_world, canonicalize_obs
 from .diffusion import LOSS_WEIGHTINGS, NoiseScheduler, clip_pose13
 from .diffusion_config import CPU_SMALL_SHARED, DiffusionConfig
+from .guidance import PrefixGuide, guided_denoiser
 from .normalizer import STATISTICS, Normalizer
 from .spherical_io import CHANNELS_PER_ARM, features_to_pose, pose_to_features
 from .validation import validate_batch
@@ -300,23 +301,26 @@ class SphericalDiffusionPolicy(Policy):
 
     @torch.no_grad()
     def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,
-                       generator: torch.Generator | None = None, reference: bool = False) -> dict[str, torch.Tensor]:
+                       generator: torch.Generator | None = None, reference: bool = False,
+                       guide: PrefixGuide | None = None) -> dict[str, torch.Tensor]:
         """Sample an action chunk ``{"action": (B, H, A, 13)}`` in the world frame (rotations on SO(3)).
 
         ``initial_noise (B, H, A, 13)`` is in the internal layout ``[p / s, r0, r1, r2, g~]`` (gripper-relative), so a
         caller can rotate it; with DDIM (``eta = 0``) the result is then a deterministic, equivariant function.
         ``B`` observations (e.g. one per environment) are sampled together. ``reference=True``: the unoptimised path
-        (module docstring), equal to the default to float precision.
+        (module docstring), equal to the default to float precision. ``guide``: agree with a previous plan (real-time
+        chunking, :mod:`sdp.policies.guidance`).
 
-        Runs under ``torch.inference_mode`` (less bookkeeping per operation than ``no_grad``); the returned tensor is an
-        ordinary one.
+        Runs under ``torch.inference_mode`` (less bookkeeping per operation than ``no_grad``; ``no_grad`` for a guide
+        that needs the denoiser's Jacobian); the returned tensor is an ordinary one.
         """
-        with torch.inference_mode():
-            action = self._sample(obs, initial_noise, generator, reference)
+        grad = guide is not None and guide.needs_grad
+        with torch.no_grad() if grad else torch.inference_mode():
+            action = self._sample(obs, initial_noise, generator, reference, guide)
         return {"action": action.clone()}
 
     def _sample(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None,
-                generator: torch.Generator | None, reference: bool) -> torch.Tensor:
+                generator: torch.Generator | None, reference: bool, guide: PrefixGuide | None) -> torch.Tensor:
         """:meth:`predict_action`'s body: the world-frame action chunk ``(B, H, A, 13)``."""
         obs = validate_batch(obs, self.config, with_action=False)
         c = self.config
@@ -343,7 +347,7 @@ class SphericalDiffusionPolicy(Policy):
                 projected = self.denoiser.project_condition(scene)  # scene part: once per chunk
             times = self._time_projections(b, initial_noise.device)  # timestep part: every step in one call
             traced = None
-            if jit:  # one trace per signature and weights, for every step
+            if jit and not (guide is not None and guide.needs_grad):  # one trace per signature and weights
                 example = (initial_noise, *projected, *next(iter(times.values())))
                 traced = self._traces.get("denoise", self, self._denoise_projected, example)
 
@@ -355,6 +359,10 @@ class SphericalDiffusionPolicy(Policy):
                     return traced(x, *projected, *tp)
                 return self._denoise(x, t, projected, tp)
 
+        if guide is not None:
+            guide.check(b, c.horizon, c.n_arms)
+            target = self._to_internal(guide.actions.to(initial_noise), can["current"])
+            denoise = guided_denoiser(self.scheduler, denoise, target, guide.weights, guide.method, guide.max_weight)
         x = self.scheduler.sample(denoise, initial_noise, c.num_inference_steps, c.sampler, generator=generator,
                                   clip=self._clip if c.clip_sample else None)
         action = self._to_world(x, can["current"])

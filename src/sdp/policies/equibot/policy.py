@@ -38,6 +38,7 @@ from ..canonical import actions_to_relative, actions_to_world, canonicalize_obs
 from ..diffpo import clip_prediction
 from ..diffusion import NoiseScheduler, clip_pose13
 from ..diffusion_config import CPU_SMALL_SAMPLING, CPU_SMALL_SHARED, DiffusionConfig
+from ..guidance import PrefixGuide, guided_denoiser
 from ..normalizer import STATISTICS, Normalizer
 from ..validation import validate_batch
 
@@ -209,11 +210,13 @@ class EquiBotPolicy(Policy):
 
     @torch.no_grad()
     def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,
-                       generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
+                       generator: torch.Generator | None = None,
+                       guide: PrefixGuide | None = None) -> dict[str, torch.Tensor]:
         """Sample ``{"action": (B, H, A, 13)}`` in the world frame (rotations on SO(3)).
 
         ``initial_noise (B, H, A, 13)`` is in the internal layout ``[p / s, r0, r1, r2, g~]``; rotate its vectors with
-        the scene and, with DDIM (eta 0), the output rotates the same way.
+        the scene and, with DDIM (eta 0), the output rotates the same way. ``guide``: agree with a previous plan
+        (:mod:`sdp.policies.guidance`).
         """
         obs = validate_batch(obs, self.config, with_action=False)
         c = self.config
@@ -229,6 +232,10 @@ class EquiBotPolicy(Policy):
             pred = self._denoise(x, t, cond)
             return clip_prediction(self.scheduler, pred, x, t, self._clip) if c.clip_sample else pred
 
+        if guide is not None:
+            guide.check(shape[0], c.horizon, c.n_arms)
+            target = self._to_internal(guide.actions.to(initial_noise), can["current"])
+            denoise = guided_denoiser(self.scheduler, denoise, target, guide.weights, guide.method, guide.max_weight)
         x = self.scheduler.sample(denoise, initial_noise, c.num_inference_steps, c.sampler, generator=generator)
         action = self._to_world(x, can["current"])
         if not torch.isfinite(action).all():
