@@ -2,7 +2,7 @@
 
 Floors, bottom to top (a package may import its own floor's packages only where ``ALLOWED`` says so)::
 
-    base        _atomic, _plot, _provenance, _keys, stats, geometry   (no other sdp import)
+    base        _atomic, _plot, _provenance, _keys, _chunking, stats, geometry   (no other sdp import)
     layers      so3, data                            (data: files and windows; no models)
     parts       encoders, denoisers, envs            (envs: the benchmark; no models)
     policies    policies
@@ -19,12 +19,13 @@ import pytest
 
 SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "sdp"
 
-BASE = {"_atomic", "_plot", "_provenance", "_keys", "stats", "geometry"}
+BASE = {"_atomic", "_plot", "_provenance", "_keys", "_chunking", "stats", "geometry"}
 # top-level module or package of sdp -> the other top-level names of sdp it may import
 ALLOWED: dict[str, set[str]] = {
     "_atomic": set(),
     "_provenance": set(),
     "_keys": set(),
+    "_chunking": set(),
     "_plot": {"_atomic"},
     "stats": set(),
     "geometry": set(),

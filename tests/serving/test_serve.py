@@ -122,7 +122,21 @@ def _bad_requests():
          "noise"),
         ("extra array field", pack({"id": 1, "op": "predict", "obs": {**good, "gripper": {**good["gripper"], "x": 1}}}),
          "unknown array fields"),
+        ("guide not a map", pack({"id": 1, "op": "predict", "obs": good, "guide": 3}), "'guide': expected a map"),
+        ("guide method", pack({"id": 1, "op": "predict", "obs": good,
+                               "guide": {**_good_guide(), "method": "ensemble"}}), "'guide.method'"),
+        ("guide weights", pack({"id": 1, "op": "predict", "obs": good,
+                                "guide": {**_good_guide(), "weights": _array(np.ones(3))}}),
+         "guide.weights must have shape"),
+        ("guide actions", pack({"id": 1, "op": "predict", "obs": good,
+                                "guide": {**_good_guide(), "actions": _array(np.zeros((1, 4, 1, 13)))}}),
+         "guide.actions must have shape"),
     ]
+
+
+def _good_guide():
+    h = SMALL_SDP["horizon"]
+    return {"actions": _array(np.zeros((1, h, 1, 13))), "weights": _array(np.ones(h))}
 
 
 def test_malformed_requests_get_error_replies_and_the_server_keeps_serving(served):
@@ -305,6 +319,61 @@ def test_asynchronous_select_action_switches_to_the_fresh_chunk():
     sources = sorted({int(o) for o, _ in got})
     assert sources[0] == 0 and len(sources) >= 5  # switched to a fresher chunk every few steps, not every 8
     assert client.stats["waits"] == 1  # only the first chunk was waited for
+
+
+class GuideRecordingPolicy(ScriptedPolicy):
+    """:class:`ScriptedPolicy` that takes a guide and keeps every guide it was given."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.guides = []
+
+    def predict_action(self, obs, initial_noise=None, generator=None, guide=None):
+        self.guides.append(guide)
+        return super().predict_action(obs, initial_noise, generator)
+
+
+def test_real_time_chunking_sends_the_previous_chunk_aligned_to_the_new_steps():
+    from sdp._chunking import soft_mask
+
+    policy = GuideRecordingPolicy()
+    server, close = _serve_in_thread(policy)
+    try:
+        with PolicyClient(port=server.port, timeout_s=TIMEOUT_S, guide="replace") as client:
+            for s in range(18):
+                client.select_action(_step_obs(s))
+            client.reset()
+            client.select_action(_step_obs(0))
+    finally:
+        close()
+    first, second, third, after_reset = policy.guides
+    assert first is None and after_reset is None  # nothing to agree with at an episode's start
+    assert second.method == "replace" and second.max_weight == 5.0
+    # requested at step 8 from the chunk of step 0 (H 12, To 2): new indices 0..3 are the old 8..11
+    np.testing.assert_array_equal(second.actions[0, :4, 0, 1].numpy(), [8, 9, 10, 11])
+    np.testing.assert_array_equal(second.actions[0, :4, 0, 0].numpy(), 0)  # all from the chunk of step 0
+    np.testing.assert_allclose(second.weights.numpy(), soft_mask(12, 1, 4), rtol=1e-6)
+    np.testing.assert_array_equal(third.actions[0, :4, 0, 0].numpy(), 8)  # the previous chunk is the one of step 8
+
+
+def test_served_guided_chunks_equal_the_local_policy_and_replace_keeps_the_plan(run_dir, served):
+    from sdp.policies.guidance import PrefixGuide, prefix_weights
+
+    obs = {k: v.float() for k, v in make_obs(b=1, n=64).items()}
+    h = SMALL_SDP["horizon"]
+    noise = torch.randn(1, h, 1, 13, generator=torch.Generator().manual_seed(2))
+    local_policy = _local(run_dir)
+    with torch.no_grad():
+        plan = local_policy.predict_action(obs, initial_noise=torch.randn(1, h, 1, 13))["action"]
+    weights = prefix_weights(h, 3, 6)
+    with PolicyClient(port=served, timeout_s=TIMEOUT_S) as client:
+        for method in ("guided", "replace"):
+            guide = {"actions": plan.numpy(), "weights": weights.numpy(), "method": method, "max_weight": 5.0}
+            remote = client.predict_action(_numpy(obs), initial_noise=noise.numpy(), guide=guide)["action"]
+            local = local_policy.predict_action(obs, initial_noise=noise, guide=PrefixGuide(plan, weights, method))
+            np.testing.assert_allclose(remote, local["action"].numpy(), atol=1e-4)
+            if method == "replace":
+                np.testing.assert_allclose(remote[:, :3], plan[:, :3].numpy(), atol=1e-4)
 
 
 def test_noise_seed_of_an_episode_fixes_every_chunk(served):

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import torch
 
+from sdp._chunking import soft_mask
+
 from .diffusion import NoiseScheduler
 
 __all__ = ["PrefixGuide", "GUIDE_METHODS", "prefix_weights", "guided_denoiser"]
@@ -36,21 +38,9 @@ GUIDE_METHODS = ("guided", "replace")
 
 
 def prefix_weights(horizon: int, frozen: int, overlap: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-    """The soft mask ``(horizon,)`` of real-time chunking: 1 on the first ``frozen`` steps, then an exponential decay
-    over the steps ``frozen .. overlap - 1`` (the rest of the previous plan), 0 from ``overlap`` on.
-
-    The decay is the paper's: ``c (e^c - 1) / (e - 1)`` with ``c`` running linearly from 1 (just after the frozen
-    steps) towards 0 (at ``overlap``)."""
-    if not 0 <= frozen <= overlap <= horizon:
-        raise ValueError(f"prefix_weights needs 0 <= frozen <= overlap <= horizon, got frozen={frozen}, "
-                         f"overlap={overlap}, horizon={horizon}")
-    w = torch.zeros(horizon, dtype=torch.float64)
-    w[:frozen] = 1.0
-    n = overlap - frozen
-    if n > 0:
-        c = torch.arange(n, 0, -1, dtype=torch.float64) / (n + 1)  # (n,) in (0, 1), first step nearest 1
-        w[frozen:overlap] = c * torch.expm1(c) / math.expm1(1.0)
-    return w.to(dtype)
+    """The soft mask ``(horizon,)`` of real-time chunking (:func:`sdp._chunking.soft_mask`): 1 on the first
+    ``frozen`` steps, an exponential decay over ``frozen .. overlap - 1`` (the rest of the previous plan), 0 after."""
+    return torch.from_numpy(soft_mask(horizon, frozen, overlap)).to(dtype)
 
 
 @dataclass(frozen=True)

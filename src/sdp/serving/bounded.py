@@ -8,9 +8,10 @@ byte string's length (:class:`Bounds`). A message's decoded size is then a small
 
 :func:`read_request` reads a request in two passes, so that the token is checked before anything large is decoded:
 pass one decodes the small top-level fields (``v``, ``id``, ``op``, ``token``, ``seed``) and only locates the bodies
-(``obs``, ``initial_noise``) by skipping them (a skip builds nothing); pass two (:meth:`Request.body`, called after
-the caller's checks) decodes a body. Every violation raises :class:`~sdp.serving.protocol.ProtocolError` naming the
-field, the bound and what was found; attacker-chosen text in a message is shortened (:func:`short`).
+(``obs``, ``initial_noise``, ``guide``) by skipping them (a skip builds nothing); pass two (:meth:`Request.body`,
+called after the caller's checks) decodes a body. Every violation raises
+:class:`~sdp.serving.protocol.ProtocolError` naming the field, the bound and what was found; attacker-chosen text
+in a message is shortened (:func:`short`).
 """
 
 from __future__ import annotations
@@ -25,9 +26,9 @@ from .protocol import MAX_NDIM, VERSION, ProtocolError
 __all__ = ["Bounds", "REQUEST_BOUNDS", "REQUEST_KEYS", "MAX_ID", "BoundedReader", "Request",
            "read_request", "short"]
 
-REQUEST_KEYS = ("v", "id", "op", "token", "obs", "initial_noise", "seed")
+REQUEST_KEYS = ("v", "id", "op", "token", "obs", "initial_noise", "seed", "guide")
 """Every key a request may carry (:mod:`sdp.serving.protocol`)."""
-_BODIES = ("obs", "initial_noise")
+_BODIES = ("obs", "initial_noise", "guide")
 MAX_ID = 2**63 - 1
 """Request ids are ints in ``[0, MAX_ID]``; anything else is refused and never echoed back."""
 
@@ -50,8 +51,9 @@ class Bounds:
 
 
 REQUEST_BOUNDS = Bounds(max_depth=4, max_items=max(len(REQUEST_KEYS), MAX_NDIM), max_str=1024, max_bin=2**40)
-"""A request: top map -> ``obs`` map -> array map -> ``shape`` list is depth 4; a map has at most one entry per known
-key; strings (keys, op, dtype, token) are short. ``max_bin`` is the message size limit, applied by the caller."""
+"""A request: top map -> ``obs`` (or ``guide``) map -> array map -> ``shape`` list is depth 4; a map has at most one
+entry per known key; strings (keys, op, dtype, token) are short. ``max_bin`` is the message size limit, applied by
+the caller."""
 
 # msgpack type bytes (spec): which first bytes start a map, an array, a string, a byte string or an extension
 _MAP = {0xDE, 0xDF} | set(range(0x80, 0x90))
@@ -182,7 +184,8 @@ class Request:
     _spans: dict[str, tuple[int, int]]
 
     def body(self, key: str) -> Any:
-        """Pass two: body ``key`` (``obs`` or ``initial_noise``) decoded under :data:`REQUEST_BOUNDS`, or None."""
+        """Pass two: body ``key`` (``obs``, ``initial_noise`` or ``guide``) decoded under :data:`REQUEST_BOUNDS`, or
+        None."""
         span = self._spans.get(key)
         if span is None:
             return None

@@ -15,6 +15,13 @@ of two modes:
 Why only the executed part: the later actions of a chunk are predictions further from their observation, and
 executing them measurably lowers success (docs/deployment.md).
 
+Real-time chunking (``guide="guided"`` or ``"replace"``, either mode): every request after an episode's first carries
+the previous chunk re-indexed to the new request's steps and its soft mask (:func:`sdp._chunking.aligned_plan`): the
+past steps and the actions still queued (which the robot executes while the server samples) frozen, the rest of the
+previous chunk's horizon decaying. The server samples the new chunk consistently with it
+(:mod:`sdp.policies.guidance`), so the switch to a new chunk continues the motion instead of jumping to another
+sample.
+
 Timeline of an asynchronous switch (``To = 2``, ``n_action_steps = 8``, ``threshold = 4``)::
 
     step s:    4 actions left -> request with observations o[s-1], o[s]; execute the old a[s]
@@ -34,6 +41,8 @@ from collections import deque
 from typing import Any
 
 import numpy as np
+
+from sdp._chunking import aligned_plan
 
 from .protocol import (
     DEFAULT_MAX_MESSAGE_BYTES,
@@ -59,11 +68,16 @@ class PolicyClient:
         asynchronous: how :meth:`select_action` fetches chunks (see the module docstring).
         threshold: asynchronous mode: request the next chunk when this many actions or fewer are left in the
             queue (default: ``n_action_steps // 2``; about the inference latency in control steps is best).
+        guide: real-time chunking by ``"guided"`` (the published guidance, one backward pass per denoising step on
+            the server) or ``"replace"`` (inpainting without the backward pass); None: independent chunks.
+        guide_max_weight: the guidance clip of ``"guided"``.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 5555, token: str | None = None, timeout_s: float = 30.0,
                  max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES, asynchronous: bool = False,
-                 threshold: int | None = None):
+                 threshold: int | None = None, guide: str | None = None, guide_max_weight: float = 5.0):
+        if guide not in (None, "guided", "replace"):
+            raise ValueError(f"guide must be None, 'guided' or 'replace', got {guide!r}")
         self.endpoint = f"tcp://{host}:{port}"
         self.token = token
         self.timeout_s = float(timeout_s)
@@ -84,6 +98,10 @@ class PolicyClient:
         self._pending_step = 0
         self._step = 0
         self._noise_seed: int | None = None
+        self.guide = guide
+        self.guide_max_weight = float(guide_max_weight)
+        self._chunk: np.ndarray | None = None  # the chunk in use (B, H, A, 13) and the step it was requested at
+        self._chunk_step = 0
 
     # ---- transport (runs in the worker thread) ----------------------------------------------------------------------
     def _socket(self):
@@ -151,19 +169,25 @@ class PolicyClient:
         return n // 2 if self._threshold is None else int(self._threshold)
 
     @staticmethod
-    def _predict_message(obs: dict[str, Any], initial_noise: Any = None, seed: int | None = None) -> dict[str, Any]:
+    def _predict_message(obs: dict[str, Any], initial_noise: Any = None, seed: int | None = None,
+                         guide: dict[str, Any] | None = None) -> dict[str, Any]:
         message: dict[str, Any] = {"op": "predict", "obs": {k: encode_array(np.asarray(v)) for k, v in obs.items()}}
         if initial_noise is not None:
             message["initial_noise"] = encode_array(np.asarray(initial_noise))
         if seed is not None:
             message["seed"] = int(seed)
+        if guide is not None:
+            message["guide"] = {**guide, "actions": encode_array(np.asarray(guide["actions"])),
+                                "weights": encode_array(np.asarray(guide["weights"]))}
         return message
 
-    def predict_action(self, obs: dict[str, Any], initial_noise: Any = None,
-                       seed: int | None = None) -> dict[str, np.ndarray]:
+    def predict_action(self, obs: dict[str, Any], initial_noise: Any = None, seed: int | None = None,
+                       guide: dict[str, Any] | None = None) -> dict[str, np.ndarray]:
         """``{"action": (B, H, A, 13)}`` for observation histories ``obs`` (keys of ``OBS_KEYS``, each ``(B, To,
-        ...)``); ``initial_noise`` ``(B, H, A, 13)`` or ``seed`` fix the sampler's noise on the server."""
-        result = self.request(self._predict_message(obs, initial_noise, seed))
+        ...)``); ``initial_noise`` ``(B, H, A, 13)`` or ``seed`` fix the sampler's noise on the server. ``guide``:
+        ``{"actions": (B, H, A, 13), "weights": (H,), "method": ..., "max_weight": ...}``, a previous plan to agree
+        with (:class:`sdp.policies.guidance.PrefixGuide`; :func:`sdp._chunking.aligned_plan` builds one)."""
+        result = self.request(self._predict_message(obs, initial_noise, seed, guide))
         return {"action": decode_array(result["action"], "action")}
 
     def reset(self, noise_seed: int | None = None) -> None:
@@ -175,6 +199,7 @@ class PolicyClient:
         self._queue.clear()
         self._pending = None  # a chunk still on its way belongs to the old episode: dropped when it arrives
         self._step = 0
+        self._chunk = None
 
     def select_action(self, obs_step: dict[str, Any]) -> np.ndarray:
         """One control step: push ``obs_step`` (keys of ``OBS_KEYS`` without the ``To`` axis), return ``(B, A, 13)``."""
@@ -197,7 +222,13 @@ class PolicyClient:
     # ---- the queues -------------------------------------------------------------------------------------------------
     def _request_chunk(self) -> tuple[concurrent.futures.Future, int]:
         history = {k: np.stack([o[k] for o in self._obs], axis=1) for k in OBS_KEYS}
-        return self._submit(self._predict_message(history, seed=self._noise_seed)), self._step
+        guide = None
+        if self.guide is not None and self._chunk is not None:
+            plan, weights = aligned_plan(self._chunk, self._chunk_step, self._step, int(self.config["n_obs_steps"]),
+                                         committed=len(self._queue))
+            guide = {"actions": plan, "weights": weights, "method": self.guide, "max_weight": self.guide_max_weight}
+        message = self._predict_message(history, seed=self._noise_seed, guide=guide)
+        return self._submit(message), self._step
 
     def _use(self, result: dict[str, Any], requested_at: int) -> bool:
         """Replace the queue by the chunk's actions from this step on; False if the chunk is already used up."""
@@ -209,6 +240,7 @@ class PolicyClient:
             self.stats["stale"] += 1
             return False
         self._queue = deque(chunk[:, i] for i in range(first, end))
+        self._chunk, self._chunk_step = chunk, requested_at
         return True
 
     def _wait_for(self, pending: tuple[concurrent.futures.Future, int]) -> None:

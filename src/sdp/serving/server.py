@@ -244,11 +244,40 @@ class PolicyServer:
             if type(seed) is not int or not 0 <= seed < 2**63:
                 raise ProtocolError(f"'seed': expected an int in [0, 2**63), found {short(seed)}")
             generator = torch.Generator(device=device).manual_seed(seed)
+        guide = self._guide(request.body("guide"))
+        extra = {} if guide is None else {"guide": guide}  # a policy without guidance never sees the argument
         t0 = time.perf_counter()
         with torch.no_grad():
-            action = self.policy.predict_action(obs, initial_noise=noise, generator=generator)["action"]
+            action = self.policy.predict_action(obs, initial_noise=noise, generator=generator, **extra)["action"]
         action = action.detach().to("cpu").numpy()
         return {"action": encode_array(np.asarray(action))}, time.perf_counter() - t0
+
+    def _guide(self, body: Any):
+        """The request's ``guide`` map (``actions``, ``weights``, optional ``method`` and ``max_weight``) as a
+        :class:`~sdp.policies.guidance.PrefixGuide`, or None; its shapes are checked by the policy."""
+        if body is None:
+            return None
+        import torch
+
+        from sdp.policies.guidance import GUIDE_METHODS, PrefixGuide
+
+        if not isinstance(body, dict) or not {"actions", "weights"} <= set(body) or \
+                not set(body) <= {"actions", "weights", "method", "max_weight"}:
+            found = sorted(body) if isinstance(body, dict) else type(body).__name__
+            raise ProtocolError(f"'guide': expected a map with 'actions' and 'weights' (and optionally 'method', "
+                                f"'max_weight'), found {short(found, 80)}")
+        method, beta = body.get("method", "guided"), body.get("max_weight", 5.0)
+        if method not in GUIDE_METHODS:
+            raise ProtocolError(f"'guide.method': expected one of {list(GUIDE_METHODS)}, found {short(method)}")
+        if type(beta) not in (int, float) or not 0 < beta < 1e6:
+            raise ProtocolError(f"'guide.max_weight': expected a number in (0, 1e6), found {short(beta)}")
+        device, dtype = self.policy.device, self.policy.dtype
+        actions = torch.from_numpy(self._array(body["actions"], "guide.actions")).to(device, dtype)
+        weights = decode_array(body["weights"], "guide.weights")
+        if weights.dtype.name not in FLOAT_DTYPES or weights.ndim not in (1, 2) or weights.size > 4096:
+            raise ProtocolError(f"'guide.weights': expected a float array (H,) or (B, H), found {weights.dtype.name} "
+                                f"of shape {tuple(weights.shape)}")
+        return PrefixGuide(actions, torch.from_numpy(weights).to(device, dtype), method=method, max_weight=float(beta))
 
     def handle(self, payload: bytes, peer: str = "?") -> bytes:
         """The reply to one request (an error reply for anything that fails; never raises)."""
