@@ -1,13 +1,22 @@
 """Synchronous against asynchronous inference through ``sdp serve``, on the benchmark in wall-clock time.
 
-    python benchmarks/bench_async_inference.py --run runs/lift --task lift --episodes 30 --steps 8 48
+    python benchmarks/bench_async_inference.py --run runs/lift --task lift --episodes 30 --steps 8 48 \
+        --modes sync async rtc-guided
 
 For each DDIM step count (``--steps``: more steps, slower inference, the same weights) a server is started in its own
 process (``sdp serve --set num_inference_steps=K``, one torch thread), its latency measured, and the same episodes
-(seeds 100000 + e) run twice through :func:`sdp.workflows.realtime.realtime_episodes`: with a synchronous client and
-with an asynchronous one. The table gives success with its 95 % interval, the rate of policy actions per second of
-episode time against the 20 Hz controller, and the share of ticks spent holding while waiting. Results go to
-``--out`` as JSON and Markdown.
+(seeds ``--seed`` + e, the tuning range by default) run once per client mode (``--modes``) through
+:func:`sdp.workflows.realtime.realtime_episodes`:
+
+- ``sync``: the robot waits for every chunk;
+- ``async``: the next chunk is requested while the current one executes, chunks sampled independently;
+- ``rtc-guided`` / ``rtc-replace``: asynchronous with real-time chunking (:mod:`sdp.policies.guidance`), the next
+  chunk sampled consistently with the actions already committed (guidance through the denoiser's Jacobian, or
+  inpainting of the clean estimate);
+- ``sync-rtc-guided``: synchronous with the same guidance (consistency without the asynchrony).
+
+The table gives success with its 95 % interval, the rate of policy actions per second of episode time against the
+20 Hz controller, and the share of ticks spent holding while waiting. Results go to ``--out`` as JSON and Markdown.
 """
 
 from __future__ import annotations
@@ -18,6 +27,15 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+
+MODES = {  # client mode -> PolicyClient arguments
+    "sync": {},
+    "async": {"asynchronous": True},
+    "rtc-guided": {"asynchronous": True, "guide": "guided"},
+    "rtc-replace": {"asynchronous": True, "guide": "replace"},
+    "sync-rtc-guided": {"guide": "guided"},
+}
 
 
 def start_server(run: str, steps: int) -> tuple[subprocess.Popen, int]:
@@ -42,7 +60,9 @@ def main() -> None:
     ap.add_argument("--steps", type=int, nargs="+", default=[8, 48], help="DDIM steps of the served policy")
     ap.add_argument("--threshold", type=int, help="asynchronous client's threshold (default: the client's)")
     ap.add_argument("--same-noise", action="store_true", help="every chunk of an episode from the same initial noise")
-    ap.add_argument("--seed", type=int, default=100_000, help="seed of episode 0 (default: the evaluation seeds)")
+    ap.add_argument("--modes", nargs="+", default=["sync", "async", "rtc-guided"], choices=sorted(MODES),
+                    help="client modes, each run on the same episodes")
+    ap.add_argument("--seed", type=int, default=100_000, help="seed of episode 0 (default: the tuning seeds)")
     ap.add_argument("--out", default="async_inference")
     args = ap.parse_args()
 
@@ -65,10 +85,9 @@ def main() -> None:
                     probe.predict_action(obs)
                     infer.append(probe.last_timing["round_trip_s"])
                 latency_ms = 1e3 * sorted(infer)[len(infer) // 2]
-            for mode in ("sync", "async"):
+            for mode in args.modes:
                 t0 = time.perf_counter()
-                with PolicyClient(port=port, timeout_s=600, asynchronous=mode == "async",
-                                  threshold=args.threshold) as client:
+                with PolicyClient(port=port, timeout_s=600, threshold=args.threshold, **MODES[mode]) as client:
                     res = realtime_episodes(client, args.task, args.tilt, args.episodes, seed=args.seed,
                                             same_noise=args.same_noise)
                 row = {"ddim_steps": steps, "mode": mode, "same_noise": args.same_noise, "round_trip_ms": latency_ms,
@@ -76,7 +95,7 @@ def main() -> None:
                        "per_episode": res["episodes"]}
                 rows.append(row)
                 lo, hi = res["interval"]
-                print(f"DDIM {steps:3d} ({latency_ms:6.0f} ms) {mode:5s}: {res['successes']}/{res['n']} "
+                print(f"DDIM {steps:3d} ({latency_ms:6.0f} ms) {mode:15s}: {res['successes']}/{res['n']} "
                       f"[{100 * lo:.0f}-{100 * hi:.0f}], {res['policy_action_rate_hz']:.1f} actions/s, "
                       f"held {100 * res['held_fraction']:.0f} %", flush=True)
                 (out / "results.json").write_text(json.dumps(rows, indent=2))
