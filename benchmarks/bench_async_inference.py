@@ -28,7 +28,6 @@ import sys
 import time
 from pathlib import Path
 
-
 MODES = {  # client mode -> PolicyClient arguments
     "sync": {},
     "async": {"asynchronous": True},
