@@ -170,78 +170,26 @@ class RsSquareTask(RobosuiteTask):
         it when the target stops, so before the descent to the handle, the close, each re-centring and the lowering the
         expert waits (up to 30 control steps each) for the arm to reach its command and, over the peg, for the nut to
         be still (:func:`_wait`)."""
-        tab = sim.table
         speed = rng.uniform(0.8, 1.25)
         peg_top = float(self.peg_local[self.peg][2]) + float(sim.model.geom_size[self._peg_geom(sim)][2])
         hover = peg_top + self.half + rng.uniform(0.015, 0.03)  # nut centre above the table while carrying
-        release = rng.uniform(0.03, 0.04)  # nut centre above the table when the fingers open
-        held = {}
-
-        def carry_pose(s, height: float):
-            o, R_off = held["offset"], held["R_off"]
-            R_tcp = tab.R @ rot_z(held["yaw"]) @ R_off.T  # the nut flat, its sides along the peg's
-            goal = tab.to_world(self.peg_table(s) + np.array([0.0, 0.0, height]))
-            return goal - R_tcp @ o, R_tcp
-
-        def small_turn(s):
-            """Choose the place alignment; whether the turn to it is small enough to be made during the carry."""
-            held["offset"], held["R_off"] = in_hand_offset(s, self.nut)
-            held["yaw"] = self._place_yaw(s, hover)
-            psi = planar_yaw(self.nut_table(s)[1])
-            return abs(float(np.angle(np.exp(1j * (held["yaw"] - psi))))) < self.TURN_IN_PLACE
-
-        def turn(s):
-            """Turn the nut about the approach axis to its place alignment, the TCP in place: a turn of more than
-            ``TURN_IN_PLACE`` is made here, near the robot (mostly by the last joint), not on the way to the peg at the
-            edge of the arm's reach."""
-            p, _ = s.command
-            return p, (tab.R @ rot_z(held["yaw"]) @ held["R_off"].T)[None]
-
-        def carry(s):
-            held["offset"], held["R_off"] = in_hand_offset(s, self.nut)
-            p, R = carry_pose(s, hover)
-            return p[None], R[None]
-
-        def centre(s):
-            """The command shifted by the nut's remaining error (position, table frame; yaw), at most 3 cm."""
-            p_cmd, R_cmd = s.command
-            nut = s.data.xpos[self.nut]
-            goal_nut = tab.to_world(self.peg_table(s) + np.array([0.0, 0.0, hover]))
-            e = goal_nut - nut
-            e = e * min(1.0, 0.03 / max(float(np.linalg.norm(e)), 1e-9))
-            psi = planar_yaw(self.nut_table(s)[1])
-            dpsi = float(np.angle(np.exp(1j * (held["yaw"] - psi) * 4)) / 4)  # square: modulo 90 degrees
-            R = tab.R @ rot_z(dpsi) @ tab.R.T @ R_cmd[0]
-            return (p_cmd[0] + e)[None], R[None]
-
-        def lower(s):
-            p, R = s.command
-            return (p[0] + (release - hover) * tab.normal)[None], R[0][None]
-
-        def lift(s):
-            p, R = s.command
-            h = tab.to_table(s.data.xpos[self.nut])[2]
-            return (p[0] + (hover + 0.01 - h) * tab.normal)[None], R[0][None]
-
-        def retreat(s):
-            p, R = s.command
-            return (p[0] + 0.08 * tab.normal)[None], R[0][None]
-
+        m = _PlaceMoves(self, sim.table, hover, release=rng.uniform(0.03, 0.04))
         pregrasp, align, descend, close = pick_phases(sim, rng, self.nut, self.GRASP_HEIGHT, symmetry=2,
                                                       yaw_offset=np.pi / 2, speed=speed, along=self.GRASP_ALONG,
                                                       align_height=0.03)
         return PhaseExpert(sim, [
             pregrasp, *_wait(sim, [-1.0], tol=0.006), align, *_wait(sim, [-1.0]), descend,
             hold_phase(rng, SETTLE_BEFORE_CLOSE, [-1.0], "settle"), *_wait(sim, [-1.0]), close,
-            Phase("lift", lift, speed_steps(rng, 1.2, speed), [1.0]),
-            Phase("turn", turn, speed_steps(rng, 2.0, speed), [1.0], skip=small_turn), *_wait(sim, [1.0], tol=0.01),
-            Phase("carry", carry, speed_steps(rng, self.CARRY_SECONDS, speed), [1.0]),
+            Phase("lift", m.lift, speed_steps(rng, 1.2, speed), [1.0]),
+            Phase("turn", m.turn, speed_steps(rng, 2.0, speed), [1.0], skip=m.small_turn),
+            *_wait(sim, [1.0], tol=0.01),
+            Phase("carry", m.carry, speed_steps(rng, self.CARRY_SECONDS, speed), [1.0]),
             hold_phase(rng, 0.4, [1.0], "hover"), *_wait(sim, [1.0], body=self.nut),
-            Phase("centre", centre, speed_steps(rng, 0.4, 1.0), [1.0]), *_wait(sim, [1.0], body=self.nut),
-            Phase("centre2", centre, speed_steps(rng, 0.3, 1.0), [1.0]), *_wait(sim, [1.0], body=self.nut),
-            Phase("lower", lower, speed_steps(rng, 1.0, speed), [1.0]),
+            Phase("centre", m.centre, speed_steps(rng, 0.4, 1.0), [1.0]), *_wait(sim, [1.0], body=self.nut),
+            Phase("centre2", m.centre, speed_steps(rng, 0.3, 1.0), [1.0]), *_wait(sim, [1.0], body=self.nut),
+            Phase("lower", m.lower, speed_steps(rng, 1.0, speed), [1.0]),
             hold_phase(rng, 0.4, [-1.0], "release"),
-            Phase("retreat", retreat, speed_steps(rng, 0.8, speed), [-1.0]),
+            Phase("retreat", m.retreat, speed_steps(rng, 0.8, speed), [-1.0]),
         ])
 
     def _place_yaw(self, sim, height: float) -> float:
@@ -303,3 +251,62 @@ def _rot(q_wxyz) -> np.ndarray:
     mujoco.mju_quat2Mat(R, np.asarray(q_wxyz, dtype=np.float64))
     return R.reshape(3, 3)
 
+
+class _PlaceMoves:
+    """The targets of :meth:`RsSquareTask.expert` after the grasp: each method maps the sim to the command
+    ``(positions (1, 3), rotations (1, 3, 3))`` of one phase. ``hover``: nut centre above the table while carrying;
+    ``release``: when the fingers open. The nut's pose in the hand and the place yaw are measured on the way
+    (``in_hand_offset``, ``_place_yaw``) and kept here."""
+
+    def __init__(self, task: RsSquareTask, tab, hover: float, release: float):
+        self.task, self.tab, self.hover, self.release = task, tab, hover, release
+        self.offset = self.R_off = self.yaw = None
+
+    def carry_pose(self, s, height: float):
+        R_tcp = self.tab.R @ rot_z(self.yaw) @ self.R_off.T  # the nut flat, its sides along the peg's
+        goal = self.tab.to_world(self.task.peg_table(s) + np.array([0.0, 0.0, height]))
+        return goal - R_tcp @ self.offset, R_tcp
+
+    def small_turn(self, s) -> bool:
+        """Choose the place alignment; whether the turn to it is small enough to be made during the carry."""
+        self.offset, self.R_off = in_hand_offset(s, self.task.nut)
+        self.yaw = self.task._place_yaw(s, self.hover)
+        psi = planar_yaw(self.task.nut_table(s)[1])
+        return abs(float(np.angle(np.exp(1j * (self.yaw - psi))))) < self.task.TURN_IN_PLACE
+
+    def turn(self, s):
+        """Turn the nut about the approach axis to its place alignment, the TCP in place: a turn of more than
+        ``TURN_IN_PLACE`` is made here, near the robot (mostly by the last joint), not on the way to the peg at the
+        edge of the arm's reach."""
+        p, _ = s.command
+        return p, (self.tab.R @ rot_z(self.yaw) @ self.R_off.T)[None]
+
+    def carry(self, s):
+        self.offset, self.R_off = in_hand_offset(s, self.task.nut)
+        p, R = self.carry_pose(s, self.hover)
+        return p[None], R[None]
+
+    def centre(self, s):
+        """The command shifted by the nut's remaining error (position, table frame; yaw), at most 3 cm."""
+        p_cmd, R_cmd = s.command
+        nut = s.data.xpos[self.task.nut]
+        goal_nut = self.tab.to_world(self.task.peg_table(s) + np.array([0.0, 0.0, self.hover]))
+        e = goal_nut - nut
+        e = e * min(1.0, 0.03 / max(float(np.linalg.norm(e)), 1e-9))
+        psi = planar_yaw(self.task.nut_table(s)[1])
+        dpsi = float(np.angle(np.exp(1j * (self.yaw - psi) * 4)) / 4)  # square: modulo 90 degrees
+        R = self.tab.R @ rot_z(dpsi) @ self.tab.R.T @ R_cmd[0]
+        return (p_cmd[0] + e)[None], R[None]
+
+    def lower(self, s):
+        p, R = s.command
+        return (p[0] + (self.release - self.hover) * self.tab.normal)[None], R[0][None]
+
+    def lift(self, s):
+        p, R = s.command
+        h = self.tab.to_table(s.data.xpos[self.task.nut])[2]
+        return (p[0] + (self.hover + 0.01 - h) * self.tab.normal)[None], R[0][None]
+
+    def retreat(self, s):
+        p, R = s.command
+        return (p[0] + 0.08 * self.tab.normal)[None], R[0][None]
