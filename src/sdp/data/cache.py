@@ -270,6 +270,48 @@ def _fsync_dir(folder: Path) -> None:
             os.close(fd)
 
 
+def _build_entry(cache_dir: Path, final: Path, sources: list[Path], identities: list, digests: list[str],
+                 options: dict[str, Any], build: Callable[[Path], dict[str, Any]]) -> None:
+    """Build the entry ``final`` in a temporary folder beside it, then rename it into place (under the entry's
+    lock; :func:`open_or_build`)."""
+    name = final.name
+    tmp = cache_dir / f".tmp-{name}-{socket.gethostname()}-{os.getpid()}-{secrets.token_hex(4)}"
+    try:
+        tmp.mkdir()
+        extra = build(tmp)
+        if [_identity(s) for s in sources] != identities:
+            changed = [str(s) for s, i in zip(sources, identities) if _identity(s) != i]
+            raise RuntimeError(f"{', '.join(changed)} changed while its data cache was built (a collection still "
+                               f"writing it?); run again once it is finished")
+        arrays = {}
+        for npy in sorted(tmp.glob("*.npy")):
+            a = np.load(npy, mmap_mode="r")
+            arrays[npy.stem] = {"shape": list(a.shape), "dtype": str(a.dtype)}
+            del a
+        meta = {"format": FORMAT, "sources": [{"path": str(s), "size": i[2], "sha256": d}
+                                              for s, i, d in zip(sources, identities, digests)],
+                "options": options, "arrays": arrays, **extra}
+        atomic_write_bytes(tmp / "meta.json", json.dumps(meta, indent=1).encode())
+        _fsync_dir(tmp)
+        try:
+            os.rename(tmp, final)
+        except OSError:  # another process (without a working lock) was first: use its entry
+            if _open_entry(final) is None:
+                raise
+            shutil.rmtree(tmp, ignore_errors=True)
+        _fsync_dir(cache_dir)
+    except OSError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if e.errno not in _WRITE_ERRORS:  # a source that cannot be read: its own message
+            raise
+        raise OSError(e.errno, f"cannot write the data cache entry {final} ({e}); free space there, choose "
+                               f"another folder (cache=PATH, --data-cache PATH or ${CACHE_ENV}) or turn the cache "
+                               f"off") from e
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def open_or_build(cache_dir: str | os.PathLike, paths: Sequence[str | os.PathLike], options: dict[str, Any],
                   build: Callable[[Path], dict[str, Any]]) -> CacheEntry:
     """The entry of the files ``paths`` loaded with ``options`` (JSON values) in ``cache_dir``, built first if it is
@@ -306,41 +348,7 @@ def open_or_build(cache_dir: str | os.PathLike, paths: Sequence[str | os.PathLik
                 final.rename(trash)
             shutil.rmtree(trash, ignore_errors=True)
         _remove_stale_temporaries(cache_dir, name)
-        tmp = cache_dir / f".tmp-{name}-{socket.gethostname()}-{os.getpid()}-{secrets.token_hex(4)}"
-        try:
-            tmp.mkdir()
-            extra = build(tmp)
-            if [_identity(s) for s in sources] != identities:
-                changed = [str(s) for s, i in zip(sources, identities) if _identity(s) != i]
-                raise RuntimeError(f"{', '.join(changed)} changed while its data cache was built (a collection still "
-                                   f"writing it?); run again once it is finished")
-            arrays = {}
-            for npy in sorted(tmp.glob("*.npy")):
-                a = np.load(npy, mmap_mode="r")
-                arrays[npy.stem] = {"shape": list(a.shape), "dtype": str(a.dtype)}
-                del a
-            meta = {"format": FORMAT, "sources": [{"path": str(s), "size": i[2], "sha256": d}
-                                                  for s, i, d in zip(sources, identities, digests)],
-                    "options": options, "arrays": arrays, **extra}
-            atomic_write_bytes(tmp / "meta.json", json.dumps(meta, indent=1).encode())
-            _fsync_dir(tmp)
-            try:
-                os.rename(tmp, final)
-            except OSError:  # another process (without a working lock) was first: use its entry
-                if _open_entry(final) is None:
-                    raise
-                shutil.rmtree(tmp, ignore_errors=True)
-            _fsync_dir(cache_dir)
-        except OSError as e:
-            shutil.rmtree(tmp, ignore_errors=True)
-            if e.errno not in _WRITE_ERRORS:  # a source that cannot be read: its own message
-                raise
-            raise OSError(e.errno, f"cannot write the data cache entry {final} ({e}); free space there, choose "
-                                   f"another folder (cache=PATH, --data-cache PATH or ${CACHE_ENV}) or turn the cache "
-                                   f"off") from e
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+        _build_entry(cache_dir, final, sources, identities, digests, options, build)
         entry = _open_entry(final)
         if entry is None:  # pragma: no cover - renamed complete, so only outside interference gets here
             raise OSError(f"data cache entry {final} cannot be read back")
