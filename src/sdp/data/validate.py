@@ -544,6 +544,31 @@ def episode_quaternion_problems(episodes) -> tuple[list[str], list[str]]:
     return _convention_problems(checks, len(episodes))
 
 
+def _env_args(data, report: FileReport) -> Any:
+    """The ``env_args`` attribute of ``data`` parsed from JSON (the raw value, or None, with a warning otherwise)."""
+    env_args = data.attrs.get("env_args")
+    if env_args is None:
+        report.warnings.append("data: attribute env_args missing (expected JSON: task, tilt, seed, ...)")
+        return None
+    try:
+        return json.loads(env_args)
+    except (TypeError, ValueError):
+        report.warnings.append(f"data: attribute env_args is not JSON, found {str(env_args)[:80]!r}")
+        return env_args
+
+
+def _check_totals(data, lengths: list[int], report: FileReport) -> Any:
+    """Warn when the ``total`` attribute disagrees with the demos or ``complete`` is False; returns ``complete``."""
+    total = data.attrs.get("total")
+    if total is not None and lengths and int(total) != sum(lengths):
+        report.warnings.append(f"data: attribute total = {int(total)}, but the demos hold {sum(lengths)} steps")
+    complete = data.attrs.get("complete")
+    if complete is not None and not bool(complete):
+        report.warnings.append("data: attribute complete = False (a collection that was interrupted or is running; "
+                               "sdp collect --resume continues it)")
+    return complete
+
+
 def validate_file(path: str | Path, n_arms: int | None = None, orientation_key: str = "eef_quat") -> FileReport:
     """Check every demo of ``path`` and summarise it (see the module docstring); never raises for a bad file.
 
@@ -569,14 +594,7 @@ def validate_file(path: str | Path, n_arms: int | None = None, orientation_key: 
                                    f"found top-level keys {sorted(f.keys())}")
             return report
         data = f["data"]
-        env_args = data.attrs.get("env_args")
-        if env_args is None:
-            report.warnings.append("data: attribute env_args missing (expected JSON: task, tilt, seed, ...)")
-        else:
-            try:
-                env_args = json.loads(env_args)
-            except (TypeError, ValueError):
-                report.warnings.append(f"data: attribute env_args is not JSON, found {str(env_args)[:80]!r}")
+        env_args = _env_args(data, report)
         stats["control_delta"] = _episodes.control_delta(env_args) if isinstance(env_args, dict) else None
         names = demo_names(data)
         if not names:
@@ -586,13 +604,7 @@ def validate_file(path: str | Path, n_arms: int | None = None, orientation_key: 
             a = _DemoChecker(report, data[name], f"data/{name}", stats, orientation_key).run(arms, n_arms)
             arms = a if arms is None else arms
         lengths = stats["lengths"]
-        total = data.attrs.get("total")
-        if total is not None and lengths and int(total) != sum(lengths):
-            report.warnings.append(f"data: attribute total = {int(total)}, but the demos hold {sum(lengths)} steps")
-        complete = data.attrs.get("complete")
-        if complete is not None and not bool(complete):
-            report.warnings.append("data: attribute complete = False (a collection that was interrupted or is running; "
-                                   "sdp collect --resume continues it)")
+        complete = _check_totals(data, lengths, report)
         counts = sorted(stats["points"].values)
         if len(counts) > 1:
             report.warnings.append(f"obs/point_cloud: point counts differ across demos {counts}; the dataset resamples "
