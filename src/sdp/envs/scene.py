@@ -69,31 +69,9 @@ def _camera_xml(spec: CameraSpec) -> str:
     return f'<camera name="{spec.name}" pos="{pos}" xyaxes="{xy}" fovy="{spec.fovy}"/>'
 
 
-def build_scene_xml(*, n_arms: int, arm_homes, assets: str = "", table_children: str = "", objects: str = "",
-                    extra: str = "", cameras=DEFAULT_CAMERAS, image_size=(320, 240)) -> str:
-    """The full MJCF text.
-
-    Args:
-        n_arms: 1 or 2 grippers (bodies ``gripper0``, ``gripper1`` and their mocap bodies ``mocap0``, ``mocap1``).
-        arm_homes: per arm, the home TCP position (3,) in the world frame (the gripper starts there, upright).
-        assets: MJCF ``<asset>`` children of the task (materials, textures).
-        table_children: MJCF bodies/geoms attached to the table (table frame: origin on the top surface, z = normal).
-        objects: MJCF free bodies of the task (their poses are set at reset).
-        extra: MJCF top-level sections of the task (``<equality>``, ``<contact>``, ...), inserted before the actuators.
-        cameras: the fixed observation cameras.
-        image_size: (width, height) of the largest image rendered (sets the offscreen buffer).
-    """
-    w, h = max(image_size[0], 640), max(image_size[1], 480)
-    hx, hy = TABLE_HALF
-    t = TABLE_THICKNESS / 2
-    grippers, actuators, equality, contact = [], [], [], []
-    for i in range(n_arms):
-        g = gripper_xml(i, arm_homes[i])
-        grippers.append(g.bodies)
-        actuators.append(g.actuators)
-        equality.append(g.equality)
-        contact.append(g.contact)
-    cams = "\n    ".join(_camera_xml(c) for c in (*cameras, OVERVIEW_CAMERA))
+def _scene_head(w: int, h: int, assets: str) -> str:
+    """The MJCF up to the world body: compiler, physics options, offscreen buffer ``w`` x ``h``, defaults and the
+    shared materials with the task's ``assets``."""
     return f"""<mujoco model="sdp_tilted_table">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{PHYSICS_DT}" integrator="implicitfast" cone="elliptic" impratio="10"/>
@@ -119,7 +97,35 @@ def build_scene_xml(*, n_arms: int, arm_homes, assets: str = "", table_children:
     <material name="pad" rgba="0.12 0.12 0.12 1"/>
     {assets}
   </asset>
-  <worldbody>
+"""
+
+
+def build_scene_xml(*, n_arms: int, arm_homes, assets: str = "", table_children: str = "", objects: str = "",
+                    extra: str = "", cameras=DEFAULT_CAMERAS, image_size=(320, 240)) -> str:
+    """The full MJCF text.
+
+    Args:
+        n_arms: 1 or 2 grippers (bodies ``gripper0``, ``gripper1`` and their mocap bodies ``mocap0``, ``mocap1``).
+        arm_homes: per arm, the home TCP position (3,) in the world frame (the gripper starts there, upright).
+        assets: MJCF ``<asset>`` children of the task (materials, textures).
+        table_children: MJCF bodies/geoms attached to the table (table frame: origin on the top surface, z = normal).
+        objects: MJCF free bodies of the task (their poses are set at reset).
+        extra: MJCF top-level sections of the task (``<equality>``, ``<contact>``, ...), inserted before the actuators.
+        cameras: the fixed observation cameras.
+        image_size: (width, height) of the largest image rendered (sets the offscreen buffer).
+    """
+    w, h = max(image_size[0], 640), max(image_size[1], 480)
+    hx, hy = TABLE_HALF
+    t = TABLE_THICKNESS / 2
+    grippers, actuators, equality, contact = [], [], [], []
+    for i in range(n_arms):
+        g = gripper_xml(i, arm_homes[i])
+        grippers.append(g.bodies)
+        actuators.append(g.actuators)
+        equality.append(g.equality)
+        contact.append(g.contact)
+    cams = "\n    ".join(_camera_xml(c) for c in (*cameras, OVERVIEW_CAMERA))
+    return _scene_head(w, h, assets) + f"""  <worldbody>
     <light name="sun" pos="0.3 -0.2 2.5" dir="-0.1 0.1 -1" directional="true" diffuse="0.55 0.55 0.55"
            castshadow="false"/>
     <geom name="floor" type="plane" pos="0 0 -0.75" size="2 2 0.05" material="floor" contype="0" conaffinity="0"/>
