@@ -190,6 +190,27 @@ def check_orientation_key(orientation_key: str) -> str:
     return key
 
 
+def _read_point_cloud(obs, where: str, T: int, resample, scaled: list[str] | None) -> np.ndarray:
+    """``obs/point_cloud`` ``(T, N, 6)`` float32, 0-255 colours scaled to [0, 1] (``where`` appended to ``scaled``),
+    through ``resample`` when given."""
+    pc = _read(obs, "point_cloud", where + "/obs", "(T, N, 6) xyz + rgb")
+    if pc.ndim != 3 or pc.shape[2] != 6:
+        extra = ("; xyz without rgb: the policies take xyz + rgb in [0, 1], so store colours (a constant 0.5 "
+                 "where there are none)") if pc.ndim == 3 and pc.shape[2] == 3 else ""
+        raise ValueError(f"{where}/obs/point_cloud: expected shape (T, N, 6) xyz + rgb, got {pc.shape}{extra}")
+    if pc.shape[0] != T:
+        raise ValueError(f"{where}: obs/point_cloud has {pc.shape[0]} frames but 'actions' has {T}")
+    pc = pc.astype(np.float32, copy=False)
+    if pc.size:
+        lo, hi = float(pc[..., 3:].min()), float(pc[..., 3:].max())
+        if RGB_255_MIN < hi <= 255.0 + 1e-3 and lo >= 0.0:
+            pc = pc.copy() if not pc.flags.writeable else pc
+            pc[..., 3:] *= np.float32(1.0 / 255.0)
+            if scaled is not None:
+                scaled.append(where)
+    return resample(pc) if resample is not None else pc
+
+
 def _load_demo(demo, where: str, n_arms: int, with_point_cloud: bool, resample, says_delta: bool | None = None,
                scaled: list[str] | None = None, orientation_key: str = "eef_quat") -> Episode:
     """One demo group in the training layout; ``says_delta``: what ``env_args`` says of delta control (for the
@@ -221,24 +242,7 @@ def _load_demo(demo, where: str, n_arms: int, with_point_cloud: bool, resample, 
         pos.append(p)
         rot.append(quat_to_matrix(q))
         grip.append(gripper_opening(g))
-    pc = None
-    if with_point_cloud:
-        pc = _read(obs, "point_cloud", where + "/obs", "(T, N, 6) xyz + rgb")
-        if pc.ndim != 3 or pc.shape[2] != 6:
-            extra = ("; xyz without rgb: the policies take xyz + rgb in [0, 1], so store colours (a constant 0.5 "
-                     "where there are none)") if pc.ndim == 3 and pc.shape[2] == 3 else ""
-            raise ValueError(f"{where}/obs/point_cloud: expected shape (T, N, 6) xyz + rgb, got {pc.shape}{extra}")
-        if pc.shape[0] != T:
-            raise ValueError(f"{where}: obs/point_cloud has {pc.shape[0]} frames but 'actions' has {T}")
-        pc = pc.astype(np.float32, copy=False)
-        if pc.size:
-            lo, hi = float(pc[..., 3:].min()), float(pc[..., 3:].max())
-            if RGB_255_MIN < hi <= 255.0 + 1e-3 and lo >= 0.0:
-                pc = pc.copy() if not pc.flags.writeable else pc
-                pc[..., 3:] *= np.float32(1.0 / 255.0)
-                if scaled is not None:
-                    scaled.append(where)
-        pc = resample(pc) if resample is not None else pc
+    pc = _read_point_cloud(obs, where, T, resample, scaled) if with_point_cloud else None
     num = demo.attrs.get("num_samples")
     if num is not None and int(num) != T:
         raise ValueError(f"{where}: attribute num_samples = {int(num)} but 'actions' has {T} frames")
