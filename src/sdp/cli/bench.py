@@ -43,6 +43,26 @@ def _overrides(args) -> dict[str, dict[str, str]]:
     return out
 
 
+def _match_widths(args, overrides: dict[str, dict[str, str]]) -> None:
+    """``--match-params``: set every later policy's ``unet_dims`` in ``overrides`` so that its parameter count
+    matches the first policy's."""
+    from sdp.policies import make_policy
+    from sdp.workflows.speed import count_parameters, match_parameters
+
+    first = args.policies[0]
+    target = count_parameters(make_policy(first, preset=args.preset, **overrides[first]))
+    for name in args.policies[1:]:
+        base = make_policy(name, preset=args.preset, **overrides[name]).config
+        if not hasattr(base, "unet_dims"):
+            continue
+
+        def build(dims, name=name):
+            return make_policy(name, preset=args.preset, **{**overrides[name], "unet_dims": dims})
+
+        dims = match_parameters(build, target, tuple(base.unet_dims), multiple=getattr(base, "n_groups", 1))
+        overrides[name]["unet_dims"] = ",".join(map(str, dims))
+
+
 def run(args) -> int:
     import json
     from pathlib import Path
@@ -51,33 +71,14 @@ def run(args) -> int:
 
     from sdp._atomic import atomic_write_bytes
     from sdp.policies import make_policy
-    from sdp.workflows.speed import (
-        benchmark_policy,
-        count_parameters,
-        format_results,
-        interleaved_latency,
-        load_average,
-        match_parameters,
-        tune_malloc,
-    )
+    from sdp.workflows.speed import benchmark_policy, format_results, interleaved_latency, load_average, tune_malloc
 
     if args.threads:
         torch.set_num_threads(args.threads)
     tuned = tune_malloc() if args.malloc_tuning else False
     overrides = _overrides(args)
     if args.match_params and len(args.policies) > 1:
-        first = args.policies[0]
-        target = count_parameters(make_policy(first, preset=args.preset, **overrides[first]))
-        for name in args.policies[1:]:
-            base = make_policy(name, preset=args.preset, **overrides[name]).config
-            if not hasattr(base, "unet_dims"):
-                continue
-
-            def build(dims, name=name):
-                return make_policy(name, preset=args.preset, **{**overrides[name], "unet_dims": dims})
-
-            dims = match_parameters(build, target, tuple(base.unet_dims), multiple=getattr(base, "n_groups", 1))
-            overrides[name]["unet_dims"] = ",".join(map(str, dims))
+        _match_widths(args, overrides)
     load_start = load_average()
     results, runs = [], []
     for name in args.policies:

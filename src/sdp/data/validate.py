@@ -569,6 +569,21 @@ def _check_totals(data, lengths: list[int], report: FileReport) -> Any:
     return complete
 
 
+def _quaternion_findings(stats: dict, n_demos: int, orientation_key: str, report: FileReport) -> tuple[Any, Any]:
+    """The quaternion convention and orientation-offset findings of the collected checks: problems and warnings added
+    to ``report``; returns the summary's ``quaternions`` and ``orientation_offset`` entries."""
+    strong, weak = _convention_problems(stats["quat_checks"], n_demos, orientation_key)
+    quat_problems = strong + weak
+    report.problems.extend(quat_problems)
+    quats = _convention_summary(stats["quat_checks"], quat_problems)
+    offset, offset_warnings = _offset_findings(stats["quat_checks"], orientation_key)
+    report.warnings.extend(offset_warnings)
+    if offset is not None:
+        offset["key"] = orientation_key
+        offset["other_keys"] = sorted(k for k in stats["quat_keys"] if k != f"robot0_{orientation_key}")
+    return quats, offset
+
+
 def validate_file(path: str | Path, n_arms: int | None = None, orientation_key: str = "eef_quat") -> FileReport:
     """Check every demo of ``path`` and summarise it (see the module docstring); never raises for a bad file.
 
@@ -609,15 +624,7 @@ def validate_file(path: str | Path, n_arms: int | None = None, orientation_key: 
         if len(counts) > 1:
             report.warnings.append(f"obs/point_cloud: point counts differ across demos {counts}; the dataset resamples "
                                    f"them to the policy's n_points")
-        strong, weak = _convention_problems(stats["quat_checks"], len(names), orientation_key)
-        quat_problems = strong + weak
-        report.problems.extend(quat_problems)
-        quats = _convention_summary(stats["quat_checks"], quat_problems)
-        offset, offset_warnings = _offset_findings(stats["quat_checks"], orientation_key)
-        report.warnings.extend(offset_warnings)
-        if offset is not None:
-            offset["key"] = orientation_key
-            offset["other_keys"] = sorted(k for k in stats["quat_keys"] if k != f"robot0_{orientation_key}")
+        quats, offset = _quaternion_findings(stats, len(names), orientation_key, report)
     report.summary = {
         "demos": len(names), "steps": {"total": int(sum(lengths)), "min": min(lengths, default=0),
                                        "mean": round(float(np.mean(lengths)), 1) if lengths else 0.0,

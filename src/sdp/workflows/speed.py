@@ -255,6 +255,29 @@ def interleaved_latency(runs: list[tuple[Any, int]], repeats: int = 5, latency_b
     return [(statistics.median(w), statistics.median(c)) for w, c in zip(walls, cpus)]
 
 
+def _train_step_time(policy, batch, repeats: int, device: torch.device, train_compile: str, mixed_precision: str,
+                     tf32_on: bool) -> tuple[float, float, float]:
+    """Median wall and CPU seconds of one optimiser step on ``batch`` (the optimiser training uses), and the peak
+    memory (MB) of one more step (:func:`benchmark_policy`)."""
+    policy.train()
+    opt = make_optimizer(policy.parameters(), lr=1e-4, betas=(0.9, 0.999), weight_decay=1e-2)  # what training uses
+    loss_fn = policy.compute_loss if train_compile == "no" else compile_loss(policy.compute_loss, batch, train_compile)
+    low = AUTOCAST_DTYPES[mixed_precision]
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        with torch.autocast(device.type, dtype=low, enabled=low is not None):
+            loss = loss_fn(batch)
+        loss.backward()
+        opt.step()
+
+    with tf32(tf32_on):
+        wall, cpu = _median_time(step, max(1, repeats // 2), 1, device)
+        with peak_memory(device) as mem:
+            step()
+    return wall, cpu, mem.mb
+
+
 def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch: int = 1, train_batch: int | None = 32,
                      repeats: int = 5, warmup: int = 2, device: str | torch.device = "cpu",
                      count_flops: bool = True, train_compile: str = "no", mixed_precision: str = "no",
@@ -293,26 +316,9 @@ def benchmark_policy(policy, preset: str, *, ddim_steps: int = 8, latency_batch:
         peak = mem.mb
         train_s = train_cpu = None
         if train_batch:
-            batch = synthetic_batch(cfg, train_batch, device, seed=2)
-            policy.train()
-            opt = make_optimizer(policy.parameters(), lr=1e-4, betas=(0.9, 0.999),
-                                 weight_decay=1e-2)  # what training uses
-            loss_fn = policy.compute_loss if train_compile == "no" else compile_loss(policy.compute_loss, batch,
-                                                                                      train_compile)
-            low = AUTOCAST_DTYPES[mixed_precision]
-
-            def step():
-                opt.zero_grad(set_to_none=True)
-                with torch.autocast(device.type, dtype=low, enabled=low is not None):
-                    loss = loss_fn(batch)
-                loss.backward()
-                opt.step()
-
-            with tf32(tf32_on):
-                train_s, train_cpu = _median_time(step, max(1, repeats // 2), 1, device)
-                with peak_memory(device) as mem:
-                    step()
-            peak = max(peak, mem.mb)
+            train_s, train_cpu, train_mb = _train_step_time(policy, synthetic_batch(cfg, train_batch, device, seed=2),
+                                                            repeats, device, train_compile, mixed_precision, tf32_on)
+            peak = max(peak, train_mb)
     return BenchResult(policy.name, preset, latency_batch, ddim_steps, latency, train_s, peak, count_parameters(policy),
                        gflop, latency_cpu, train_cpu, load_avg=load,
                        jit_inference=getattr(policy.config, "jit_inference", None), train_compile=train_compile,
