@@ -1,9 +1,7 @@
 """Spherical Diffusion Policy: an SE(3)-equivariant diffusion policy on point clouds.
 
-Floors, bottom to top (imports flow one way; ``tests/test_layering.py`` checks them): :mod:`sdp.geometry` ->
-:mod:`sdp.so3` / :mod:`sdp.data` -> :mod:`sdp.encoders` / :mod:`sdp.denoisers` / :mod:`sdp.envs` -> :mod:`sdp.policies`
--> :mod:`sdp.training` -> :mod:`sdp.workflows` -> :mod:`sdp.cli`. :mod:`sdp.envs` and :mod:`sdp.data` know nothing of
-the models. docs/design.md has the layout and the rules.
+The packages sit on floors, imports flowing one way: the table of floors is docs/design.md ("Layout"), and
+``tests/test_layering.py`` checks it.
 """
 
 from __future__ import annotations

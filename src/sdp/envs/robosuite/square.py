@@ -255,8 +255,8 @@ def _rot(q_wxyz) -> np.ndarray:
 class _PlaceMoves:
     """The targets of :meth:`RsSquareTask.expert` after the grasp: each method maps the sim to the command
     ``(positions (1, 3), rotations (1, 3, 3))`` of one phase. ``hover``: nut centre above the table while carrying;
-    ``release``: when the fingers open. The nut's pose in the hand and the place yaw are measured on the way
-    (``in_hand_offset``, ``_place_yaw``) and kept here."""
+    ``release``: when the fingers open. The nut's pose in the hand and the place yaw, found on the way
+    (``in_hand_offset``, ``_place_yaw``), are kept here."""
 
     def __init__(self, task: RsSquareTask, tab, hover: float, release: float):
         self.task, self.tab, self.hover, self.release = task, tab, hover, release
