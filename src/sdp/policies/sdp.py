@@ -25,16 +25,16 @@ import torch
 
 from sdp.denoisers import SDTU
 from sdp.encoders import PRESET_N_POINTS, SphericalEncoder, encoder_preset
-from sdp.geometry.poses import pose13_join, pose13_split, project_to_so3
+from sdp.geometry.poses import pose13_join
 from sdp.so3 import full_precision
 
 from ._traced import TraceCache
 from .base import Policy
-from .canonical import actions_to_relative, actions_to_world, canonicalize_obs
-from .diffusion import LOSS_WEIGHTINGS, NoiseScheduler, clip_pose13
+from .diffusion import LOSS_WEIGHTINGS, NoiseScheduler
 from .diffusion_config import CPU_SMALL_SHARED, DiffusionConfig
+from .gripper_frame import GripperRelativeFrames, gripper_relative_normalizer
 from .guidance import PrefixGuide, guided_denoiser
-from .normalizer import STATISTICS, Normalizer
+from .normalizer import STATISTICS
 from .spherical_io import CHANNELS_PER_ARM, features_to_pose, pose_to_features
 from .validation import validate_batch
 
@@ -158,7 +158,7 @@ class SDPConfig(DiffusionConfig):
             raise ValueError(f"noise_samples must be >= 1, got {self.noise_samples}")
 
 
-class SphericalDiffusionPolicy(Policy):
+class SphericalDiffusionPolicy(GripperRelativeFrames, Policy):
     """SDP. See the module docstring for the pipeline and :mod:`sdp.policies.base` for the interface."""
 
     name = "sdp"
@@ -176,31 +176,11 @@ class SphericalDiffusionPolicy(Policy):
             kernel_size=c.kernel_size, time_channels=c.time_channels, activation=c.unet_activation,
             s2_res=c.unet_s2_res, time_gain=c.time_gain,
         )
-        self.normalizer = Normalizer({"position": ("isotropic", 3, c.position_scale), "gripper_action": ("minmax", 1),
-                                      "gripper_state": ("minmax", 1)})
+        self.normalizer = gripper_relative_normalizer(c.position_scale)
         self.scheduler = NoiseScheduler(c.num_train_timesteps, c.beta_schedule, c.prediction_type)
         self._traces = TraceCache()
 
-    # ---- frames and normalisation -----------------------------------------------------------------------------------
-    def _canonical(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        if self.config.relative_actions:
-            return canonicalize_obs(obs)
-        zero = torch.zeros_like(obs["ee_pos"])  # absolute ablation: the world origin is the reference
-        can = canonicalize_obs({**obs, "ee_pos": zero})
-        can.update(query=obs["ee_pos"][:, -1], ee_pos_rel=obs["ee_pos"], current=zero[:, -1])
-        return can
-
-    def fit_normalizer(self, batch: dict[str, torch.Tensor]) -> None:
-        """Fit the isotropic position scale and the gripper ranges from training samples (``point_cloud`` unused)."""
-        current = batch["ee_pos"][:, -1] if self.config.relative_actions else torch.zeros_like(batch["ee_pos"][:, -1])
-        rel = actions_to_relative(batch["action"], current)
-        state = batch["ee_pos"] - (current[:, None] if self.config.relative_actions else 0)
-        self.normalizer.fit({
-            "position": torch.cat([rel[..., :3].reshape(-1, 3), state.reshape(-1, 3)]),
-            "gripper_action": batch["action"][..., 12:13],
-            "gripper_state": batch["gripper"],
-        })
-
+    # ---- frames and normalisation: GripperRelativeFrames -------------------------------------------------------------
     def _scene_condition(self, can: dict[str, torch.Tensor], reference: bool = False) -> torch.Tensor:
         """Scene condition ``(B, C_s, K)``: encoder features per arm and cloud step, then end-effector state
         channels."""
@@ -217,18 +197,6 @@ class SphericalDiffusionPolicy(Policy):
         state = pose13_join(pos, can["ee_rot"], grip)  # (B, To, A, 13)
         state = pose_to_features(state.transpose(1, 2).flatten(1, 2), c.lmax)  # (B, 5 A To, K)
         return torch.cat([feats, state], dim=1)
-
-    def _to_internal(self, action: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
-        rel = actions_to_relative(action, current)
-        return torch.cat([self.normalizer.normalize("position", rel[..., :3]), rel[..., 3:12],
-                          self.normalizer.normalize("gripper_action", rel[..., 12:13])], dim=-1)
-
-    def _to_world(self, x: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
-        p, R, g = pose13_split(x)
-        g = self.executed_gripper(g)
-        rel = pose13_join(self.normalizer.unnormalize("position", p), project_to_so3(R),
-                          self.normalizer.unnormalize("gripper_action", g))
-        return actions_to_world(rel, current)
 
     def roundtrip_actions(self, obs: dict[str, torch.Tensor], action: torch.Tensor) -> torch.Tensor:
         """World actions -> the SDTU's feature layout (gripper-relative, normalised) -> world actions, by the same
@@ -269,10 +237,6 @@ class SphericalDiffusionPolicy(Policy):
         t = torch.tensor(steps, device=device).repeat_interleave(batch)  # (S B,)
         parts = self.denoiser.project_time(t)  # [(S B, 1, 2C)]
         return {v: [p[i * batch:(i + 1) * batch] for p in parts] for i, v in enumerate(steps)}
-
-    def _clip(self, x: torch.Tensor) -> torch.Tensor:
-        """The equivariant clip of a clean-sample estimate (internal layout) to the range of the training data."""
-        return clip_pose13(x, position_max_norm=self.normalizer.bound("position"))
 
     # ---- the interface ----------------------------------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, torch.Tensor], reference: bool = False) -> torch.Tensor:

@@ -30,16 +30,15 @@ import torch.nn.functional as F
 
 from sdp.denoisers.vn_unet import VNUnet1D
 from sdp.encoders.vn_pointnet import POOLS, VNPointNetEncoder
-from sdp.geometry.poses import pose13_join, pose13_split, project_to_so3
 from sdp.so3 import full_precision
 
 from ..base import Policy
-from ..canonical import actions_to_relative, actions_to_world, canonicalize_obs
 from ..diffpo import clip_prediction
 from ..diffusion import NoiseScheduler, clip_pose13
 from ..diffusion_config import CPU_SMALL_SAMPLING, CPU_SMALL_SHARED, DiffusionConfig
+from ..gripper_frame import GripperRelativeFrames, gripper_relative_normalizer
 from ..guidance import PrefixGuide, guided_denoiser
-from ..normalizer import STATISTICS, Normalizer
+from ..normalizer import STATISTICS
 from ..validation import validate_batch
 
 __all__ = ["EquiBotConfig", "EquiBotPolicy", "clip_by_norm"]
@@ -108,7 +107,7 @@ class EquiBotConfig(DiffusionConfig):
             raise ValueError(f"position_scale must be one of {STATISTICS}, got {self.position_scale!r}")
 
 
-class EquiBotPolicy(Policy):
+class EquiBotPolicy(GripperRelativeFrames, Policy):
     """EquiBot-style (Rel. / Abs.). See the module docstring and :mod:`sdp.policies.base` for the interface."""
 
     name = "equibot"
@@ -123,33 +122,10 @@ class EquiBotPolicy(Policy):
         cond_vectors = c.n_cloud_steps * c.encoder_out_channels + 4 * a * to
         self.denoiser = VNUnet1D(4 * a, a, cond_vectors, a * to, c.unet_dims, c.kernel_size, c.time_channels,
                                  c.cond_invariants, c.negative_slope)
-        self.normalizer = Normalizer({"position": ("isotropic", 3, c.position_scale), "gripper_action": ("minmax", 1),
-                                      "gripper_state": ("minmax", 1)})
+        self.normalizer = gripper_relative_normalizer(c.position_scale)
         self.scheduler = NoiseScheduler(c.num_train_timesteps, c.beta_schedule, c.prediction_type)
 
-    # ---- frames and normalisation -----------------------------------------------------------------------------------
-    def _canonical(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        if self.config.relative_actions:
-            return canonicalize_obs(obs)
-        zero = torch.zeros_like(obs["ee_pos"])  # EquiBot Abs.: the world origin is the reference
-        can = canonicalize_obs({**obs, "ee_pos": zero})
-        can.update(ee_pos_rel=obs["ee_pos"], current=zero[:, -1])
-        return can
-
-    def fit_normalizer(self, batch: dict[str, torch.Tensor]) -> None:
-        """Fit the isotropic position scale and the gripper ranges from training samples (``point_cloud`` unused)."""
-        rel = self._canonical_low_dim(batch)
-        self.normalizer.fit({
-            "position": torch.cat([rel["action"][..., :3].reshape(-1, 3), rel["ee_pos_rel"].reshape(-1, 3)]),
-            "gripper_action": batch["action"][..., 12:13],
-            "gripper_state": batch["gripper"],
-        })
-
-    def _canonical_low_dim(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        current = batch["ee_pos"][:, -1] if self.config.relative_actions else torch.zeros_like(batch["ee_pos"][:, -1])
-        return {"action": actions_to_relative(batch["action"], current),
-                "ee_pos_rel": batch["ee_pos"] - current[:, None]}
-
+    # ---- frames and normalisation: GripperRelativeFrames -------------------------------------------------------------
     def _condition(self, can: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Condition vectors ``(B, G_v, 3)`` (scene, then state ``[p, r0, r1, r2]`` per step and arm) and scalars
         ``(B, To A)``."""
@@ -163,22 +139,6 @@ class EquiBotPolicy(Policy):
         state = torch.cat([pos[..., None, :], R.transpose(-1, -2)], dim=-2)  # (B, To, A, 4, 3)
         grip = self.normalizer.normalize("gripper_state", can["gripper"])  # (B, To, A, 1)
         return torch.cat([scene, state.reshape(b, -1, 3)], dim=-2), grip.reshape(b, -1)
-
-    def _to_internal(self, action: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
-        rel = actions_to_relative(action, current)
-        return torch.cat([self.normalizer.normalize("position", rel[..., :3]), rel[..., 3:12],
-                          self.normalizer.normalize("gripper_action", rel[..., 12:13])], dim=-1)
-
-    def _to_world(self, x: torch.Tensor, current: torch.Tensor) -> torch.Tensor:
-        p, R, g = pose13_split(x)
-        g = self.executed_gripper(g)
-        rel = pose13_join(self.normalizer.unnormalize("position", p), project_to_so3(R),
-                          self.normalizer.unnormalize("gripper_action", g))
-        return actions_to_world(rel, current)
-
-    def _clip(self, x: torch.Tensor) -> torch.Tensor:
-        """The equivariant clip of a clean-sample estimate (internal layout) to the range of the training data."""
-        return clip_by_norm(x, position_max_norm=self.normalizer.bound("position"))
 
     def roundtrip_actions(self, obs: dict[str, torch.Tensor], action: torch.Tensor) -> torch.Tensor:
         """World actions -> internal layout -> world actions (:meth:`Policy.roundtrip_actions`)."""
