@@ -29,6 +29,7 @@ OPTIONS = {
     "--mixed-precision": "mixed_precision", "--compile": "compile", "--tf32": "tf32", "--no-ema": "ema",
     "--wandb": "wandb", "--wandb-project": "wandb_project", "--no-progress": "progress", "--threads": "threads",
     "--train-set": "train_set", "--data-cache": "data_cache", "--orientation-key": "orientation_key",
+    "--config": "config_file",  # added since: settings from a file
 }
 
 
@@ -131,6 +132,29 @@ def test_command_lines_give_the_same_configs_as_before(tmp_path):
                                                        "lr": 0.5}))
     assert _parse("--out", str(run), "--resume", "--batch-size", "3") == \
         TrainConfig(data=("old.hdf5",), out=str(run), steps=7, lr=0.5, batch_size=3, resume=True)
+
+
+def test_config_file_gives_settings_and_the_command_line_overrides_it(tmp_path):
+    yaml_file = tmp_path / "recipe.yaml"
+    yaml_file.write_text("data: [a.hdf5]\npolicy: tiny\npreset: test\nsteps: 40\nlr: 0.01\nout: ignored\n"
+                         "policy_overrides: {n_points: 64}\n")
+    assert _parse("--config", str(yaml_file), "--out", "R", "--steps", "5") == TrainConfig(
+        data=("a.hdf5",), out="R", policy="tiny", preset="test", steps=5, lr=0.01, batch_size=2, threads=1,
+        policy_overrides={"n_points": 64})  # the recipe fills what neither gives; the file's out is ignored
+    # a run's train_config.json is a config file: the same run, another folder and seed
+    first = TrainConfig(data=("a.hdf5",), out="runs/a", steps=7, lr=0.5, batch_size=3, seed=0)
+    saved = tmp_path / "train_config.json"
+    saved.write_text(json.dumps(first.to_dict()))
+    again = _parse("--config", str(saved), "--out", "runs/b", "--seed", "1")
+    assert again == TrainConfig(**{**first.to_dict(), "data": ("a.hdf5",), "out": "runs/b", "seed": 1})
+    for text, suffix, message in (("[1, 2]", ".yaml", "must hold a map"), ("{", ".json", "not valid JSON"),
+                                  ("a: [", ".yml", "not valid YAML"), ("{\"nope\": 1}", ".json", "unknown")):
+        bad = tmp_path / f"bad{suffix}"
+        bad.write_text(text)
+        with pytest.raises(SystemExit, match=message):
+            _parse("--config", str(bad), "--out", "R", "--data", "a")
+    with pytest.raises(SystemExit, match="no such file"):
+        _parse("--config", str(tmp_path / "missing.yaml"), "--out", "R")
 
 
 def test_command_line_errors_stay():

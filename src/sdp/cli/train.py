@@ -2,7 +2,8 @@
 
 Data-parallel on several GPUs or machines: ``accelerate launch [--num_processes N] -m sdp train ...`` or
 ``torchrun --nproc_per_node N -m sdp train ...`` (``--batch-size`` is per process). Settings not given come from
-the saved run (``--resume``), else from the preset's recipe, else from the defaults below.
+a settings file (``--config FILE``: YAML or JSON, e.g. the ``train_config.json`` of another run), else the saved run
+(``--resume``), else from the preset's recipe, else from the defaults below.
 """
 
 from __future__ import annotations
@@ -41,6 +42,9 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> list:
     parser.add_argument("--train-set", dest="train_set", type=key_value, action="append", metavar="KEY=VALUE",
                         help="set any TrainConfig field (value parsed as JSON, else taken as a string), "
                         "e.g. ema_power=0.5")
+    parser.add_argument("--config", dest="config_file", metavar="FILE",
+                        help="TrainConfig settings from a YAML or JSON file (a run's train_config.json works); the "
+                        "command line overrides it, its 'out' is ignored")
     parser.set_defaults(_config_options=options)
     return options
 
@@ -56,9 +60,34 @@ def _json_or_str(text: str):
         return text
 
 
+def read_config_file(path: str) -> dict:
+    """The settings of a YAML or JSON file (a map of TrainConfig fields); a clear error for anything else."""
+    from pathlib import Path
+
+    file = Path(path)
+    if not file.is_file():
+        raise SystemExit(f"sdp train: --config {path}: no such file")
+    text = file.read_text()
+    kind = "JSON" if file.suffix.lower() == ".json" else "YAML"
+    try:
+        if kind == "JSON":
+            settings = json.loads(text)
+        else:
+            import yaml  # a dependency of accelerate
+
+            settings = yaml.safe_load(text)
+    except Exception as e:  # noqa: BLE001 - json.JSONDecodeError or yaml.YAMLError
+        raise SystemExit(f"sdp train: --config {path} is not valid {kind}: {e}") from e
+    if not isinstance(settings, dict):
+        raise SystemExit(f"sdp train: --config {path} must hold a map of TrainConfig fields, found "
+                         f"{type(settings).__name__}")
+    settings.pop("out", None)  # the run folder is always the command line's
+    return settings
+
+
 def config_from_args(args):
-    """The :class:`TrainConfig` the arguments ask for. Settings not given come from the saved run (``--resume``),
-    else from the preset's recipe (:meth:`TrainConfig.recipe`), else from the defaults."""
+    """The :class:`TrainConfig` the arguments ask for. Settings not given come from ``--config FILE``, else the
+    saved run (``--resume``), else from the preset's recipe (:meth:`TrainConfig.recipe`), else from the defaults."""
     from pathlib import Path
 
     from sdp.training import TrainConfig
@@ -68,16 +97,19 @@ def config_from_args(args):
     given = given_values(args, args._config_options)
     for k, v in args.train_set or []:
         given[k] = _json_or_str(v)
+    from_file = read_config_file(args.config_file) if getattr(args, "config_file", None) else {}
+    wanted = {**from_file, **given}
     saved = Path(args.out) / "train_config.json"
     base = {}
     if args.resume and saved.is_file():
         base = json.loads(saved.read_text())
-    elif "data" not in given:
-        raise SystemExit("sdp train: --data is required (unless --resume continues a run that has a train_config.json)")
+    elif "data" not in wanted:
+        raise SystemExit("sdp train: --data is required (unless --config gives it or --resume continues a run that "
+                         "has a train_config.json)")
     else:
         fields = TrainConfig.__dataclass_fields__
-        base = TrainConfig.recipe(given.get("policy", field_default(fields["policy"])), given.get("preset"))
-    merged = {**base, **given, "out": args.out}
+        base = TrainConfig.recipe(wanted.get("policy", field_default(fields["policy"])), wanted.get("preset"))
+    merged = {**base, **wanted, "out": args.out}
     unknown = sorted(set(merged) - set(TrainConfig.__dataclass_fields__))
     if unknown:
         raise SystemExit(f"sdp train: unknown TrainConfig fields {unknown}")
