@@ -28,6 +28,10 @@ def add_arguments(parser):
     parser.add_argument("--interleave", action="store_true",
                         help="measure the chunk latencies again round-robin over all rows (fair ratios on a busy "
                              "machine)")
+    parser.add_argument("--profile", action="store_true",
+                        help="instead of the table: where the time goes, per module, for one chunk (the first "
+                             "--ddim-steps) and one training step (--train-batch), eager (sdp.workflows.profile)")
+    parser.add_argument("--profile-depth", type=int, default=4, help="module levels of --profile (default 4)")
     parser.add_argument("--json", default=None, help="write results to this JSON file")
 
 
@@ -63,6 +67,36 @@ def _match_widths(args, overrides: dict[str, dict[str, str]]) -> None:
         overrides[name]["unet_dims"] = ",".join(map(str, dims))
 
 
+def _profile(args, overrides: dict[str, dict[str, str]]) -> int:
+    """``--profile``: the per-module tables of every policy (:mod:`sdp.workflows.profile`), and ``--json``."""
+    import dataclasses
+    import json
+    from pathlib import Path
+
+    import torch
+
+    from sdp._atomic import atomic_write_bytes
+    from sdp.policies import make_policy
+    from sdp.workflows.profile import format_profile, profile_policy
+
+    payload = {"threads": torch.get_num_threads(), "preset": args.preset, "profiles": {}}
+    for name in args.policies:
+        torch.manual_seed(0)
+        policy = make_policy(name, preset=args.preset, **overrides[name])
+        tables = profile_policy(policy, batch=args.batch, train_batch=args.train_batch, ddim_steps=args.ddim_steps[0],
+                                depth=args.profile_depth, repeats=args.repeats, device=args.device)
+        for kind, rows in tables.items():
+            what = f"batch {args.batch}, DDIM {args.ddim_steps[0]}" if kind == "chunk" else f"batch {args.train_batch}"
+            print(format_profile(rows, f"{name} ({args.preset}), {kind}, {what}, {torch.get_num_threads()} threads, "
+                                       f"eager"))
+            print()
+        payload["profiles"][name] = {k: [dataclasses.asdict(r) for r in v] for k, v in tables.items()}
+    if args.json:
+        atomic_write_bytes(Path(args.json), json.dumps(payload, indent=2).encode())
+        print(f"wrote {args.json}")
+    return 0
+
+
 def run(args) -> int:
     import json
     from pathlib import Path
@@ -79,6 +113,8 @@ def run(args) -> int:
     overrides = _overrides(args)
     if args.match_params and len(args.policies) > 1:
         _match_widths(args, overrides)
+    if args.profile:
+        return _profile(args, overrides)
     load_start = load_average()
     results, runs = [], []
     for name in args.policies:
