@@ -1,8 +1,10 @@
 """A trained policy served over the network: ``sdp serve --run RUN_DIR`` or ``PolicyServer(policy).serve()``.
 
 One ZeroMQ ROUTER socket (messages: :mod:`sdp.serving.protocol`) serves any number of clients, one request at a
-time, in arrival order. The server holds no per-client state: a request carries the whole observation history
-``(B, To, ...)`` and gets the whole chunk ``(B, H, A, 13)`` back; the observation and action queues live in the client.
+time, each connection getting an equal share of the server's time (:mod:`sdp.serving.fair`: the waiting request of
+the connection with the least service so far goes first). The server keeps no episode state: a request carries the
+whole observation history ``(B, To, ...)`` and gets the whole chunk ``(B, H, A, 13)`` back; the observation and
+action queues live in the client.
 
 Safe by default, and bounded on every axis a client controls (:class:`Limits`), each checked before the work it
 bounds:
@@ -40,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from .bounded import Request, read_request, short
+from .fair import FairQueue
 from .protocol import (
     DEFAULT_MAX_MESSAGE_BYTES,
     OBS_KEYS,
@@ -158,6 +161,7 @@ class PolicyServer:
         self.requests = 0
         self.errors = 0
         self.refusals = RefusalLog()
+        self._fair = FairQueue(per_peer=QUEUE_PER_PEER)
         if trace_batches:
             self._warm_up(trace_batches)
         self._context = zmq.Context()
@@ -337,19 +341,41 @@ class PolicyServer:
         poller.register(self._socket, zmq.POLLIN)
         answered = 0
         while (stop is None or not stop.is_set()) and (max_requests is None or answered < max_requests):
-            if not poller.poll(poll_ms):
+            if not len(self._fair) and not poller.poll(poll_ms):
                 continue
-            identity, payload, peer, refused = self._receive()
+            self._drain(poller)
+            if not len(self._fair):
+                continue
+            identity, (payload, peer, refused) = self._fair.pop()
+            t0 = time.perf_counter()
             if refused is not None:
                 self.requests += 1
                 reply = self._refuse(peer, None, ProtocolError(refused))
             else:
                 reply = self.handle(payload, peer)
-            try:
-                self._socket.send_multipart([identity, reply], flags=zmq.NOBLOCK)
-            except zmq.Again:  # the peer does not read its replies: its queue is full, this reply is dropped
-                pass
+            self._fair.charge(identity, time.perf_counter() - t0)
+            self._send(identity, reply)
             answered += 1
+
+    def _drain(self, poller, at_most: int = 64) -> None:
+        """Move the messages waiting on the socket (at most ``at_most``) into the fair queue; a peer with
+        :data:`QUEUE_PER_PEER` requests waiting already is answered at once with a refusal."""
+        for _ in range(at_most):
+            if not poller.poll(0):
+                return
+            identity, payload, peer, refused = self._receive()
+            if not self._fair.push(identity, (payload, peer, refused)):
+                self.requests += 1
+                self._send(identity, self._refuse(peer, None, ProtocolError(
+                    f"more than {QUEUE_PER_PEER} requests of this connection are waiting; wait for the replies")))
+
+    def _send(self, identity: bytes, reply: bytes) -> None:
+        import zmq
+
+        try:
+            self._socket.send_multipart([identity, reply], flags=zmq.NOBLOCK)
+        except zmq.Again:  # the peer does not read its replies: its queue is full, this reply is dropped
+            pass
 
     def close(self) -> None:
         self._socket.close(0)
