@@ -1,10 +1,11 @@
-"""Fair service across a server's peers: each gets an equal share of the server's time, whatever it sends.
+"""Fair service across a server's peers: each gets an equal share of service (seconds or requests), whatever it sends.
 
 The server answers one request at a time. In arrival order, a peer that sends expensive requests (a large batch, a
 point count that runs without the trace) delays everyone behind it by their full cost. :class:`FairQueue` orders the
 waiting requests instead by the service their peers have had, in the manner of a completely fair scheduler: every
-peer has a virtual time, the seconds of service it has received; the next request comes from the waiting peer with
-the smallest virtual time, and its service time is added to that peer's afterwards. A peer that sends cheap requests
+peer has a virtual time, the service it has received (the caller's unit: seconds, or one per request); the next
+request comes from the waiting peer with the smallest virtual time, and its service is added to that peer's
+afterwards. A peer that sends cheap requests
 (a robot asking for chunks) therefore waits at most for the one request in service, not for a queue of others.
 
 A monotone clock follows the virtual time of the peers being served. A peer seen for the first time (or forgotten)
@@ -72,7 +73,8 @@ class FairQueue:
         return peer, item
 
     def charge(self, peer: Any, seconds: float) -> None:
-        """Add ``seconds`` of service to ``peer``; forget the least recently served idle peers beyond ``memory``."""
+        """Add ``seconds`` (or any unit of service) to ``peer``; forget the least recently served idle peers beyond
+        ``memory``."""
         self._vtime[peer] = self._vtime.get(peer, self.clock) + max(0.0, float(seconds))
         self._vtime.move_to_end(peer)
         while len(self._vtime) > self.memory + len(self._waiting):

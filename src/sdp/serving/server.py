@@ -1,8 +1,9 @@
 """A trained policy served over the network: ``sdp serve --run RUN_DIR`` or ``PolicyServer(policy).serve()``.
 
 One ZeroMQ ROUTER socket (messages: :mod:`sdp.serving.protocol`) serves any number of clients, one request at a
-time, each connection getting an equal share of the server's time (:mod:`sdp.serving.fair`: the waiting request of
-the connection with the least service so far goes first). The server keeps no episode state: a request carries the
+time, each connection getting an equal share of the requests answered (:mod:`sdp.serving.fair`: the waiting request
+of the connection with the fewest answered so far goes first, so a connection that pipelines many requests delays the
+others by one at a time). The server keeps no episode state: a request carries the
 whole observation history ``(B, To, ...)`` and gets the whole chunk ``(B, H, A, 13)`` back; the observation and
 action queues live in the client.
 
@@ -347,13 +348,14 @@ class PolicyServer:
             if not len(self._fair):
                 continue
             identity, (payload, peer, refused) = self._fair.pop()
-            t0 = time.perf_counter()
             if refused is not None:
                 self.requests += 1
                 reply = self._refuse(peer, None, ProtocolError(refused))
             else:
                 reply = self.handle(payload, peer)
-            self._fair.charge(identity, time.perf_counter() - t0)
+            # fair by requests, not by seconds: by seconds a good client's normal chunks (more work than the hostile
+            # requests' refusals) were put behind them (docs/deployment.md, "Limits")
+            self._fair.charge(identity, 1.0)
             self._send(identity, reply)
             answered += 1
 
