@@ -5,7 +5,7 @@ Floors, bottom to top (a package may import its own floor's packages only where 
     base        _atomic, _plot, _provenance, _keys, _chunking, stats, geometry   (no other sdp import)
     layers      so3, data                            (data: files and windows; no models)
     parts       encoders, denoisers, envs            (envs: the benchmark; no models)
-    policies    policies
+    policies    policies, rollouts                   (rollouts: runner, collection, controls, videos in the envs)
     training    training, serving                    (serving: the server, protocol and client of sdp serve)
     workflows   workflows                            (evaluation, compare, quickstart, diagnose, speed, selfcheck,
                                                       realtime)
@@ -35,12 +35,14 @@ ALLOWED: dict[str, set[str]] = {
     "denoisers": BASE | {"so3"},
     "envs": BASE | {"data", "sdp"},  # "sdp": the package root (MUJOCO_GL before mujoco is imported)
     "policies": BASE | {"so3", "data", "encoders", "denoisers"},
-    "training": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies"},
+    "rollouts": BASE | {"data", "envs", "sdp"},  # "sdp": the package root (MUJOCO_GL in worker processes)
+    "training": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies", "rollouts"},
     "serving": BASE | {"so3", "data", "encoders", "denoisers", "policies"},
     "client": {"serving"},  # the robot side: the client alone, no torch
-    "workflows": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies", "training", "serving", "sdp"},
-    "cli": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies", "training", "serving", "workflows",
-                   "sdp"},
+    "workflows": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies", "rollouts", "training", "serving",
+                         "sdp"},
+    "cli": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies", "rollouts", "training", "serving",
+                   "workflows", "sdp"},
     "__main__": {"cli"},
     "__init__": {"sdp", "_moved", "policies"},  # the package root: lazy attributes and the old-path aliases only
     "_moved": set(),

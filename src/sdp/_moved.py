@@ -27,6 +27,7 @@ MOVED: dict[str, str] = {
     "sdp.quickstart": "sdp.workflows.quickstart",
     "sdp.diagnose": "sdp.workflows.diagnose",
     "sdp.selfcheck": "sdp.workflows.selfcheck",
+    **{f"sdp.envs.{m}": f"sdp.rollouts.{m}" for m in ("runner", "records", "collect", "pool", "recording", "controls")},
 }
 
 

@@ -43,7 +43,7 @@ def collect_and_validate(task: str, out, n_arms: int = 1, tilt: float = 15.0, n_
     and the file names the task and holds ``n_points`` points and ``7 n_arms`` action columns per frame. Returns the
     validator's report."""
     from sdp.data.validate import validate_file
-    from sdp.envs.collect import collect_demos
+    from sdp.rollouts.collect import collect_demos
 
     res = collect_demos(task, 2, tilt, out, seed=0, n_points=n_points, progress=False, **kwargs)
     assert res.demos == 2

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 from sdp.envs import make_env
-from sdp.envs.controls import RandomSweepPolicy
 from sdp.envs.experts.base import down_rotation
 from sdp.envs.gripper import TIP_OFFSET
-from sdp.envs.runner import run_episodes
 from sdp.envs.tasks.lever import AIM, HOLD, POST_H, SECTOR
+from sdp.rollouts.controls import RandomSweepPolicy
+from sdp.rollouts.runner import run_episodes
 
 
 @pytest.fixture(scope="module")

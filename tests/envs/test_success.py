@@ -78,7 +78,7 @@ def test_a_thrown_block_is_no_success():
 def test_expert_episodes_reach_every_phase(task, phases):
     """The runner's records name the task's stages an episode reached (failure analysis), in the order reached."""
     from sdp.envs.experts.policy import ExpertPolicy
-    from sdp.envs.runner import run_episodes
+    from sdp.rollouts.runner import run_episodes
 
     res = run_episodes(ExpertPolicy(2 if task.startswith("bi") else 1), task, tilts=[15.0], episodes=2, seed=0,
                        progress=False, env_kwargs={"point_cloud": False})

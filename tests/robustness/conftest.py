@@ -29,7 +29,7 @@ def tiny_policy_registered():
 @pytest.fixture(scope="session")
 def collected_lift(tmp_path_factory):
     """Three expert demos of ``lift`` at tilt level 15 (seeds 0, 1, 2; 64 points), collected with the simulator."""
-    from sdp.envs.collect import collect_demos
+    from sdp.rollouts.collect import collect_demos
 
     path = tmp_path_factory.mktemp("collected") / "lift.hdf5"
     collect_demos("lift", 3, 15.0, path, seed=0, n_points=64, progress=False)

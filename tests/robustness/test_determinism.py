@@ -15,9 +15,9 @@ from safetensors.torch import load_file
 from test_kill_collection import _assert_same_demos
 
 from sdp.data.demos import list_demos, read_demo
-from sdp.envs.collect import collect_demos
-from sdp.envs.records import evaluate_policy
 from sdp.policies import make_policy
+from sdp.rollouts.collect import collect_demos
+from sdp.rollouts.records import evaluate_policy
 from sdp.training import TrainConfig, train
 
 TRAIN_TESTS = pathlib.Path(__file__).resolve().parent.parent / "train"
@@ -123,9 +123,9 @@ def test_same_seed_same_evaluation_whatever_ran_before(sdp_policy):
     assert r1 == r2 and len(r1[0]["per_episode"]) == 1  # identical per-episode records
     assert len(c1) == len(c2) > 1 and all(torch.equal(x, y) for x, y in zip(c1, c2))  # ... and identical actions
     assert not torch.equal(after1, after2)  # the caller's generator state is restored, not reset
-    # the limit behind that seeding: the bare runner (sdp.envs.runner.run_episodes) draws the policy's noise from
+    # the limit behind that seeding: the bare runner (sdp.rollouts.runner.run_episodes) draws the policy's noise from
     # torch's global generator as it finds it, so it repeats evaluate_policy only from the same generator state
-    from sdp.envs.runner import run_episodes
+    from sdp.rollouts.runner import run_episodes
 
     torch.manual_seed(1)
     bare = _Recorder(sdp_policy)

@@ -15,7 +15,7 @@ from _subprocess import once_then_after, run_until_then_kill
 from sdp.data.dataset import DemoDataset
 from sdp.data.demos import list_demos, read_demo
 from sdp.data.validate import validate_file
-from sdp.envs.collect import collect_demos
+from sdp.rollouts.collect import collect_demos
 
 HERE = pathlib.Path(__file__).resolve().parent
 

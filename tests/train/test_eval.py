@@ -7,11 +7,11 @@ import pytest
 import torch
 from _demo_files import write_demo_file
 
-import sdp.envs.records as records
+import sdp.rollouts.records as records
 import sdp.workflows.evaluation as evaluate
 import sdp.workflows.results as R
 from sdp.cli import main
-from sdp.envs.records import records_from_result
+from sdp.rollouts.records import records_from_result
 from sdp.training import TrainConfig, train
 
 

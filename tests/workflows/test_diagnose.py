@@ -6,9 +6,9 @@ import json
 import pytest
 import torch
 
-from sdp.envs.collect import collect_demos
-from sdp.envs.runner import run_episodes
 from sdp.policies import make_policy
+from sdp.rollouts.collect import collect_demos
+from sdp.rollouts.runner import run_episodes
 from sdp.workflows.diagnose import DemoOracle, diagnose_run, format_report, oracle_check, replay_check, training_demos
 
 SMALL = dict(n_points=64, horizon=8, n_action_steps=4, encoder_channels=(8, 16), encoder_out_channels=8,

@@ -28,7 +28,7 @@ def run(args) -> int:
     import logging
 
     from sdp.envs import TASKS, unavailable_tasks
-    from sdp.envs.collect import collect_demos
+    from sdp.rollouts.collect import collect_demos
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     missing = unavailable_tasks()

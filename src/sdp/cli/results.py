@@ -26,7 +26,7 @@ def add_arguments(parser) -> None:
     a("--check", action="store_true", help="only compare: exit 1 when a document differs from its records")
     a("--figures", default="docs", metavar="DIR", help="where the plots go: DIR/results_NAME.png (default docs)")
     a("--task", action="append", help="chance: task to measure (repeatable)")
-    a("--controls", nargs="+", metavar="NAME", help="chance: controls to run (default all of sdp.envs.controls)")
+    a("--controls", nargs="+", metavar="NAME", help="chance: controls to run (default all of sdp.rollouts.controls)")
     a("--episodes", type=int, default=100, help="chance: episodes per tilt level (default 100)")
     a("--tilt", type=float, nargs="+", default=[0.0, 15.0, 30.0], metavar="DEG", help="chance: tilt levels")
     a("--seed", type=int, help="chance: seed of episode 0 (default: the evaluation seeds, sdp.envs.seeds)")
@@ -36,8 +36,8 @@ def add_arguments(parser) -> None:
 def _chance(args) -> int:
     from pathlib import Path
 
-    from sdp.envs.controls import CONTROLS, measure_chance
     from sdp.envs.seeds import EVAL_SEED
+    from sdp.rollouts.controls import CONTROLS, measure_chance
     from sdp.workflows.results import chance_record, write_record
 
     if not args.task:

@@ -41,7 +41,7 @@ def run(args) -> int:
     selected = args.task or list(TASKS)
     if args.check_experts:
         from sdp.envs.experts.policy import ExpertPolicy
-        from sdp.envs.runner import run_episodes
+        from sdp.rollouts.runner import run_episodes
 
         rows = []
         for t in selected:
@@ -53,7 +53,7 @@ def run(args) -> int:
             print(f"{t:<12} expert success " + " / ".join(f"{100 * r:5.1f} %" for r in rates)
                   + "  at tilt 0 / 15 / 30;  mean steps " + " / ".join(f"{s:.0f}" for s in steps), flush=True)
     if args.pictures:
-        from sdp.envs.recording import task_picture
+        from sdp.rollouts.recording import task_picture
 
         for t in selected:
             path = task_picture(t, args.pictures, tilt_deg=args.tilt, seed=args.seed)

@@ -6,7 +6,8 @@
 - :func:`make_env` ``(task, tilt_deg=0, n_points=1024, ...)`` -> :class:`~sdp.envs.env.TiltedTableEnv` (a
   ``gymnasium.Env``; :class:`~sdp.envs.robosuite.env.RobosuiteTiltedEnv` for a robosuite task); the same envs are
   registered as ``SDP/<Name>-v0`` (:data:`~sdp.envs.registration.GYM_IDS`).
-- :mod:`sdp.envs.runner`: the evaluation runner; :mod:`sdp.envs.collect`: demonstration collection.
+The rollouts of these environments (the evaluation runner, demonstration collection, scripted controls, videos) are
+in :mod:`sdp.rollouts`, one floor up: this package is the world only.
 
 Observation and action layout: docs/interfaces.md; tasks, success checks and timings: docs/benchmark.md.
 MuJoCo (and robosuite) are imported only when an environment is made.

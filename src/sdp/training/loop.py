@@ -163,7 +163,7 @@ def _build_policy(config: TrainConfig, state: dict[str, Any] | None, policy: Pol
 
 
 def _eval_records(model: Policy, config: TrainConfig, step: int, runner) -> list[dict[str, Any]]:
-    from sdp.envs.records import evaluate_policy
+    from sdp.rollouts.records import evaluate_policy
 
     records = evaluate_policy(model, config.eval_task, config.eval_tilts, config.eval_episodes, config.eval_seed,
                             runner=runner)
@@ -181,7 +181,7 @@ def train(config: TrainConfig, policy: Policy | None = None, dataset: DemoDatase
         policy: an already built policy to train instead of ``make_policy(config.policy, config.preset, ...)``
             (its class must be registered in ``sdp.policies.POLICIES`` for ``load_policy`` to find it later).
         dataset: an already loaded dataset instead of ``DemoDataset.for_policy(config.data, ...)``.
-        runner: the evaluation runner (default: the benchmark's :func:`sdp.envs.runner.run_episodes`).
+        runner: the evaluation runner (default: the benchmark's :func:`sdp.rollouts.runner.run_episodes`).
     """
     threads = torch.get_num_threads()
     if config.threads is not None:

@@ -118,7 +118,7 @@ def oracle_check(policy, data: str | Path, episodes: int | None = None, val_demo
                  progress: bool = False, max_demos: int | None = None) -> dict[str, Any]:
     """Success of :class:`DemoOracle` around ``policy`` on the demos of ``data`` (first ``episodes`` training demos),
     at the file's tilt level, through ``select_action``. Returns the runner's record plus ``task``, ``tilt_deg``."""
-    from sdp.envs.runner import run_episodes
+    from sdp.rollouts.runner import run_episodes
 
     task, tilt = _task_and_tilt(data)
     demos = training_demos(data, val_demos, max_demos)[:episodes]
@@ -132,7 +132,7 @@ def replay_check(policy, data: str | Path, tilts: Sequence[float] = (0.0, 30.0),
                  val_demos: int = 0, progress: bool = False, max_demos: int | None = None,
                  **runner_kwargs: Any) -> list[dict[str, Any]]:
     """Success of ``policy`` itself on the training demos' seeds (their placements) at each tilt level."""
-    from sdp.envs.records import evaluate_policy
+    from sdp.rollouts.records import evaluate_policy
 
     task, _ = _task_and_tilt(data)
     seeds = [s for s, _ in training_demos(data, val_demos, max_demos)[:episodes]]

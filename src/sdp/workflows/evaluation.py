@@ -1,16 +1,16 @@
 """Evaluate trained policies in the tilted-table benchmark: success rate per task and tilt level, JSON records, a plot.
 
 ``evaluate_run(run_dir, task, tilts, episodes, seed)`` loads ``RUN_DIR/policy`` with :func:`sdp.policies.load_policy`,
-runs it on the benchmark (:func:`sdp.envs.records.evaluate_policy`) and writes one JSON record per task and tilt level
-to ``RUN_DIR/eval/{task}_tilt{deg}.json``::
+runs it on the benchmark (:func:`sdp.rollouts.records.evaluate_policy`) and writes one JSON record per task and tilt
+level to ``RUN_DIR/eval/{task}_tilt{deg}.json``::
 
     {"task": "lift", "tilt_deg": 15.0, "episodes": 50, "successes": 31, "success_rate": 0.62, "seed": 0,
      "policy": "sdp", "run": "runs/lift", "checkpoint_step": 5000, "time": "2025-...", ...}
 
 ``evaluate_runs`` does that for several runs and draws success rate against tilt, one line per run
 (``RUN_DIR/eval/{task}_success_vs_tilt.png``). Episode ``e`` of every tilt level starts from seed ``seed + e``, so
-different policies meet the same scenes; the default ``seed`` (:data:`sdp.envs.runner.EVAL_SEED`) keeps them away from
-the seeds demonstrations are collected with.
+different policies meet the same scenes; the default ``seed`` (:data:`sdp.rollouts.runner.EVAL_SEED`) keeps them away
+from the seeds demonstrations are collected with.
 """
 
 from __future__ import annotations
@@ -25,9 +25,9 @@ from typing import Any
 from sdp._atomic import atomic_write_bytes
 from sdp._plot import pyplot, save_figure
 from sdp._provenance import source_commit
-from sdp.envs.records import evaluate_policy
-from sdp.envs.runner import EVAL_SEED
 from sdp.envs.success import DEFAULT_RULE, SuccessRule
+from sdp.rollouts.records import evaluate_policy
+from sdp.rollouts.runner import EVAL_SEED
 from sdp.stats import format_rate, wilson_interval
 
 from .results import chance_upper_bounds, policy_record, write_record

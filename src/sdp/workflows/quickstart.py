@@ -94,7 +94,7 @@ def _count_demos(path: Path) -> int:
 
 
 def _collect(config: QuickstartConfig, n_points: int, path: Path) -> None:
-    from sdp.envs.collect import collect_demos
+    from sdp.rollouts.collect import collect_demos
 
     have = _count_demos(path) if path.exists() else 0
     if have >= config.demos:
@@ -110,8 +110,8 @@ def _collect(config: QuickstartConfig, n_points: int, path: Path) -> None:
 
 def quickstart(config: QuickstartConfig) -> QuickstartResult:
     """Collect, train, evaluate (see the module docstring); returns the records and where everything is."""
-    from sdp.envs.runner import EVAL_SEED
     from sdp.policies import policy_class
+    from sdp.rollouts.runner import EVAL_SEED
     from sdp.training import TrainConfig, train
     from sdp.workflows.evaluation import evaluate_run, plot_success_vs_tilt
 

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from sdp.envs.runner import EVAL_SEED
+from sdp.rollouts.runner import EVAL_SEED
 from sdp.stats import wilson_interval
 
 __all__ = ["realtime_episodes", "hold_action"]
@@ -42,7 +42,7 @@ def realtime_episodes(client, task: str, tilt_deg: float = 0.0, episodes: int = 
                       progress: bool = True) -> dict[str, Any]:
     """Run ``episodes`` episodes of ``task`` at tilt level ``tilt_deg`` in wall-clock time through ``client``.
 
-    Episode ``e`` starts from ``reset(seed=seed + e)`` (the same scenes as :func:`sdp.envs.runner.run_episodes`).
+    Episode ``e`` starts from ``reset(seed=seed + e)`` (the same scenes as :func:`sdp.rollouts.runner.run_episodes`).
     ``control_hz``: the controller's rate (default: the benchmark's); ``same_noise``: every chunk of episode ``e``
     from the same initial noise (``client.reset(noise_seed=seed + e)``). Returns ``{"episodes": [...], "success_rate",
     "successes", "n", "interval", "control_hz", "policy_action_rate_hz", "held_fraction", "waits", "wait_s"}``.

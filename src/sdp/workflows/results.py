@@ -116,7 +116,7 @@ def _eval_facts(seed: int, n: int, inference: dict | None, commit: str | None) -
 def policy_record(run_dir: str | Path, task: str, records: Sequence[dict], label: str | None = None,
                   rule: SuccessRule = DEFAULT_RULE, inference: dict | None = None,
                   parameters: int | None = None, commit: str | None = None) -> dict[str, Any]:
-    """The records file of one evaluated run (``records``: :func:`sdp.envs.records.evaluate_policy`'s output;
+    """The records file of one evaluated run (``records``: :func:`sdp.rollouts.records.evaluate_policy`'s output;
     ``commit``: of the code that ran the evaluation, taken before it started; default: now)."""
     run = run_facts(run_dir)
     run["parameters"] = parameters
@@ -128,8 +128,8 @@ def policy_record(run_dir: str | Path, task: str, records: Sequence[dict], label
 
 def chance_record(task: str, control: str, result: dict, seed: int, rule: SuccessRule = DEFAULT_RULE,
                   commit: str | None = None) -> dict:
-    """The records file of one scripted control (``result``: :func:`sdp.envs.runner.run_episodes`'s output)."""
-    from sdp.envs.records import records_from_result
+    """The records file of one scripted control (``result``: :func:`sdp.rollouts.runner.run_episodes`'s output)."""
+    from sdp.rollouts.records import records_from_result
 
     tilts = [r["tilt_deg"] for r in result["results"]]
     n = max(r["episodes"] for r in result["results"])

@@ -4,9 +4,9 @@ Two sources, one picture of each step (world frame, metres):
 
 - a demonstration of an hdf5 file (:func:`visualise_demo`): its point clouds, the gripper frames (``robot{i}_eef_pos``
   and ``robot{i}_eef_quat``) and the demonstrated trajectory (the absolute positions of ``actions``), per arm;
-- rollouts of a trained policy in the benchmark (:func:`visualise_run`), driven by :func:`sdp.envs.runner.run_episodes`
-  through :class:`RecordingPolicy`, which records what the policy sees and predicts: every prediction is made from
-  ``samples`` noise draws on the same observation, draw 0 is executed.
+- rollouts of a trained policy in the benchmark (:func:`visualise_run`), driven by
+  :func:`sdp.rollouts.runner.run_episodes` through :class:`RecordingPolicy`, which records what the policy sees and
+  predicts: every prediction is made from ``samples`` noise draws on the same observation, draw 0 is executed.
 
 The recording (``.rrd``, rerun-sdk; open it later with ``rerun FILE.rrd``) has the timeline ``step`` (the control step;
 for rollouts counted on across the episodes, with the timelines ``episode`` and ``episode_step`` beside it) and
@@ -157,7 +157,7 @@ def demo_trace(path: str | Path, demo: int | str = 0) -> Trace:
 
 
 class RecordingPolicy:
-    """Wraps a policy for :func:`sdp.envs.runner.run_episodes` with ``step_api=True`` and one environment, recording
+    """Wraps a policy for :func:`sdp.rollouts.runner.run_episodes` with ``step_api=True`` and one environment, recording
     every observation it is given and every prediction it makes.
 
     Per control step the runner calls :meth:`select_action` with the latest observation (batch 1). The wrapper keeps
@@ -234,9 +234,9 @@ class RecordingPolicy:
 def run_traces(policy, task: str, tilt: float, episodes: int, samples: int = 4, seed: int | None = None,
                progress: bool = True) -> tuple[list[Trace], dict]:
     """Run ``episodes`` episodes of ``task`` at tilt level ``tilt`` (degrees) with ``policy`` through the benchmark's
-    runner (one environment, episode ``e`` from seed ``seed + e``; default :data:`sdp.envs.runner.EVAL_SEED`) and
+    runner (one environment, episode ``e`` from seed ``seed + e``; default :data:`sdp.rollouts.runner.EVAL_SEED`) and
     return one :class:`Trace` per episode and the runner's result."""
-    from sdp.envs.runner import EVAL_SEED, run_episodes
+    from sdp.rollouts.runner import EVAL_SEED, run_episodes
 
     rec = RecordingPolicy(policy, samples=samples, seed=EVAL_SEED if seed is None else seed)
     res = run_episodes(rec, task, tilts=[tilt], episodes=episodes, seed=EVAL_SEED if seed is None else seed,

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from sdp._atomic import atomic_write_bytes
-from sdp.envs.runner import EVAL_SEED
+from sdp.rollouts.runner import EVAL_SEED
 
 __all__ = ["VARIANTS", "PolicySpec", "parse_policy_spec", "CompareConfig", "Plan", "equal_time_steps", "plan_budget",
            "measure_policy", "measure_env_step", "plan_comparison"]

@@ -57,7 +57,7 @@ def _collect(config: CompareConfig, task: str, n_points: int, path: Path) -> Non
     """Collect ``config.demos`` expert demos of ``task`` at ``config.demo_tilt`` into ``path`` unless already there."""
     import h5py
 
-    from sdp.envs.collect import collect_demos
+    from sdp.rollouts.collect import collect_demos
 
     have = 0
     if path.exists():

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from sdp.envs.experts.policy import ExpertPolicy, HoldPolicy
-from sdp.envs.runner import run_episodes
+from sdp.rollouts.runner import run_episodes
 
 
 class RecordingHold(HoldPolicy):

@@ -20,7 +20,7 @@ class LocalPool:
     """``n`` environments in this process (``envs`` is public: scripted policies may look at the simulators)."""
 
     def __init__(self, n: int, task: str, tilt_deg: float, n_points: int, env_kwargs: dict):
-        from . import make_env
+        from sdp.envs import make_env
 
         self.envs = [make_env(task, tilt_deg, n_points, **env_kwargs) for _ in range(n)]
         self.n = n

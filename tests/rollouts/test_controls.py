@@ -1,4 +1,4 @@
-"""Scripted controls (sdp.envs.controls): the chance level of a task is low, repeatable, and the controls obey the
+"""Scripted controls (sdp.rollouts.controls): the chance level of a task is low, repeatable, and the controls obey the
 API."""
 
 import numpy as np
@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from sdp.envs import make_env
-from sdp.envs.controls import CONTROLS, RandomSweepPolicy, measure_chance
-from sdp.envs.runner import run_episodes
+from sdp.rollouts.controls import CONTROLS, RandomSweepPolicy, measure_chance
+from sdp.rollouts.runner import run_episodes
 
 
 def test_push_chance_level_is_low():

@@ -13,7 +13,7 @@ import pytest
 
 from sdp.data.demos import actions_to_env, list_demos, read_demo
 from sdp.envs import make_env
-from sdp.envs.collect import collect_demos
+from sdp.rollouts.collect import collect_demos
 
 
 def test_collect_writes_the_schema(tmp_path):

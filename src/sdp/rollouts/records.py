@@ -1,6 +1,6 @@
 """A policy's success rates as records: one dict per task and tilt level, from seeded rollouts.
 
-:func:`evaluate_policy` runs a policy through a runner (default :func:`~sdp.envs.runner.run_episodes`) with torch's
+:func:`evaluate_policy` runs a policy through a runner (default :func:`~sdp.rollouts.runner.run_episodes`) with torch's
 global generator seeded, so the same policy, seeds and settings give the same episodes in any process;
 :func:`records_from_result` turns any runner's result into the records that evaluation files, tables and plots use::
 
@@ -87,7 +87,7 @@ def evaluate_policy(policy, task: str, tilts: Sequence[float], episodes: int, se
         tilts: tilt levels ``T`` in degrees (tables tilted uniformly within ``[-T, T]``).
         episodes: episodes per tilt level; seed: seed of episode 0 (episode ``e`` uses ``seed + e``).
         video: episodes per tilt level to record; video_dir: where to put them.
-        runner: the runner to call (default :func:`~sdp.envs.runner.run_episodes`); runner_kwargs: passed to it.
+        runner: the runner to call (default :func:`~sdp.rollouts.runner.run_episodes`); runner_kwargs: passed to it.
     Returns one record per tilt level (see the module docstring), with ``wall_s`` the time of the whole call.
 
     Torch's global generator (the policy's sampling noise) is seeded with ``seed`` for the call and restored after it,

@@ -106,7 +106,7 @@ def _worker(task: str, tilt_deg: float, n_points: int, env_kwargs: dict, seeds: 
 def _results_serial(task: str, tilt_deg: float, n_points: int, env_kwargs: dict,
                     seeds: list[int]) -> Iterator[tuple[int, bool, dict | None]]:
     """``(seed, success, record)`` of expert attempts at ``seeds``, in order, in this process."""
-    from . import make_env
+    from sdp.envs import make_env
 
     env = make_env(task, tilt_deg, n_points, **env_kwargs)
     try:
@@ -153,7 +153,7 @@ def _results_parallel(task: str, tilt_deg: float, n_points: int, env_kwargs: dic
 def _camera_intrinsics(task: str, tilt_deg: float, n_points: int, env_kwargs: dict) -> dict:
     """The cameras' intrinsics of the collection's environment (for the file's attributes), from a throw-away env;
     ``{}`` when it has no observer."""
-    from . import make_env
+    from sdp.envs import make_env
 
     probe = make_env(task, tilt_deg, n_points, **env_kwargs)
     cameras = probe.observer.intrinsics() if probe.observer is not None else {}
@@ -216,8 +216,7 @@ def collect_demos(task: str, episodes: int, tilt_deg: float, out: str | Path, se
     from tqdm.auto import tqdm
 
     from sdp.data.demos import DemoWriter
-
-    from . import task_info
+    from sdp.envs import task_info
 
     info = task_info(task)  # validates the name
     if episodes < 1:

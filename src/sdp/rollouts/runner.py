@@ -32,10 +32,10 @@ from typing import Any
 import numpy as np
 
 from sdp._keys import OBS_KEYS
+from sdp.envs.scene import OVERVIEW_CAMERA
+from sdp.envs.seeds import EVAL_SEED
 
 from .recording import caption_frames, save_gif, save_mp4, save_strip, video_caption
-from .scene import OVERVIEW_CAMERA
-from .seeds import EVAL_SEED
 
 __all__ = ["run_episodes", "OBS_KEYS", "EVAL_SEED"]
 
@@ -118,7 +118,7 @@ def _settings(policy, task: str, episodes: int, seed: int, seeds: Sequence[int] 
     ``ValueError`` with the reason) and return the settings the waves use."""
     import torch
 
-    from . import task_spec
+    from sdp.envs import task_spec
 
     spec = task_spec(task)  # raises for an unknown task, or one that cannot run here
     if episodes < 1:

@@ -26,7 +26,7 @@ which makes them stronger than a blind policy: the chance level they measure is 
 Their random streams depend only on ``seed`` and the episode seed, so a rate repeats exactly. They run with the
 environments in the runner's process (``workers=0``).
 
-:func:`measure_chance` runs every control on a task through :func:`sdp.envs.runner.run_episodes`; the chance level
+:func:`measure_chance` runs every control on a task through :func:`sdp.rollouts.runner.run_episodes`; the chance level
 of a task is the highest upper end of the 95 % interval over the controls, computed from the records
 (:func:`sdp.workflows.results.chance_upper_bounds`).
 """
@@ -37,13 +37,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from sdp.envs.experts.base import pack_action
+from sdp.envs.experts.policy import ExpertPolicy, HoldPolicy, ScriptedConfig
+from sdp.envs.gripper import TIP_OFFSET, UPRIGHT
+from sdp.envs.seeds import EVAL_SEED
+from sdp.envs.success import DEFAULT_RULE
 from sdp.geometry.rotations import rot_z
-
-from .experts.base import pack_action
-from .experts.policy import ExpertPolicy, HoldPolicy, ScriptedConfig
-from .gripper import TIP_OFFSET, UPRIGHT
-from .seeds import EVAL_SEED
-from .success import DEFAULT_RULE
 
 __all__ = ["HoldPolicy", "RandomSweepPolicy", "RandomWalkPolicy", "WorkspaceSlamPolicy", "OpenLoopReplayPolicy",
            "FrozenGripperExpert", "CONTROLS", "measure_chance"]
@@ -271,7 +270,7 @@ class OpenLoopReplayPolicy(_Control):
 
     def _demo(self, b: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """The table-frame commands ``[(pos (A, 3), rot (A, 3, 3), grip (A,)), ...]`` of environment ``b``'s demo."""
-        from . import make_env
+        from sdp.envs import make_env
 
         env = self._envs[b]
         if self._demo_env is None or self._demo_env.task.name != env.task.name:
@@ -329,11 +328,13 @@ def measure_chance(task: str, tilts: Sequence[float] = (0.0, 15.0, 30.0), episod
                    progress: bool = False, success_rule=DEFAULT_RULE) -> dict[str, dict]:
     """Every control's episodes on ``task``: ``{control: run_episodes(...)}`` (per-episode records included).
 
-    Runs each control for ``episodes`` episodes per tilt level (degrees) through :func:`sdp.envs.runner.run_episodes`
-    from ``seed`` (episode ``e``: ``seed + e``; default the evaluation seeds, so a chance row meets the scenes of the
-    table it sits in), without point clouds (no control looks at them), under ``success_rule``.
+    Runs each control for ``episodes`` episodes per tilt level (degrees) through
+    :func:`sdp.rollouts.runner.run_episodes` from ``seed`` (episode ``e``: ``seed + e``; default the evaluation seeds,
+    so a chance row meets the scenes of the table it sits in), without point clouds (no control looks at them), under
+    ``success_rule``.
     """
-    from . import task_info
+    from sdp.envs import task_info
+
     from .runner import run_episodes
 
     A = task_info(task)["n_arms"]

@@ -117,7 +117,7 @@ def task_picture(task: str, out_dir: str | Path, tilt_deg: float = 30.0, seed: i
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from . import make_env, task_info
+    from sdp.envs import make_env, task_info
 
     env = make_env(task, tilt_deg, render_mode="rgb_array", render_size=(480, 360))
     try:

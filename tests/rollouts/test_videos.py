@@ -6,8 +6,8 @@ from collections import deque
 import numpy as np
 import pytest
 
-from sdp.envs import runner
-from sdp.envs.recording import CAPTION_BAND, caption_frames, save_mp4, video_caption
+from sdp.rollouts import runner
+from sdp.rollouts.recording import CAPTION_BAND, caption_frames, save_mp4, video_caption
 
 imageio = pytest.importorskip("imageio.v2")
 pytest.importorskip("imageio_ffmpeg")
