@@ -14,7 +14,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from sdp.geometry.rotations import matrix_to_quat, quat_to_matrix
+from sdp.geometry.rotations import matrix_to_wxyz
 
 from .gripper import MAX_OPENING, command_to_opening
 from .scene import CONTROL_HZ, PHYSICS_DT
@@ -30,15 +30,15 @@ MAX_TRACKING_ANGLE = 0.35  # rad between the mocap target and the gripper
 _INTERP_CHUNKS = 5  # mocap updates per control step
 
 
-def _quat(R: np.ndarray) -> np.ndarray:
+def mj_mat_to_quat(R: np.ndarray) -> np.ndarray:
     """Rotation matrix (3, 3) -> unit quaternion (w, x, y, z), MuJoCo's C routine (fast for single rotations)."""
     q = np.empty(4)
     mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).reshape(9))
     return q
 
 
-def _mat(q: np.ndarray) -> np.ndarray:
-    """Quaternion (w, x, y, z) -> rotation matrix (3, 3)."""
+def mj_quat_to_mat(q: np.ndarray) -> np.ndarray:
+    """Quaternion (w, x, y, z) -> rotation matrix (3, 3), MuJoCo's C routine."""
     R = np.empty(9)
     mujoco.mju_quat2Mat(R, np.asarray(q, dtype=np.float64))
     return R.reshape(3, 3)
@@ -60,15 +60,6 @@ def _exp_mul(q: np.ndarray, w: np.ndarray) -> np.ndarray:
     mujoco.mju_axisAngle2Quat(dq, np.asarray(w, dtype=np.float64) / angle, angle)
     mujoco.mju_mulQuat(out, np.asarray(q, dtype=np.float64), dq)
     return out
-
-
-def _wxyz(R: np.ndarray) -> np.ndarray:
-    q = matrix_to_quat(R)  # (x, y, z, w)
-    return np.array([q[3], q[0], q[1], q[2]])
-
-
-def _rot_from_wxyz(q: np.ndarray) -> np.ndarray:
-    return quat_to_matrix(np.array([q[1], q[2], q[3], q[0]]))
 
 
 class Sim:
@@ -126,20 +117,20 @@ class Sim:
         j = self.model.joint(joint).id
         qa, va = self.model.jnt_qposadr[j], self.model.jnt_dofadr[j]
         self.data.qpos[qa:qa + 3] = pos
-        self.data.qpos[qa + 3:qa + 7] = _wxyz(np.asarray(R))
+        self.data.qpos[qa + 3:qa + 7] = matrix_to_wxyz(np.asarray(R))
         self.data.qvel[va:va + 6] = 0.0
 
     def set_table(self, tilt: TableTilt) -> None:
         """Move the (static) table body, and everything attached to it, to ``tilt``."""
         self.table = tilt
         self.model.body_pos[self.table_body] = tilt.origin
-        self.model.body_quat[self.table_body] = _wxyz(tilt.R)
+        self.model.body_quat[self.table_body] = matrix_to_wxyz(tilt.R)
 
     def set_attached_pose(self, body: str, pos_table, R_table) -> None:
         """Pose of a static body attached to the table, in the table frame."""
         b = self.model.body(body).id
         self.model.body_pos[b] = pos_table
-        self.model.body_quat[b] = _wxyz(np.asarray(R_table))
+        self.model.body_quat[b] = matrix_to_wxyz(np.asarray(R_table))
 
     def forward(self) -> None:
         mujoco.mj_forward(self.model, self.data)
@@ -165,10 +156,10 @@ class Sim:
         R = np.asarray(R, dtype=np.float64)
         qa, va = self.free_qadr[arm], self.free_vadr[arm]
         self.data.qpos[qa:qa + 3] = pos
-        self.data.qpos[qa + 3:qa + 7] = _wxyz(R)
+        self.data.qpos[qa + 3:qa + 7] = matrix_to_wxyz(R)
         self.data.qvel[va:va + 6] = 0.0
         self.data.mocap_pos[self.mocap[arm]] = pos
-        self.data.mocap_quat[self.mocap[arm]] = _wxyz(R)
+        self.data.mocap_quat[self.mocap[arm]] = matrix_to_wxyz(R)
         a, b = self.finger_qadr[arm]
         self.data.qpos[a], self.data.qpos[b] = opening / 2, -opening / 2
         ia, ib = self.finger_act[arm]
@@ -190,14 +181,14 @@ class Sim:
         in [-1, 1]."""
         dt = 1.0 / CONTROL_HZ
         start_p = self._cmd_pos.copy()
-        start_q = [_quat(self._cmd_rot[i]) for i in range(self.n_arms)]
+        start_q = [mj_mat_to_quat(self._cmd_rot[i]) for i in range(self.n_arms)]
         step_p, step_w = np.zeros((self.n_arms, 3)), np.zeros((self.n_arms, 3))
         for i in range(self.n_arms):
             lo, hi = self.workspace[i]
             dp = np.clip(pos[i], lo, hi) - start_p[i]
             n = np.linalg.norm(dp)
             step_p[i] = dp * min(1.0, MAX_LINEAR_SPEED * dt / max(n, 1e-12))
-            w = _log(start_q[i], _quat(rot[i]))  # rotation vector in the commanded frame
+            w = _log(start_q[i], mj_mat_to_quat(rot[i]))  # rotation vector in the commanded frame
             a = np.linalg.norm(w)
             step_w[i] = w * min(1.0, MAX_ANGULAR_SPEED * dt / max(a, 1e-12))
             width = command_to_opening(grip[i]) / 2
@@ -212,7 +203,7 @@ class Sim:
                 self._cmd_pos[i] = p_cmd
                 self._set_mocap(i, p_cmd, q_cmd)
                 if k == _INTERP_CHUNKS:
-                    self._cmd_rot[i] = _mat(q_cmd)
+                    self._cmd_rot[i] = mj_quat_to_mat(q_cmd)
             self._step(per_chunk)
         rest = self.substeps - per_chunk * _INTERP_CHUNKS
         if rest:

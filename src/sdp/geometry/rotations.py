@@ -18,6 +18,8 @@ __all__ = [
     "rot_x",
     "rot_y",
     "rot_z",
+    "matrix_to_wxyz",
+    "planar_yaw",
 ]
 
 
@@ -130,3 +132,22 @@ def rot_z(a: float) -> np.ndarray:
     """Rotation by ``a`` radians about the z axis."""
     c, s = np.cos(a), np.sin(a)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def matrix_to_wxyz(R: np.ndarray) -> np.ndarray:
+    """A rotation matrix ``(3, 3)`` -> its unit quaternion in MuJoCo's ``(w, x, y, z)`` order
+    (:func:`matrix_to_quat`, reordered)."""
+    q = matrix_to_quat(R)  # (x, y, z, w)
+    return np.array([q[3], q[0], q[1], q[2]])
+
+
+def planar_yaw(R_table: np.ndarray) -> float:
+    """Yaw (radians, about the table normal) of an object resting on the table, from its rotation in the table frame.
+
+    Uses the object's x axis, or its y axis when x points more than 45 degrees out of the table plane (the object has
+    tipped onto an end).
+    """
+    R = np.asarray(R_table)
+    k = 0 if abs(R[2, 0]) < np.sqrt(0.5) else 1
+    a = R[:, k]
+    return float(np.arctan2(a[1], a[0]))

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..tasks.objects import planar_yaw
+from sdp.geometry.rotations import planar_yaw
+
 from .base import Phase, down_rotation, pick_yaw, speed_steps
 
 __all__ = ["pick_phases", "lift_phase", "with_arm", "grip_for", "hold_phase", "in_hand_offset", "tcp_for_object"]

@@ -42,7 +42,7 @@ import numpy as np
 from sdp.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 from ..gripper import TIP_OFFSET
-from ..sim import MAX_ANGULAR_SPEED, MAX_LINEAR_SPEED
+from ..sim import MAX_ANGULAR_SPEED, MAX_LINEAR_SPEED, mj_mat_to_quat
 from ..success import touching
 from ..tilt import TableTilt
 
@@ -51,12 +51,6 @@ __all__ = ["SuiteSim", "ArmRef", "OBSERVATION_GROUPS", "PICTURE_GROUPS"]
 OBSERVATION_GROUPS = (0, 1)  # geom groups the observation cameras draw (see "What the cameras draw")
 PICTURE_GROUPS = (1, 4)  # ... and the pictures and videos
 _HIDDEN = 5  # geoms drawn by neither
-
-
-def _wxyz(R: np.ndarray) -> np.ndarray:
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=np.float64).reshape(9))
-    return q
 
 
 def _signed_permutation(M: np.ndarray, tol: float = 1e-3) -> np.ndarray:
@@ -191,14 +185,14 @@ class SuiteSim:
         """Rotate the table body about the centre of its top to ``tilt`` (whose origin is that centre)."""
         self.table = tilt
         self.model.body_pos[self.table_body] = tilt.origin + tilt.R @ np.array([0.0, 0.0, -self.table_half_thickness])
-        self.model.body_quat[self.table_body] = _wxyz(tilt.R)
+        self.model.body_quat[self.table_body] = mj_mat_to_quat(tilt.R)
 
     def set_free_pose(self, joint: str, pos, R) -> None:
         """Set the pose of a free joint's body (world frame) and zero its velocity."""
         j = self.model.joint(joint).id
         qa, va = self.model.jnt_qposadr[j], self.model.jnt_dofadr[j]
         self.data.qpos[qa:qa + 3] = pos
-        self.data.qpos[qa + 3:qa + 7] = _wxyz(np.asarray(R))
+        self.data.qpos[qa + 3:qa + 7] = mj_mat_to_quat(np.asarray(R))
         self.data.qvel[va:va + 6] = 0.0
 
     def body_pose(self, body: int | str) -> tuple[np.ndarray, np.ndarray]:

@@ -16,13 +16,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from sdp.geometry.rotations import rot_z
+from sdp.geometry.rotations import planar_yaw, rot_z
 
 from ..experts.base import Phase, PhaseExpert, speed_steps
 from ..experts.primitives import hold_phase, in_hand_offset, pick_phases
+from ..sim import mj_mat_to_quat, mj_quat_to_mat
 from ..success import touches_other
-from ..tasks.objects import planar_yaw
-from .sim import _wxyz
 from .tasks import SETTLE_BEFORE_CLOSE, RobosuiteTask
 
 __all__ = ["RsSquareTask"]
@@ -87,7 +86,7 @@ class RsSquareTask(RobosuiteTask):
         tab = sim.table
         for b in self.pegs:  # the pegs stand on the tilted top, at their table-frame spots (module docstring)
             sim.model.body_pos[b] = tab.to_world(self.peg_local[b])
-            sim.model.body_quat[b] = _wxyz(tab.R @ _rot(self.peg_quat[b]))
+            sim.model.body_quat[b] = mj_mat_to_quat(tab.R @ mj_quat_to_mat(self.peg_quat[b]))
         xy = np.array([rng.uniform(*self.X_RANGE), rng.uniform(*self.Y_RANGE)])
         yaw = rng.uniform(-np.pi, np.pi)
         forced = forced or {}
@@ -242,14 +241,6 @@ def _wait(sim, grip, tol: float = 0.004, seconds: float = 1.5, body: int | None 
         return near and p0 is not None and float(np.linalg.norm(p - p0)) * 20 < speed
 
     return [Phase("wait", lambda s: s.command, 1, list(grip), skip=arrived) for _ in range(int(round(seconds * 20)))]
-
-
-def _rot(q_wxyz) -> np.ndarray:
-    import mujoco
-
-    R = np.empty(9)
-    mujoco.mju_quat2Mat(R, np.asarray(q_wxyz, dtype=np.float64))
-    return R.reshape(3, 3)
 
 
 class _PlaceMoves:

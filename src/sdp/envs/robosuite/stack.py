@@ -21,12 +21,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from sdp.geometry.rotations import rot_z
+from sdp.geometry.rotations import planar_yaw, rot_z
 
 from ..experts.base import Phase, PhaseExpert, speed_steps
 from ..experts.primitives import hold_phase, lift_phase, pick_phases, tcp_for_object
 from ..tasks.base import sample_in_rect
-from ..tasks.objects import planar_yaw
 from .tasks import SETTLE_BEFORE_CLOSE, RobosuiteTask
 
 __all__ = ["RsStackTask"]

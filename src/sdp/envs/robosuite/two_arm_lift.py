@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from sdp.geometry.rotations import rot_z
+from sdp.geometry.rotations import planar_yaw, rot_z
 
 from ..experts.base import Phase, PhaseExpert, down_rotation, speed_steps
 from ..experts.primitives import hold_phase
 from ..success import touches_other
 from ..tasks.base import sample_in_rect
-from ..tasks.objects import planar_yaw
 from .tasks import SETTLE_BEFORE_CLOSE, RobosuiteTask
 
 __all__ = ["RsTwoArmLiftTask"]

@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from sdp.geometry.rotations import planar_yaw
+
 from ..experts.base import Phase, PhaseExpert, down_rotation, speed_steps
 from ..experts.primitives import hold_phase
 from ..gripper import FINGER_HALF_THICKNESS
 from .base import Task, TaskXML, sample_in_rect
-from .objects import box_body, planar_yaw
+from .objects import box_body
 
 __all__ = ["BiLiftTask"]
 

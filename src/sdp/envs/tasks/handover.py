@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from sdp.geometry.rotations import rot_z
+from sdp.geometry.rotations import planar_yaw, rot_z
 
 from ..experts.base import Phase, PhaseExpert, pick_yaw, speed_steps
 from ..experts.primitives import hold_phase, in_hand_offset, lift_phase, pick_phases, tcp_for_object, with_arm
 from ..gripper import UPRIGHT
 from .base import Task, TaskXML
-from .objects import box_body, planar_yaw
+from .objects import box_body
 
 __all__ = ["HandoverTask"]
 

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import numpy as np
-
-__all__ = ["box_body", "planar_yaw", "rgba_str"]
+__all__ = ["box_body", "rgba_str"]
 
 
 def rgba_str(rgba) -> str:
@@ -23,15 +21,3 @@ def box_body(name: str, half, mass: float, rgba, friction=(1.0, 0.005, 0.0001), 
             f'<geom name="{name}" type="box" size="{h}" mass="{mass}" rgba="{rgba_str(rgba)}" friction="{f}" '
             f'condim="{condim}"/>'
             f'</body>')
-
-
-def planar_yaw(R_table: np.ndarray) -> float:
-    """Yaw (radians, about the table normal) of an object resting on the table, from its rotation in the table frame.
-
-    Uses the object's x axis, or its y axis when x points more than 45 degrees out of the table plane (the object has
-    tipped onto an end).
-    """
-    R = np.asarray(R_table)
-    k = 0 if abs(R[2, 0]) < np.sqrt(0.5) else 1
-    a = R[:, k]
-    return float(np.arctan2(a[1], a[0]))
