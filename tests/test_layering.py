@@ -1,4 +1,5 @@
-"""Imports flow one way, floor by floor; every module of ``src/sdp`` is on a floor; no import cycles.
+"""Imports flow one way, floor by floor; every module of ``src/sdp`` is on a floor; no import cycles; no loops between
+the parts of a package (its modules and folders).
 
 Floors, bottom to top (a package may import its own floor's packages only where ``ALLOWED`` says so)::
 
@@ -126,6 +127,58 @@ def test_no_import_cycles_at_module_level():
     for n in sorted(graph):
         cycle = find_cycle(n, [])
         assert cycle is None, "import cycle: " + " -> ".join(cycle)
+
+
+def _part(package: str, module: str) -> str | None:
+    """The direct part of ``package`` (a module or a folder; ``(init)`` for the package's own ``__init__``) that
+    holds ``module``, or None when ``module`` is outside it."""
+    if module == package:
+        return "(init)"
+    if not module.startswith(package + "."):
+        return None
+    return module[len(package) + 1:].split(".")[0]
+
+
+def _first_loop(graph: dict[str, set[str]]) -> list[str] | None:
+    """A cycle of ``graph`` (node -> successors) as a path that ends where it starts, or None."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+
+    def visit(node: str, path: list[str]) -> list[str] | None:
+        state[node] = 1
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return path[path.index(nxt):] + [nxt]
+            if state.get(nxt) is None and (loop := visit(nxt, path + [nxt])):
+                return loop
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if state.get(node) is None and (loop := visit(node, [node])):
+            return loop
+    return None
+
+
+def test_no_loops_between_the_parts_of_any_package():
+    """Inside every package (folders included), its modules and sub-folders import one another without a loop, lazy
+    imports inside functions and imports of the package's own ``__init__`` counted."""
+    modules = {_module_name(f): f for f in _files()}
+    packages = sorted({_module_name(f) for f in _files() if f.name == "__init__.py"})
+    loops = []
+    for package in packages:
+        graph: dict[str, set[str]] = {}
+        for name, f in modules.items():
+            a = _part(package, name)
+            if a is None:
+                continue
+            for target in _imports(f):
+                b = _part(package, target)
+                if b is not None and b != a:
+                    graph.setdefault(a, set()).add(b)
+        loop = _first_loop(graph)
+        if loop:
+            loops.append(f"{package}: {' -> '.join(loop)}")
+    assert not loops, "\n".join(loops)
 
 
 def test_old_module_paths_still_import():

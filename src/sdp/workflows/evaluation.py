@@ -23,14 +23,13 @@ from pathlib import Path
 from typing import Any
 
 from sdp._atomic import atomic_write_bytes
-from sdp._plot import pyplot, save_figure
 from sdp._provenance import source_commit
 from sdp.envs.success import DEFAULT_RULE, SuccessRule
 from sdp.rollouts.records import evaluate_policy
 from sdp.rollouts.runner import EVAL_SEED
-from sdp.stats import format_rate, wilson_interval
+from sdp.stats import format_rate
 
-from .results import chance_upper_bounds, policy_record, write_record
+from .results import chance_upper_bounds, plot_success_vs_tilt, policy_record, write_record
 
 __all__ = ["evaluate_run", "evaluate_runs", "plot_success_vs_tilt",
            "format_table", "record_path", "records_path", "inference_tag", "chance_levels"]
@@ -103,36 +102,6 @@ def evaluate_run(run_dir: str | Path, task: str, tilts: Sequence[float] = (0.0, 
         atomic_write_bytes(record_path(run_dir, task, r["tilt_deg"], inference_tag(inference)),
                            json.dumps(r, indent=2).encode())
     return records
-
-
-def plot_success_vs_tilt(results: dict[str, list[dict[str, Any]]], path: str | Path, title: str = "") -> Path:
-    """PNG of success rate (%) against tilt level (degrees), one line per entry of ``results`` (label -> records),
-    with 95 % Wilson intervals where the records have counts, and the task's chance level (dashed) where known."""
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(5, 3.6), dpi=120)
-    for label, records in results.items():
-        recs = sorted(records, key=lambda r: r["tilt_deg"])
-        x = [r["tilt_deg"] for r in recs]
-        y = [100.0 * r["success_rate"] for r in recs]
-        if all("successes" in r and r.get("episodes") for r in recs):  # 95 % Wilson intervals as error bars
-            ci = [wilson_interval(int(r["successes"]), int(r["episodes"])) for r in recs]
-            err = [[v - 100 * lo for v, (lo, _) in zip(y, ci)], [100 * hi - v for v, (_, hi) in zip(y, ci)]]
-            ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=label)
-        else:
-            ax.plot(x, y, marker="o", label=label)
-    for task in sorted({r["task"] for recs in results.values() for r in recs if "task" in r}):
-        known = chance_levels(task)
-        if known:
-            pts = sorted(known.items())
-            ax.plot([p[0] for p in pts], [100 * p[1] for p in pts], ls="--", color="gray", label=f"chance ({task})")
-    ax.set_xlabel("table tilt level T (degrees)")
-    ax.set_ylabel("success rate (%)")
-    ax.set_ylim(-2, 102)
-    ax.grid(alpha=0.3)
-    ax.set_title(title)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    return save_figure(fig, path)
 
 
 def _labels(run_dirs: Sequence[Path], names: Sequence[str]) -> list[str]:

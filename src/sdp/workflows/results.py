@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from sdp._atomic import atomic_write_bytes
+from sdp._plot import pyplot, save_figure
 from sdp._provenance import file_sha256, source_commit
 from sdp.envs.seeds import check_seeds
 from sdp.envs.success import DEFAULT_RULE, SuccessRule
@@ -36,7 +37,7 @@ from sdp.stats import format_rate, wilson_interval
 
 __all__ = ["SCHEMA", "results_dir", "run_facts", "policy_record", "chance_record", "write_record", "load_records",
            "level_counts", "chance_upper_bounds", "render_table", "render_chance", "render_failures", "render_block",
-           "plot_table",
+           "plot_table", "plot_success_vs_tilt",
            "regenerate", "EPISODE_FIELDS"]
 
 SCHEMA = 1
@@ -308,11 +309,39 @@ def render_block(name: str, root: str | Path) -> str:
     return render_table(root / folder, root / "chance", hold1=variant == "hold1", shown_as=f"results/{folder}")
 
 
+def plot_success_vs_tilt(results: dict[str, list[dict[str, Any]]], path: str | Path, title: str = "") -> Path:
+    """PNG of success rate (%) against tilt level (degrees), one line per entry of ``results`` (label -> records),
+    with 95 % Wilson intervals where the records have counts, and the task's chance level (dashed) where known."""
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(5, 3.6), dpi=120)
+    for label, records in results.items():
+        recs = sorted(records, key=lambda r: r["tilt_deg"])
+        x = [r["tilt_deg"] for r in recs]
+        y = [100.0 * r["success_rate"] for r in recs]
+        if all("successes" in r and r.get("episodes") for r in recs):  # 95 % Wilson intervals as error bars
+            ci = [wilson_interval(int(r["successes"]), int(r["episodes"])) for r in recs]
+            err = [[v - 100 * lo for v, (lo, _) in zip(y, ci)], [100 * hi - v for v, (_, hi) in zip(y, ci)]]
+            ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=label)
+        else:
+            ax.plot(x, y, marker="o", label=label)
+    for task in sorted({r["task"] for recs in results.values() for r in recs if "task" in r}):
+        known = chance_upper_bounds(task)
+        if known:
+            pts = sorted(known.items())
+            ax.plot([p[0] for p in pts], [100 * p[1] for p in pts], ls="--", color="gray", label=f"chance ({task})")
+    ax.set_xlabel("table tilt level T (degrees)")
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(-2, 102)
+    ax.grid(alpha=0.3)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
 def plot_table(folder: str | Path, path: str | Path) -> Path:
     """PNG of success rate against tilt level for the policy records under ``folder`` (one line per record, with 95 %
     intervals, and the chance level's upper bound dashed where it has records)."""
-    from .evaluation import plot_success_vs_tilt
-
     recs = [r for r in load_records(folder) if r["kind"] == "policy"]
     lines = {}
     for r in recs:

@@ -20,7 +20,7 @@ from ..experts.base import PhaseExpert
 from ..experts.primitives import hold_phase, lift_phase, pick_phases
 from ..success import touches_other
 from ..tasks.base import Task, sample_in_rect
-from . import ROBOSUITE_TASKS, RobosuiteTaskSpec
+from .specs import ROBOSUITE_TASKS, RobosuiteTaskSpec
 
 __all__ = ["RobosuiteTask", "RsLiftTask", "get_robosuite_task"]
 
