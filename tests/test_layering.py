@@ -3,7 +3,7 @@ the parts of a package (its modules and folders).
 
 Floors, bottom to top (a package may import its own floor's packages only where ``ALLOWED`` says so)::
 
-    base        _atomic, _plot, _provenance, _keys, _chunking, stats, geometry   (no other sdp import)
+    base        _atomic, _plot, _provenance, _keys, _chunking, _fields, stats, geometry   (no other sdp import)
     layers      so3, data                            (data: files and windows; no models)
     parts       encoders, denoisers, envs            (envs: the benchmark; no models)
     policies    policies, rollouts                   (rollouts: runner, collection, controls, videos in the envs)
@@ -20,13 +20,14 @@ import pytest
 
 SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "sdp"
 
-BASE = {"_atomic", "_plot", "_provenance", "_keys", "_chunking", "stats", "geometry"}
+BASE = {"_atomic", "_plot", "_provenance", "_keys", "_chunking", "_fields", "stats", "geometry"}
 # top-level module or package of sdp -> the other top-level names of sdp it may import
 ALLOWED: dict[str, set[str]] = {
     "_atomic": set(),
     "_provenance": set(),
     "_keys": set(),
     "_chunking": set(),
+    "_fields": set(),
     "_plot": {"_atomic"},
     "stats": set(),
     "geometry": set(),

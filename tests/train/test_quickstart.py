@@ -32,8 +32,20 @@ def test_quickstart_collects_trains_evaluates_and_reuses_its_stages(tmp_path, ca
 
 
 def test_quickstart_arguments():
-    args = build_parser().parse_args(["quickstart"])
-    assert (args.task == "lift" and args.tilts == [0.0, 15.0, 30.0] and args.policy == "sdp"
-            and args.preset == "cpu-small")
+    from sdp.cli.quickstart import config_from_args
+    from sdp.workflows.quickstart import QuickstartConfig
+
+    assert config_from_args(build_parser().parse_args(["quickstart"])) == QuickstartConfig()
+    given = config_from_args(build_parser().parse_args([
+        "quickstart", "--task", "push", "--demos", "5", "--collect-tilt", "0", "--steps", "3", "--batch-size", "2",
+        "--lr", "0.01", "--policy", "diffpo", "--preset", "paper", "--set", "n_points=64", "--tilts", "0", "30",
+        "--episodes", "4", "--eval-envs", "2", "--out", "q", "--seed", "7", "--workers", "1", "--threads", "2",
+        "--no-progress"]))
+    assert given == QuickstartConfig(task="push", demos=5, collect_tilt=0.0, steps=3, batch_size=2, lr=0.01,
+                                     policy="diffpo", preset="paper", policy_overrides={"n_points": "64"},
+                                     eval_tilts=(0.0, 30.0), eval_episodes=4, eval_envs=2, out="q", seed=7,
+                                     workers=1, threads=2, progress=False)
     with pytest.raises(SystemExit):
         build_parser().parse_args(["quickstart", "--set", "novalue"])
+    with pytest.raises(SystemExit, match="demos must be >= 1"):
+        config_from_args(build_parser().parse_args(["quickstart", "--demos", "0"]))

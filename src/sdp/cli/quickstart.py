@@ -15,30 +15,32 @@ HELP = "collect demos, train the cpu-small SDP and evaluate it under table tilts
 DESCRIPTION = __doc__
 
 
+# Options whose name is not the field's.
+RENAMED = {"policy_overrides": "--set", "eval_tilts": "--tilts", "eval_episodes": "--episodes"}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """One option per :class:`~sdp.workflows.quickstart.QuickstartConfig` field (its help and default)."""
     from sdp.workflows.quickstart import QuickstartConfig
 
-    d = QuickstartConfig()
-    a = parser.add_argument
-    a("--task", default=d.task, help=f"benchmark task (default {d.task}; see sdp tasks)")
-    a("--demos", type=int, default=d.demos, help=f"expert demos to collect (default {d.demos})")
-    a("--collect-tilt", type=float, default=d.collect_tilt,
-      help=f"tilt level of the demos (default {d.collect_tilt:g})")
-    a("--steps", type=int, default=d.steps, help=f"training steps (default {d.steps})")
-    a("--batch-size", type=int, default=d.batch_size, help="training batch (default: the preset's recipe)")
-    a("--lr", type=float, default=d.lr, help="learning rate (default: the preset's recipe)")
-    a("--policy", default=d.policy, help=f"policy (default {d.policy})")
-    a("--preset", default=d.preset, help=f"policy preset (default {d.preset})")
-    a("--set", dest="policy_set", type=key_value, action="append", metavar="KEY=VALUE",
-      help="override a policy config field (repeatable)")
-    a("--tilts", type=float, nargs="+", default=list(d.eval_tilts), help="evaluation tilt levels (default 0 15 30)")
-    a("--episodes", type=int, default=d.eval_episodes,
-      help=f"evaluation episodes per tilt level (default {d.eval_episodes})")
-    a("--out", default=d.out, help=f"output folder (default {d.out}/)")
-    a("--seed", type=int, default=d.seed, help="seed of collection and training (default 0)")
-    a("--workers", type=int, default=d.workers, help=f"processes for collection and evaluation (default {d.workers})")
-    a("--threads", type=int, default=d.threads, help=f"torch CPU threads (default {d.threads})")
-    a("--no-progress", action="store_true", help="no progress bars")
+    from ._config_args import add_config_options
+
+    options = add_config_options(parser, QuickstartConfig, flags=RENAMED, key_value=key_value,
+                                 extra={"policy_overrides": {"metavar": "KEY=VALUE"}})
+    parser.set_defaults(_config_options=options)
+
+
+def config_from_args(args):
+    """The :class:`~sdp.workflows.quickstart.QuickstartConfig` of the command line (the config's defaults for the
+    rest)."""
+    from sdp.workflows.quickstart import QuickstartConfig
+
+    from ._config_args import given_values
+
+    try:
+        return QuickstartConfig(**given_values(args, args._config_options))
+    except ValueError as e:
+        raise SystemExit(f"sdp quickstart: {e}") from e
 
 
 def run(args) -> int:
@@ -46,14 +48,10 @@ def run(args) -> int:
 
     from sdp.envs.success import DEFAULT_RULE
     from sdp.workflows.evaluation import chance_levels, format_table
-    from sdp.workflows.quickstart import QuickstartConfig, quickstart
+    from sdp.workflows.quickstart import quickstart
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
-    config = QuickstartConfig(task=args.task, demos=args.demos, collect_tilt=args.collect_tilt, steps=args.steps,
-                              batch_size=args.batch_size, lr=args.lr, policy=args.policy, preset=args.preset,
-                              policy_overrides=dict(args.policy_set or []), eval_tilts=tuple(args.tilts),
-                              eval_episodes=args.episodes, out=args.out, seed=args.seed, workers=args.workers,
-                              threads=args.threads, progress=not args.no_progress)
+    config = config_from_args(args)
     res = quickstart(config)
     label = f"{config.policy} ({config.preset or 'default'})"
     print()

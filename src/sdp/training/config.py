@@ -6,6 +6,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+from sdp._fields import config_field as _field
+
 __all__ = ["TrainConfig", "RESUME_MUST_MATCH", "COMPILE_BACKENDS"]
 
 # The names of the choices live here, without torch, so that `sdp train --help` builds from this file alone
@@ -22,15 +24,6 @@ RESUME_MUST_MATCH = (
     "ema_inv_gamma", "ema_update_after_step", "augment_rotation_deg", "seed", "max_demos", "resample",
     "mixed_precision", "val_demos",
 )
-
-
-def _field(default: Any = dataclasses.MISSING, help: str = "", *, factory: Any = dataclasses.MISSING, **metadata: Any
-           ) -> Any:
-    """A dataclass field with ``default`` (or ``default_factory=factory``) and, in its metadata, the help of its
-    ``sdp train`` option: ``help`` without the default (the command line adds it, or puts it at ``{default}``); for a
-    flag, what giving it does (``--no-NAME`` where the field defaults to ``True``). ``none=`` says what ``None``
-    means, ``choices=`` lists the allowed values."""
-    return dataclasses.field(default=default, default_factory=factory, metadata={"help": help, **metadata})
 
 
 @dataclasses.dataclass

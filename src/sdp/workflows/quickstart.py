@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from sdp._fields import config_field
+
 __all__ = ["QuickstartConfig", "QuickstartResult", "quickstart"]
 
 log = logging.getLogger(__name__)
@@ -43,23 +45,23 @@ class QuickstartConfig:
         progress: progress bars.
     """
 
-    task: str = "lift"
-    demos: int = 40
-    collect_tilt: float = 15.0
-    steps: int = 800
-    batch_size: int | None = None
-    lr: float | None = None
-    policy: str = "sdp"
-    preset: str | None = "cpu-small"
-    policy_overrides: dict[str, Any] = dataclasses.field(default_factory=dict)
-    eval_tilts: tuple[float, ...] = (0.0, 15.0, 30.0)
-    eval_episodes: int = 20
-    eval_envs: int = 10
-    out: str = "quickstart"
-    seed: int = 0
-    workers: int = 2
-    threads: int | None = 1
-    progress: bool = True
+    task: str = config_field("lift", "benchmark task (see sdp tasks)")
+    demos: int = config_field(40, "expert demos to collect")
+    collect_tilt: float = config_field(15.0, "tilt level of the demos (degrees)")
+    steps: int = config_field(800, "training steps")
+    batch_size: int | None = config_field(None, "training batch", none="the preset's recipe")
+    lr: float | None = config_field(None, "learning rate", none="the preset's recipe")
+    policy: str = config_field("sdp", "policy")
+    preset: str | None = config_field("cpu-small", "policy preset", none="the policy's defaults")
+    policy_overrides: dict[str, Any] = config_field(help="override a policy config field, KEY=VALUE", factory=dict)
+    eval_tilts: tuple[float, ...] = config_field((0.0, 15.0, 30.0), "evaluation tilt levels (degrees)")
+    eval_episodes: int = config_field(20, "evaluation episodes per tilt level")
+    eval_envs: int = config_field(10, "environments stepped in lockstep during evaluation")
+    out: str = config_field("quickstart", "output folder")
+    seed: int = config_field(0, "seed of collection and training")
+    workers: int = config_field(2, "processes for collection and evaluation")
+    threads: int | None = config_field(1, "torch CPU threads", none="torch's choice")
+    progress: bool = config_field(True, "no progress bars")
 
     def __post_init__(self) -> None:
         self.eval_tilts = tuple(float(t) for t in self.eval_tilts)
