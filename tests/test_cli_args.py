@@ -19,5 +19,4 @@ def test_key_value_splits_at_the_first_equals_sign_and_strips():
 @pytest.mark.parametrize("command", [["train", "--out", "run"], ["quickstart"]])
 def test_train_and_quickstart_parse_set_with_it(command):
     args = build_parser().parse_args([*command, "--set", "horizon=16", "--set", "n_points = 512"])
-    given = args.policy_overrides if command[0] == "train" else args.policy_set  # train: the TrainConfig field's name
-    assert given == [("horizon", "16"), ("n_points", "512")]
+    assert args.policy_overrides == [("horizon", "16"), ("n_points", "512")]  # both: their config field's name
