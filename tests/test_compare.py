@@ -176,8 +176,15 @@ def test_cli_redraws_from_results(tmp_path, capsys):
     assert main(["compare", "--from-results", str(path)]) == 0
     out = capsys.readouterr().out
     assert "| sdp | **60** |" in out and (tmp_path / "results.png").is_file()
+    from sdp.cli.compare import config_from_args
+
     args = build_parser().parse_args(["compare", "--policies", "sdp", "dp3-canonical", "--budget", "30"])
-    assert args.policies == ["sdp", "dp3-canonical"] and args.budget == 30.0
+    config = config_from_args(args)
+    assert config.policies == ("sdp", "dp3-canonical") and config.budget_minutes == 30.0
+    # the options come from CompareConfig: the default command line is its defaults (threads 1, as the CLI had)
+    default = config_from_args(build_parser().parse_args(["compare"]))
+    assert default == CompareConfig(command=default.command) and default.threads == 1
+    assert config_from_args(build_parser().parse_args(["compare", "--preset", "none"])).preset is None
     with pytest.raises(SystemExit, match="unknown policy variant"):
         main(["compare", "--policies", "nonesuch", "--out", str(tmp_path / "x")])
 

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from sdp._atomic import atomic_write_bytes
+from sdp._fields import config_field
 from sdp.rollouts.runner import EVAL_SEED
 
 __all__ = ["VARIANTS", "PolicySpec", "parse_policy_spec", "CompareConfig", "Plan", "equal_time_steps", "plan_budget",
@@ -101,35 +102,41 @@ class CompareConfig:
         seeds: training seeds (the table averages over them); eval_seed: seed of evaluation episode 0.
         n_envs: environments stepped in lockstep during evaluation; workers: processes for collection and evaluation.
         threads: torch CPU threads for the whole comparison (process-wide ``torch.set_num_threads``; ``None`` leaves
-            it). On a CPU shared with other work one thread trains far faster than two (docs/baselines.md).
+            it; default 1, as ``sdp compare`` always had). On a CPU shared with other work one thread trains far faster
+            than two (docs/baselines.md).
         out: output folder; command: the command line, recorded in the report; progress: progress bars.
     """
 
-    policies: tuple[str, ...] = ("sdp", "diffpo", "dp3", "equibot")
-    tasks: tuple[str, ...] = ("lift", "push")
-    tilts: tuple[float, ...] = (0.0, 15.0, 30.0)
-    demo_tilt: float = 15.0
-    demos: int = 40
-    preset: str | None = "cpu-small"
-    steps: int | None = None
-    train_minutes: float | None = None
-    episodes: int = 10
-    budget_minutes: float | None = None
+    policies: tuple[str, ...] = config_field(("sdp", "diffpo", "dp3", "equibot"),
+                                             "variant names or LABEL=NAME,key=value specs")
+    tasks: tuple[str, ...] = config_field(("lift", "push"), "benchmark tasks")
+    tilts: tuple[float, ...] = config_field((0.0, 15.0, 30.0), "evaluation tilt levels (degrees)")
+    demo_tilt: float = config_field(15.0, "tilt level of the demos (degrees; 15: within +-15)")
+    demos: int = config_field(40, "demos per task")
+    preset: str | None = config_field("cpu-small", "config preset of every policy ('none' for the defaults)",
+                                      none="the defaults")
+    steps: int | None = config_field(None, "training steps of every run", none="from --budget, else 300")
+    train_minutes: float | None = config_field(
+        None, "train every policy for about this long per run instead of the same steps (equal CPU budget)")
+    episodes: int = config_field(10, "evaluation episodes per task and tilt level (at most)")
+    budget_minutes: float | None = config_field(None, "wall-clock budget of the whole comparison (minutes)")
     eval_fraction: float = 0.4
-    budget_safety: float = 1.5
+    budget_safety: float = config_field(1.5, "multiply the measured costs by this when planning for --budget "
+                                             "(room for a busy machine)")
     min_steps: int = 20
     max_steps: int = 20000
     min_episodes: int = 2
-    batch_size: int = 8
-    lr: float = 1e-3
-    seeds: tuple[int, ...] = (0,)
+    batch_size: int = config_field(8, "training batch")
+    lr: float = config_field(1e-3, "learning rate")
+    seeds: tuple[int, ...] = config_field((0,), "training seeds")
     eval_seed: int = EVAL_SEED
-    n_envs: int = 10
-    workers: int = 1
-    threads: int | None = None
-    out: str = "compare"
+    n_envs: int = config_field(10, "environments stepped in lockstep during evaluation")
+    workers: int = config_field(1, "processes for collection and evaluation")
+    threads: int | None = config_field(1, "torch CPU threads (on a shared CPU more threads can be slower)",
+                                       none="leave torch's")
+    out: str = config_field("compare", "output folder")
     command: str = ""
-    progress: bool = True
+    progress: bool = config_field(True, "no progress bars")
 
     def __post_init__(self) -> None:
         self.policies, self.tasks, self.seeds = (tuple(self.policies), tuple(self.tasks),
