@@ -63,11 +63,15 @@ def main() -> None:
                     help="client modes, each run on the same episodes")
     ap.add_argument("--seed", type=int, default=100_000, help="seed of episode 0 (default: the tuning seeds)")
     ap.add_argument("--out", default="async_inference")
+    ap.add_argument("--records", help="also write a results records file here (results/...json: kind realtime)")
+    ap.add_argument("--label", default="SDP", help="the policy's name in the records' table")
     args = ap.parse_args()
 
+    from sdp._provenance import source_commit
     from sdp.client import PolicyClient
     from sdp.workflows.realtime import realtime_episodes
 
+    commit = source_commit()  # of the code that runs the episodes, taken before they start
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -109,6 +113,13 @@ def main() -> None:
                      f"{100 * r['success_rate']:.0f} % [{100 * lo:.0f}-{100 * hi:.0f}] | "
                      f"{r['policy_action_rate_hz']:.1f} | {100 * r['held_fraction']:.0f} % |")
     (out / "results.md").write_text("\n".join(lines) + "\n")
+    if args.records:
+        from sdp.workflows.results import realtime_record, write_record
+
+        record_rows = [{"mode": r["mode"], "ddim_steps": r["ddim_steps"], "round_trip_ms": r["round_trip_ms"],
+                        "same_noise": r["same_noise"], "episodes": r["per_episode"]} for r in rows]
+        record = realtime_record(args.run, args.task, args.tilt, args.seed, record_rows, args.label, commit=commit)
+        print(f"records: {write_record(args.records, record)}")
     print("\n".join(lines))
 
 

@@ -114,3 +114,21 @@ def test_failures_table_groups_failed_episodes_by_phase(root):
     row = next(line for line in text.splitlines() if line.startswith("| lift | sdp (cpu-small) | 0 | 0 |"))
     # 2 failures at tilt 0; the first of them passed hold-1 (and so reached "grasped" in the fixture)
     assert "| 2 of 10 | grasped: 1; none: 1 | 1 |" in row
+
+
+def test_realtime_records_render_one_row_per_mode(tmp_path):
+    def episodes(successes, n=10):
+        return [{"seed": 100000 + e, "success": e < successes, "ticks": 100, "policy_actions": 80, "held": 20,
+                 "seconds": 5.0, "tilt_deg": 0.0} for e in range(n)]
+
+    rows = [{"mode": "sync", "ddim_steps": 8, "round_trip_ms": 250.0, "same_noise": False, "episodes": episodes(7)},
+            {"mode": "rtc-replace", "ddim_steps": 8, "round_trip_ms": 250.0, "same_noise": False,
+             "episodes": episodes(9)}]
+    rec = R.realtime_record(tmp_path / "run", "lift", 0.0, 100000, rows, "SDP", commit="abc")
+    assert rec["kind"] == "realtime" and rec["eval"]["seed_range"] == "tuning"
+    R.write_record(tmp_path / "async" / "lift.json", rec)
+    text = R.render_block("async:realtime", tmp_path)
+    assert "| lift | SDP | 8 | 250 | sync | 7/10 = 70% [40-89] | 16.0 | 20 % |" in text
+    assert "| rtc-replace | 9/10 = 90%" in text and "tuning range from 100000" in text
+    with pytest.raises(ValueError, match="no realtime records"):
+        R.render_realtime(tmp_path / "nothing")

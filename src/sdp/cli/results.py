@@ -14,7 +14,7 @@ COMMAND = "results"
 HELP = "regenerate (or --check) the docs' tables from results/ records; measure chance levels"
 DESCRIPTION = __doc__
 
-DOCS = ("docs/results.md", "docs/benchmark.md", "docs/performance.md", "README.md")
+DOCS = ("docs/results.md", "docs/benchmark.md", "docs/performance.md", "docs/deployment.md", "README.md")
 
 
 def add_arguments(parser) -> None:

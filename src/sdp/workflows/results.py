@@ -37,7 +37,7 @@ from sdp.stats import format_rate, wilson_interval
 
 __all__ = ["SCHEMA", "results_dir", "run_facts", "policy_record", "chance_record", "write_record", "load_records",
            "level_counts", "chance_upper_bounds", "render_table", "render_chance", "render_failures", "render_block",
-           "plot_table", "plot_success_vs_tilt",
+           "plot_table", "plot_success_vs_tilt", "realtime_record", "render_realtime", "KINDS",
            "regenerate", "EPISODE_FIELDS"]
 
 SCHEMA = 1
@@ -139,6 +139,18 @@ def chance_record(task: str, control: str, result: dict, seed: int, rule: Succes
             "rule": rule.to_dict(), "eval": _eval_facts(seed, n, None, commit), "levels": _levels(recs)}
 
 
+def realtime_record(run_dir: str | Path, task: str, tilt_deg: float, seed: int, rows: Sequence[dict],
+                    label: str, rule: SuccessRule = DEFAULT_RULE, commit: str | None = None) -> dict:
+    """The records file of a wall-clock comparison of client modes (``benchmarks/bench_async_inference.py``): per
+    row its ``mode``, ``ddim_steps``, ``round_trip_ms`` and the per-episode results of
+    :func:`sdp.workflows.realtime.realtime_episodes` (``episodes``: seed, success, ticks, policy actions, held
+    ticks, seconds)."""
+    n = max(len(r["episodes"]) for r in rows)
+    return {"schema": SCHEMA, "kind": "realtime", "label": label, "task": task, "tilt_level_deg": float(tilt_deg),
+            "rule": rule.to_dict(), "run": run_facts(run_dir), "eval": _eval_facts(seed, n, None, commit),
+            "rows": [dict(r) for r in rows]}
+
+
 def write_record(path: str | Path, record: dict) -> Path:
     """Write a records file atomically (a crash leaves the old file or the new one, never half of one)."""
     path = Path(path)
@@ -149,13 +161,17 @@ def write_record(path: str | Path, record: dict) -> Path:
 
 
 # ---- reading ---------------------------------------------------------------------------------------------------------
+KINDS = ("policy", "chance", "realtime")
+
+
 def load_records(folder: str | Path) -> list[dict]:
-    """Every records file (``*.json`` of ``schema`` 1) under ``folder``, sorted by path; raises on another schema."""
+    """Every records file (``*.json`` of ``schema`` 1, kind one of :data:`KINDS`) under ``folder``, sorted by path;
+    raises on anything else."""
     out = []
     for p in sorted(Path(folder).rglob("*.json")):
         rec = json.loads(p.read_text())
-        if rec.get("schema") != SCHEMA or rec.get("kind") not in ("policy", "chance"):
-            raise ValueError(f"{p}: not a records file of schema {SCHEMA} (kind policy or chance)")
+        if rec.get("schema") != SCHEMA or rec.get("kind") not in KINDS:
+            raise ValueError(f"{p}: not a records file of schema {SCHEMA} (kind {', '.join(KINDS)})")
         rec["_path"] = str(p)
         out.append(rec)
     return out
@@ -200,7 +216,7 @@ def chance_upper_bounds(task: str, folder: str | Path | None = None) -> dict[flo
 
 def _check_mix(records: Sequence[dict]) -> None:
     """A table's records must share the seed range, the episode seeds and the rule of each task (else: refuse)."""
-    ranges = {r["eval"]["seed_range"] for r in records if r["kind"] == "policy"}
+    ranges = {r["eval"]["seed_range"] for r in records if r["kind"] in ("policy", "realtime")}
     if len(ranges) > 1:
         raise ValueError(f"the records mix seed ranges {sorted(ranges)}: "
                          + ", ".join(f"{r['_path']}: {r['eval']['seed_range']}" for r in records))
@@ -295,15 +311,42 @@ def render_failures(folder: str | Path, shown_as: str | None = None) -> str:
     return "\n".join(lines) + f"\n\nRecords: `{shown_as or Path(folder).as_posix()}/`.\n"
 
 
+def render_realtime(folder: str | Path, shown_as: str | None = None) -> str:
+    """Markdown table of the realtime records under ``folder``: one row per client mode and DDIM step count, success
+    under the rule with its 95 % interval, policy actions per second of episode time, the share of ticks held."""
+    recs = [r for r in load_records(folder) if r["kind"] == "realtime"]
+    if not recs:
+        raise ValueError(f"{folder}: no realtime records")
+    _check_mix(recs)
+    lines = ["| task | policy | DDIM steps | round trip (ms) | client | success | policy actions / s | ticks held |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in sorted(recs, key=lambda r: (r["task"], r["label"])):
+        for row in sorted(r["rows"], key=lambda w: w["ddim_steps"]):
+            eps = row["episodes"]
+            k, n = sum(bool(e["success"]) for e in eps), len(eps)
+            seconds = sum(e["seconds"] for e in eps)
+            rate = sum(e["policy_actions"] for e in eps) / seconds if seconds else 0.0
+            held = sum(e["held"] for e in eps) / max(1, sum(e["ticks"] for e in eps))
+            lines.append(f"| {r['task']} | {r['label']} | {row['ddim_steps']} | {row['round_trip_ms']:.0f} | "
+                         f"{row['mode']} | {k}/{n} = {format_rate(k, n)} | {rate:.1f} | {100 * held:.0f} % |")
+    rule = SuccessRule(hold_steps=recs[0]["rule"]["hold_steps"], supported=recs[0]["rule"]["supported"]).describe()
+    seeds = ", ".join(sorted({f"{r['eval']['seed_range']} range from {r['eval']['seed']}" for r in recs}))
+    lines += ["", f"Rule: {rule}. Episode seeds: {seeds}. Records: `{shown_as or Path(folder).as_posix()}/`."]
+    return "\n".join(lines) + "\n"
+
+
 def render_block(name: str, root: str | Path) -> str:
     """The generated text of block ``name``: ``chance`` (the chance table), ``NAME`` (the table of ``results/NAME``),
-    ``NAME:hold1`` (the same under the instantaneous test) or ``NAME:failures`` (the failed episodes by phase)."""
+    ``NAME:hold1`` (the same under the instantaneous test), ``NAME:failures`` (the failed episodes by phase) or
+    ``NAME:realtime`` (the wall-clock comparison of client modes)."""
     root = Path(root)
     folder, _, variant = name.partition(":")
     if folder == "chance":
         return render_chance(root / "chance", shown_as="results/chance")
     if variant == "failures":
         return render_failures(root / folder, shown_as=f"results/{folder}")
+    if variant == "realtime":
+        return render_realtime(root / folder, shown_as=f"results/{folder}")
     if variant not in ("", "hold1"):
         raise ValueError(f"unknown block variant {variant!r} in results:{name}")
     return render_table(root / folder, root / "chance", hold1=variant == "hold1", shown_as=f"results/{folder}")
