@@ -213,6 +213,34 @@ def test_client_imports_without_torch():
     assert out.stdout.strip() == "False"
 
 
+# A robot-side process where torch, mujoco, robosuite and e3nn cannot be imported at all.
+DRIVE_WITHOUT_TORCH = """
+import importlib.abc, sys
+BLOCKED = ("torch", "mujoco", "robosuite", "e3nn", "diffusers")
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ImportError(f"{name} is not installed on the robot computer")
+sys.meta_path.insert(0, Block())
+import numpy as np
+from sdp.client import PolicyClient
+rng = np.random.default_rng(0)
+step = {"point_cloud": rng.random((1, 64, 6), dtype=np.float32), "ee_pos": np.zeros((1, 1, 3), np.float32),
+        "ee_rot": np.eye(3, dtype=np.float32)[None, None].copy(), "gripper": np.zeros((1, 1, 1), np.float32)}
+with PolicyClient(port=PORT, timeout_s=60, asynchronous=True, guide="replace") as client:
+    shapes = [client.select_action(step).shape for _ in range(6)]
+    chunk = client.predict_action({k: np.stack([v, v], axis=1) for k, v in step.items()})["action"]
+print(shapes[0], chunk.shape, client.stats["chunks"] >= 1, [m for m in BLOCKED if m in sys.modules])
+"""
+
+
+def test_the_client_drives_a_server_where_torch_and_mujoco_cannot_be_imported(served):
+    code = DRIVE_WITHOUT_TORCH.replace("PORT", str(served))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=180)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == f"(1, 1, 13) (1, {SMALL_SDP['horizon']}, 1, 13) True []"
+
+
 def test_protocol_obs_keys_are_the_policies():
     from sdp.policies.base import OBS_KEYS as POLICY_KEYS
 
