@@ -14,40 +14,12 @@ trajectory are expressed in the current gripper frame of the first arm, position
 
 from __future__ import annotations
 
-import dataclasses
-from typing import ClassVar
-
 import torch
 
-from .diffpo import DiffPoConfig, DiffusionPolicyC
-from .diffusion_config import CPU_SMALL_SHARED
+from .configuration_dp3 import DP3Config
+from .diffpo import DiffusionPolicyC
 
 __all__ = ["DP3Config", "DP3Policy"]
-
-
-@dataclasses.dataclass
-class DP3Config(DiffPoConfig):
-    """Configuration of :class:`DP3Policy`: :class:`~sdp.policies.diffpo.DiffPoConfig` with DP3's defaults, and
-
-    Attributes:
-        canonical: work in the current gripper frame (DP3-canonical, SE(3) invariant) instead of the world frame.
-    """
-
-    use_rgb: bool = False
-    encoder_channels: tuple[int, ...] = (64, 128, 256)
-    encoder_out_channels: int = 64
-    encoder_layer_norm: bool = True
-    state_mlp: tuple[int, ...] = (64, 64)
-    unet_dims: tuple[int, ...] = (512, 1024, 2048)
-    prediction_type: str = "sample"
-    num_inference_steps: int = 10
-    sampler: str = "ddim"
-    canonical: bool = False
-
-    PRESETS: ClassVar[dict] = {
-        "paper": {},
-        "cpu-small": {**CPU_SMALL_SHARED, "encoder_channels": (32, 64, 128), "state_mlp": (32, 32)},
-    }
 
 
 class DP3Policy(DiffusionPolicyC):

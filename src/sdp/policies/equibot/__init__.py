@@ -1,6 +1,6 @@
 """EquiBot-style baseline: vector-neuron (degree 1) encoder and temporal U-net, SO(3) equivariant.
 
-:class:`EquiBotPolicy` and :class:`EquiBotConfig` (``policy.py``); its denoiser
+:class:`EquiBotPolicy` (``policy.py``) and :class:`EquiBotConfig` (``configuration.py``); its denoiser
 :class:`~sdp.denoisers.vn_unet.VNUnet1D`.
 """
 
