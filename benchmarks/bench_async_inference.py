@@ -50,6 +50,16 @@ def start_server(run: str, steps: int) -> tuple[subprocess.Popen, int]:
     return proc, int(line.strip().rsplit(":", 1)[1])
 
 
+def _write_records(args, rows: list[dict], commit: str) -> None:
+    """The results records file of the rows so far (``--records``; kind ``realtime``, :mod:`sdp.workflows.results`)."""
+    from sdp.workflows.results import realtime_record, write_record
+
+    record_rows = [{"mode": r["mode"], "ddim_steps": r["ddim_steps"], "round_trip_ms": r["round_trip_ms"],
+                    "same_noise": r["same_noise"], "episodes": r["per_episode"]} for r in rows]
+    write_record(args.records, realtime_record(args.run, args.task, args.tilt, args.seed, record_rows, args.label,
+                                               commit=commit))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--run", required=True)
@@ -102,6 +112,8 @@ def main() -> None:
                       f"[{100 * lo:.0f}-{100 * hi:.0f}], {res['policy_action_rate_hz']:.1f} actions/s, "
                       f"held {100 * res['held_fraction']:.0f} %", flush=True)
                 (out / "results.json").write_text(json.dumps(rows, indent=2))
+                if args.records:  # after every row, so that a stopped run keeps what it measured
+                    _write_records(args, rows, commit)
         finally:
             proc.terminate()
             proc.wait(timeout=30)
@@ -114,12 +126,7 @@ def main() -> None:
                      f"{r['policy_action_rate_hz']:.1f} | {100 * r['held_fraction']:.0f} % |")
     (out / "results.md").write_text("\n".join(lines) + "\n")
     if args.records:
-        from sdp.workflows.results import realtime_record, write_record
-
-        record_rows = [{"mode": r["mode"], "ddim_steps": r["ddim_steps"], "round_trip_ms": r["round_trip_ms"],
-                        "same_noise": r["same_noise"], "episodes": r["per_episode"]} for r in rows]
-        record = realtime_record(args.run, args.task, args.tilt, args.seed, record_rows, args.label, commit=commit)
-        print(f"records: {write_record(args.records, record)}")
+        print(f"records: {args.records}")
     print("\n".join(lines))
 
 
