@@ -132,3 +132,14 @@ def test_realtime_records_render_one_row_per_mode(tmp_path):
     assert "| rtc-replace | 9/10 = 90%" in text and "tuning range from 100000" in text
     with pytest.raises(ValueError, match="no realtime records"):
         R.render_realtime(tmp_path / "nothing")
+
+
+def test_sdp_tasks_check_experts_writes_records_the_experts_table_reads(tmp_path, capsys):
+    from sdp.cli import main
+
+    assert main(["tasks", "--check-experts", "2", "--task", "lift", "--records", str(tmp_path / "experts")]) == 0
+    rec = json.loads((tmp_path / "experts" / "lift.json").read_text())
+    assert rec["kind"] == "expert" and rec["eval"]["seed_range"] == "demo" and len(rec["levels"]) == 3
+    text = R.render_block("experts", tmp_path)
+    assert "| lift | expert | 100% [34-100] (2) | 100% [34-100] (2) | 100% [34-100] (2) |" in text
+    assert R.chance_upper_bounds("lift", tmp_path / "chance") == {}  # an expert is never a chance level

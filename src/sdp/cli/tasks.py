@@ -14,6 +14,9 @@ def add_arguments(parser):
     parser.add_argument("--check-experts", type=int, metavar="E", default=0,
                         help="run the scripted experts for E episodes per task and tilt level (0, 15, 30; seeds "
                              "0..E-1) through the evaluation runner and print their success rates")
+    parser.add_argument("--records", metavar="DIR",
+                        help="with --check-experts: write a records file per task, DIR/<task>.json (results/experts "
+                             "is the one docs/benchmark.md reads)")
     parser.add_argument("--task", action="append", help="restrict --check-experts/--pictures to this task (repeatable)")
 
 
@@ -40,13 +43,22 @@ def run(args) -> int:
             return 2
     selected = args.task or list(TASKS)
     if args.check_experts:
+        from sdp._provenance import source_commit
         from sdp.envs.experts.policy import ExpertPolicy
         from sdp.rollouts.runner import run_episodes
 
+        commit = source_commit()
         rows = []
         for t in selected:
             res = run_episodes(ExpertPolicy(task_info(t)["n_arms"]), t, tilts=(0.0, 15.0, 30.0),
                                episodes=args.check_experts, seed=0, env_kwargs={"point_cloud": False}, progress=False)
+            if args.records:
+                from pathlib import Path
+
+                from sdp.workflows.results import chance_record, write_record
+
+                write_record(Path(args.records) / f"{t}.json", chance_record(t, "expert", res, 0, commit=commit,
+                                                                             kind="expert"))
             rates = [r["success_rate"] for r in res["results"]]
             steps = [r["mean_steps"] for r in res["results"]]
             rows.append((t, rates, steps))

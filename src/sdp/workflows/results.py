@@ -128,14 +128,16 @@ def policy_record(run_dir: str | Path, task: str, records: Sequence[dict], label
 
 
 def chance_record(task: str, control: str, result: dict, seed: int, rule: SuccessRule = DEFAULT_RULE,
-                  commit: str | None = None) -> dict:
-    """The records file of one scripted control (``result``: :func:`sdp.rollouts.runner.run_episodes`'s output)."""
+                  commit: str | None = None, kind: str = "chance") -> dict:
+    """The records file of one scripted control (``result``: :func:`sdp.rollouts.runner.run_episodes`'s output);
+    ``kind="expert"`` for the task's own expert (``sdp tasks --check-experts N --records DIR``), which is no chance
+    level."""
     from sdp.rollouts.records import records_from_result
 
     tilts = [r["tilt_deg"] for r in result["results"]]
     n = max(r["episodes"] for r in result["results"])
     recs = records_from_result(result, task, tilts, n, seed)
-    return {"schema": SCHEMA, "kind": "chance", "label": f"chance: {control}", "task": task, "control": control,
+    return {"schema": SCHEMA, "kind": kind, "label": f"{kind}: {control}", "task": task, "control": control,
             "rule": rule.to_dict(), "eval": _eval_facts(seed, n, None, commit), "levels": _levels(recs)}
 
 
@@ -161,7 +163,7 @@ def write_record(path: str | Path, record: dict) -> Path:
 
 
 # ---- reading ---------------------------------------------------------------------------------------------------------
-KINDS = ("policy", "chance", "realtime")
+KINDS = ("policy", "chance", "realtime", "expert")
 
 
 def load_records(folder: str | Path) -> list[dict]:
@@ -267,12 +269,12 @@ def render_table(folder: str | Path, chance_folder: str | Path | None = None, ho
     return "\n".join(lines) + "\n" + note
 
 
-def render_chance(folder: str | Path, shown_as: str | None = None) -> str:
-    """Markdown table of the chance records under ``folder``: one row per task and control, successes per tilt level
-    under the rule, with the 95 % interval."""
-    recs = [r for r in load_records(folder) if r["kind"] == "chance"]
+def render_chance(folder: str | Path, shown_as: str | None = None, kind: str = "chance") -> str:
+    """Markdown table of the chance records (or ``kind="expert"``: the experts' records) under ``folder``: one row per
+    task and control, successes per tilt level under the rule, with the 95 % interval."""
+    recs = [r for r in load_records(folder) if r["kind"] == kind]
     if not recs:
-        raise ValueError(f"{folder}: no chance records")
+        raise ValueError(f"{folder}: no {kind} records")
     tilts = sorted({float(lv["tilt_level_deg"]) for r in recs for lv in r["levels"]})
     lines = ["| task | control | " + " | ".join(f"tilt {t:g}" for t in tilts) + " | hold-1 (any level) |",
              "|---|---|" + "---|" * (len(tilts) + 1)]
@@ -336,13 +338,16 @@ def render_realtime(folder: str | Path, shown_as: str | None = None) -> str:
 
 
 def render_block(name: str, root: str | Path) -> str:
-    """The generated text of block ``name``: ``chance`` (the chance table), ``NAME`` (the table of ``results/NAME``),
+    """The generated text of block ``name``: ``chance`` (the chance table), ``experts`` (the experts' success),
+    ``NAME`` (the table of ``results/NAME``),
     ``NAME:hold1`` (the same under the instantaneous test), ``NAME:failures`` (the failed episodes by phase) or
     ``NAME:realtime`` (the wall-clock comparison of client modes)."""
     root = Path(root)
     folder, _, variant = name.partition(":")
     if folder == "chance":
         return render_chance(root / "chance", shown_as="results/chance")
+    if folder == "experts":
+        return render_chance(root / "experts", shown_as="results/experts", kind="expert")
     if variant == "failures":
         return render_failures(root / folder, shown_as=f"results/{folder}")
     if variant == "realtime":
