@@ -143,3 +143,9 @@ def test_sdp_tasks_check_experts_writes_records_the_experts_table_reads(tmp_path
     text = R.render_block("experts", tmp_path)
     assert "| lift | expert | 100% [34-100] (2) | 100% [34-100] (2) | 100% [34-100] (2) |" in text
     assert R.chance_upper_bounds("lift", tmp_path / "chance") == {}  # an expert is never a chance level
+
+
+def test_plot_survives_rates_of_0_and_100_percent(tmp_path):
+    recs = [{"task": "lift", "tilt_deg": t, "successes": k, "episodes": 50, "success_rate": k / 50}
+            for t, k in ((0.0, 50), (15.0, 49), (30.0, 0))]  # Wilson ends equal to the rate up to rounding
+    assert R.plot_success_vs_tilt({"a": recs}, tmp_path / "p.png").stat().st_size > 0

@@ -368,7 +368,9 @@ def plot_success_vs_tilt(results: dict[str, list[dict[str, Any]]], path: str | P
         y = [100.0 * r["success_rate"] for r in recs]
         if all("successes" in r and r.get("episodes") for r in recs):  # 95 % Wilson intervals as error bars
             ci = [wilson_interval(int(r["successes"]), int(r["episodes"])) for r in recs]
-            err = [[v - 100 * lo for v, (lo, _) in zip(y, ci)], [100 * hi - v for v, (_, hi) in zip(y, ci)]]
+            # clamped at 0: at 0 % or 100 % the interval's end equals the rate up to rounding
+            err = [[max(0.0, v - 100 * lo) for v, (lo, _) in zip(y, ci)],
+                   [max(0.0, 100 * hi - v) for v, (_, hi) in zip(y, ci)]]
             ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=label)
         else:
             ax.plot(x, y, marker="o", label=label)
