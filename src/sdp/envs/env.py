@@ -27,7 +27,7 @@ import numpy as np
 from sdp.geometry.rotations import project_to_rotation
 
 from .gripper import MAX_OPENING, UPRIGHT
-from .observation import PointCloudObserver, robot_state
+from .observation import PointCloudObserver, benchmark_spaces, robot_state
 from .scene import CONTROL_HZ, DEFAULT_CAMERAS, OVERVIEW_CAMERA, build_scene_xml
 from .sim import Sim
 from .success import DEFAULT_RULE, HoldCounter, SuccessRule
@@ -177,15 +177,8 @@ class TiltedTableEnv(TableEnvBase):
                                             image_size[0], image_size[1]) if point_cloud else None)
         self._render_size = tuple(render_size)
         self._overview = None
-        A, N = self.n_arms, self.n_points
-        self.observation_space = gym.spaces.Dict({
-            "point_cloud": gym.spaces.Box(-np.inf, np.inf, (N, 6), np.float32),
-            "ee_pos": gym.spaces.Box(-np.inf, np.inf, (A, 3), np.float32),
-            "ee_rot": gym.spaces.Box(-1.0, 1.0, (A, 3, 3), np.float32),
-            "gripper": gym.spaces.Box(-0.01, MAX_OPENING + 0.01, (A, 1), np.float32),
-        })
-        low = np.tile(np.array([-1.5] * 3 + [-1.0] * 9 + [-1.0], dtype=np.float32), (A, 1))
-        self.action_space = gym.spaces.Box(low, -low, (A, 13), np.float32)
+        self.observation_space, self.action_space = benchmark_spaces(self.n_arms, self.n_points, MAX_OPENING + 0.01,
+                                                                     position_bound=1.5)
         self._steps = 0
         self._episode: dict = {}
         self._expert_seed = 0

@@ -30,10 +30,27 @@ from .cameras import CameraRenderer, camera_to_world
 from .scene import DEFAULT_CAMERAS
 from .sim import Sim
 
-__all__ = ["PointCloudObserver", "WORKSPACE_LO", "WORKSPACE_HI", "robot_state"]
+__all__ = ["PointCloudObserver", "WORKSPACE_LO", "WORKSPACE_HI", "robot_state", "benchmark_spaces"]
 
 WORKSPACE_LO = (-0.5, -0.5, -0.35)  # metres, world frame
 WORKSPACE_HI = (0.5, 0.5, 0.7)
+
+
+def benchmark_spaces(n_arms: int, n_points: int, max_opening: float, position_bound: float):
+    """The gymnasium ``(observation_space, action_space)`` of docs/interfaces.md's layout: ``point_cloud (N, 6)``,
+    ``ee_pos (A, 3)``, ``ee_rot (A, 3, 3)``, ``gripper (A, 1)`` in ``[-0.01, max_opening]``; actions ``(A, 13)``
+    with positions within ``position_bound`` metres of the origin."""
+    import gymnasium as gym
+
+    A, N = n_arms, n_points
+    observation_space = gym.spaces.Dict({
+        "point_cloud": gym.spaces.Box(-np.inf, np.inf, (N, 6), np.float32),
+        "ee_pos": gym.spaces.Box(-np.inf, np.inf, (A, 3), np.float32),
+        "ee_rot": gym.spaces.Box(-1.0, 1.0, (A, 3, 3), np.float32),
+        "gripper": gym.spaces.Box(-0.01, max_opening, (A, 1), np.float32),
+    })
+    low = np.tile(np.array([-position_bound] * 3 + [-1.0] * 9 + [-1.0], dtype=np.float32), (A, 1))
+    return observation_space, gym.spaces.Box(low, -low, (A, 13), np.float32)
 
 
 def robot_state(sim: Sim) -> dict[str, np.ndarray]:

@@ -21,12 +21,11 @@ from __future__ import annotations
 
 import logging
 
-import gymnasium as gym
 import numpy as np
 
 from ..env import START_JITTER, TableEnvBase
 from ..gripper import UPRIGHT
-from ..observation import PointCloudObserver
+from ..observation import PointCloudObserver, benchmark_spaces
 from ..tilt import TableTilt, sample_tilt, tilt_matrix
 from .sim import OBSERVATION_GROUPS, PICTURE_GROUPS, SuiteSim
 from .tasks import get_robosuite_task
@@ -108,15 +107,8 @@ class RobosuiteTiltedEnv(TableEnvBase):
         m.vis.quality.offsamples = samples  # pictures keep robosuite's anti-aliasing
         self._render_size = tuple(render_size)
         self._overview = None
-        A, N = self.n_arms, self.n_points
-        self.observation_space = gym.spaces.Dict({
-            "point_cloud": gym.spaces.Box(-np.inf, np.inf, (N, 6), np.float32),
-            "ee_pos": gym.spaces.Box(-np.inf, np.inf, (A, 3), np.float32),
-            "ee_rot": gym.spaces.Box(-1.0, 1.0, (A, 3, 3), np.float32),
-            "gripper": gym.spaces.Box(-0.01, 0.09, (A, 1), np.float32),
-        })
-        low = np.tile(np.array([-2.0] * 3 + [-1.0] * 9 + [-1.0], dtype=np.float32), (A, 1))
-        self.action_space = gym.spaces.Box(low, -low, (A, 13), np.float32)
+        self.observation_space, self.action_space = benchmark_spaces(self.n_arms, self.n_points, 0.09,
+                                                                     position_bound=2.0)
         self._steps = 0
         self._episode: dict = {}
         self._expert_seed = 0

@@ -22,10 +22,21 @@ from ..success import touches_other
 from ..tasks.base import Task, sample_in_rect
 from .specs import ROBOSUITE_TASKS, RobosuiteTaskSpec
 
-__all__ = ["RobosuiteTask", "RsLiftTask", "get_robosuite_task"]
+__all__ = ["RobosuiteTask", "RsLiftTask", "get_robosuite_task", "place_on_table"]
 
 
 SETTLE_BEFORE_CLOSE = 0.4  # seconds the experts hold the grasp pose before closing (the arm catches up)
+
+
+def place_on_table(sim, joint: int, half_height: float, xy, yaw: float, forced: dict | None = None) -> dict:
+    """Put the free body of ``joint`` on the table at table-frame ``xy`` with ``yaw`` (its bottom 1 mm above the top,
+    ``half_height`` below its centre), unless ``forced`` names ``object_xy`` / ``object_yaw``; returns the
+    placement facts of the episode."""
+    forced = forced or {}
+    xy, yaw = np.asarray(forced.get("object_xy", xy), dtype=np.float64), float(forced.get("object_yaw", yaw))
+    tab = sim.table
+    sim.set_free_pose(joint, tab.to_world([xy[0], xy[1], half_height + 0.001]), tab.rot_to_world(rot_z(yaw)))
+    return {"object_xy": xy.tolist(), "object_yaw": float(yaw)}
 
 
 class RobosuiteTask:
@@ -115,12 +126,7 @@ class RsLiftTask(RobosuiteTask):
     def place(self, sim, rng, forced: dict | None = None) -> dict:
         xy = sample_in_rect(rng, self.HALF_RANGE)
         yaw = rng.uniform(-np.pi, np.pi)
-        forced = forced or {}
-        xy, yaw = np.asarray(forced.get("object_xy", xy), dtype=np.float64), float(forced.get("object_yaw", yaw))
-        tab = sim.table
-        sim.set_free_pose(self.cube_joint, tab.to_world([xy[0], xy[1], self.half + 0.001]),
-                          tab.rot_to_world(rot_z(yaw)))
-        return {"object_xy": xy.tolist(), "object_yaw": float(yaw)}
+        return place_on_table(sim, self.cube_joint, self.half, xy, yaw, forced)
 
     def height(self, sim) -> float:
         """Height (metres) of the cube centre above the table plane, along its normal."""

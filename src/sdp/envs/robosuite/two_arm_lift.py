@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from sdp.geometry.rotations import planar_yaw, rot_z
+from sdp.geometry.rotations import planar_yaw
 
 from ..experts.base import Phase, PhaseExpert, down_rotation, speed_steps
 from ..experts.primitives import hold_phase
 from ..success import touches_other
 from ..tasks.base import sample_in_rect
-from .tasks import SETTLE_BEFORE_CLOSE, RobosuiteTask
+from .tasks import SETTLE_BEFORE_CLOSE, RobosuiteTask, place_on_table
 
 __all__ = ["RsTwoArmLiftTask"]
 
@@ -72,12 +72,7 @@ class RsTwoArmLiftTask(RobosuiteTask):
     def place(self, sim, rng, forced: dict | None = None) -> dict:
         xy = sample_in_rect(rng, self.HALF_RANGE)
         yaw = np.pi + rng.uniform(-self.YAW_RANGE, self.YAW_RANGE)
-        forced = forced or {}
-        xy, yaw = np.asarray(forced.get("object_xy", xy), dtype=np.float64), float(forced.get("object_yaw", yaw))
-        tab = sim.table
-        sim.set_free_pose(self.pot_joint, tab.to_world([xy[0], xy[1], self.half + 0.001]),
-                          tab.rot_to_world(rot_z(yaw)))
-        return {"object_xy": xy.tolist(), "object_yaw": float(yaw)}
+        return place_on_table(sim, self.pot_joint, self.half, xy, yaw, forced)
 
     def bottom_height(self, sim) -> float:
         """Height (metres) of the pot's bottom centre above the table plane, along its normal."""
