@@ -99,3 +99,17 @@ def test_bad_actions_are_rejected(env):
 def test_unknown_task():
     with pytest.raises(ValueError, match="known tasks"):
         make_env("juggle")
+
+
+def test_every_task_has_one_spec_shape_whose_class_is_the_task():
+    import importlib
+
+    from sdp.envs import TASKS, task_spec
+    from sdp.envs.specs import TaskSpec
+
+    for name in TASKS:
+        spec = task_spec(name)
+        assert type(spec) is TaskSpec and spec.name == name, spec
+        module, cls = spec.task_class.split(":")
+        task_cls = getattr(importlib.import_module(f"sdp.envs.{module}"), cls)
+        assert task_cls.name == name and spec.suite == ("robosuite" if name.startswith("rs-") else "embedded")

@@ -17,7 +17,8 @@ from __future__ import annotations
 
 from . import robosuite as _robosuite
 from .registration import GYM_IDS, register_envs
-from .tasks import TASK_CLASSES
+from .specs import TaskSpec
+from .tasks import TASK_CLASSES, TASK_SPECS
 
 __all__ = ["TASKS", "EMBEDDED_TASKS", "GYM_IDS", "make_env", "task_info", "task_spec", "unavailable_tasks",
            "TiltedTableEnv"]
@@ -48,12 +49,12 @@ def unavailable_tasks() -> dict[str, str]:
     return _robosuite.unavailable()
 
 
-def task_spec(task: str):
-    """The class (embedded tasks) or :class:`~sdp.envs.robosuite.RobosuiteTaskSpec` of a task: ``name``,
-    ``n_arms``, ``max_episode_steps``, ``summary``, ``success_text``. Raises ``ValueError`` for an
+def task_spec(task: str) -> TaskSpec:
+    """The :class:`~sdp.envs.specs.TaskSpec` of a task, embedded or robosuite (``name``, ``n_arms``,
+    ``max_episode_steps``, ``summary``, ``success_text``, ``task_class``, ``suite``). Raises ``ValueError`` for an
     unknown task or one that cannot run here (with the install line)."""
-    if task in TASK_CLASSES:
-        return TASK_CLASSES[task]
+    if task in TASK_SPECS:
+        return TASK_SPECS[task]
     missing = unavailable_tasks()
     if task in missing:
         raise ValueError(f"task {task!r} {missing[task]}")
@@ -67,7 +68,7 @@ def task_info(task: str) -> dict:
     spec = task_spec(task)
     return {"name": spec.name, "n_arms": spec.n_arms, "max_episode_steps": spec.max_episode_steps,
             "summary": spec.summary, "success": spec.success_text, "gym_id": GYM_IDS[task],
-            "suite": "robosuite" if task in _robosuite.ROBOSUITE_TASKS else "embedded"}
+            "suite": spec.suite}
 
 
 def __getattr__(name: str):

@@ -18,9 +18,10 @@ from sdp.geometry.rotations import rot_z
 
 from ..experts.base import PhaseExpert
 from ..experts.primitives import hold_phase, lift_phase, pick_phases
+from ..specs import TaskSpec
 from ..success import touches_other
 from ..tasks.base import Task, sample_in_rect
-from .specs import ROBOSUITE_TASKS, RobosuiteTaskSpec
+from .specs import ROBOSUITE_TASKS
 
 __all__ = ["RobosuiteTask", "RsLiftTask", "get_robosuite_task", "place_on_table"]
 
@@ -51,7 +52,7 @@ class RobosuiteTask:
     home_offsets: tuple[tuple[float, float, float], ...] = ((-0.10, 0.0, 0.25),)
 
     @property
-    def spec(self) -> RobosuiteTaskSpec:
+    def spec(self) -> TaskSpec:
         return ROBOSUITE_TASKS[self.name]
 
     @property
@@ -156,8 +157,8 @@ def get_robosuite_task(name: str) -> RobosuiteTask:
     """A new task object of ``name``; its class is the spec's ``task_class`` (one module per task beside this one)."""
     if name not in ROBOSUITE_TASKS:
         raise ValueError(f"unknown robosuite task {name!r}; known: {', '.join(ROBOSUITE_TASKS)}")
-    module, cls = ROBOSUITE_TASKS[name].task_class.split(":")
-    task = getattr(importlib.import_module(f"{__package__}.{module}"), cls)()
+    module, cls = ROBOSUITE_TASKS[name].task_class.split(":")  # "robosuite.MODULE:Class" under sdp.envs
+    task = getattr(importlib.import_module(f"sdp.envs.{module}"), cls)()
     if task.name != name:
         raise RuntimeError(f"{ROBOSUITE_TASKS[name].task_class} is task {task.name!r}, registered as {name!r}")
     return task
