@@ -34,7 +34,7 @@ from ._traced import TraceCache
 from .base import Policy
 from .configuration_diffpo import DiffPoConfig
 from .diffusion import PREDICTION_TYPES, NoiseScheduler
-from .guidance import PrefixGuide, guided_denoiser
+from .guidance import PrefixGuide
 from .normalizer import Normalizer
 from .validation import validate_batch
 
@@ -197,7 +197,7 @@ class DiffusionPolicyC(Policy):
         if guide is not None:
             guide.check(b, c.horizon, c.n_arms)
             target = self._to_internal(guide.actions.to(x0), origin, axes).flatten(2)
-            denoise = guided_denoiser(self.scheduler, denoise, target, guide.weights, guide.method, guide.max_weight)
+            denoise = guide.denoiser(self.scheduler, denoise, target)
         x = self.scheduler.sample(denoise, x0, c.num_inference_steps, c.sampler, generator=generator)
         action = self._to_world(x.unflatten(2, (c.n_arms, INTERNAL_PER_ARM)), origin, axes)
         if not torch.isfinite(action).all():

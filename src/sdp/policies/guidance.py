@@ -77,6 +77,11 @@ class PrefixGuide:
         if not (math.isfinite(self.max_weight) and self.max_weight > 0):
             raise ValueError(f"guide.max_weight must be a positive number, got {self.max_weight!r}")
 
+    def denoiser(self, scheduler: NoiseScheduler, denoise: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+                 target: torch.Tensor) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+        """:func:`guided_denoiser` of this guide, ``target``: :attr:`actions` in the policy's internal layout."""
+        return guided_denoiser(scheduler, denoise, target, self.weights, self.method, self.max_weight)
+
     @property
     def needs_grad(self) -> bool:
         """Whether sampling needs autograd through the denoiser (no inference mode, no frozen traces)."""

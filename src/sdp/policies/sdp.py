@@ -30,7 +30,7 @@ from .base import Policy
 from .configuration_sdp import ENCODER_FIELDS, SDPConfig
 from .diffusion import NoiseScheduler
 from .gripper_frame import GripperRelativeFrames, gripper_relative_normalizer
-from .guidance import PrefixGuide, guided_denoiser
+from .guidance import PrefixGuide
 from .spherical_io import CHANNELS_PER_ARM, features_to_pose, pose_to_features
 from .validation import validate_batch
 
@@ -208,7 +208,7 @@ class SphericalDiffusionPolicy(GripperRelativeFrames, Policy):
         if guide is not None:
             guide.check(b, c.horizon, c.n_arms)
             target = self._to_internal(guide.actions.to(initial_noise), can["current"])
-            denoise = guided_denoiser(self.scheduler, denoise, target, guide.weights, guide.method, guide.max_weight)
+            denoise = guide.denoiser(self.scheduler, denoise, target)
         x = self.scheduler.sample(denoise, initial_noise, c.num_inference_steps, c.sampler, generator=generator,
                                   clip=self._clip if c.clip_sample else None)
         action = self._to_world(x, can["current"])

@@ -21,9 +21,7 @@ from collections.abc import Callable
 import torch
 from torch import nn
 
-from sdp.training.schedule import make_optimizer
-
-from .speed import _ddim, _inference, _observation, synthetic_batch
+from .speed import _ddim, _inference, _observation, bench_optimizer, synthetic_batch
 
 __all__ = ["ModuleRow", "profile_policy", "format_profile"]
 
@@ -154,7 +152,7 @@ def profile_policy(policy, *, batch: int = 1, train_batch: int = 8, ddim_steps: 
 
 def _train_profile(policy, batch: dict[str, torch.Tensor], depth: int, repeats: int) -> list[ModuleRow]:
     policy.train()
-    opt = make_optimizer(policy.parameters(), lr=1e-4, betas=(0.9, 0.999), weight_decay=1e-2)
+    opt = bench_optimizer(policy)
 
     def forward():
         opt.zero_grad(set_to_none=True)

@@ -216,6 +216,11 @@ def chance_upper_bounds(task: str, folder: str | Path | None = None) -> dict[flo
     return dict(sorted(out.items()))
 
 
+def _rule_of(record: dict) -> SuccessRule:
+    """The success rule a record was measured under."""
+    return SuccessRule(**{k: record["rule"][k] for k in ("hold_steps", "supported")})
+
+
 def _check_mix(records: Sequence[dict]) -> None:
     """A table's records must share the seed range, the episode seeds and the rule of each task (else: refuse)."""
     ranges = {r["eval"]["seed_range"] for r in records if r["kind"] in ("policy", "realtime")}
@@ -261,7 +266,7 @@ def render_table(folder: str | Path, chance_folder: str | Path | None = None, ho
                 cells = [f"<= {100 * bounds[t]:.0f}%" if t in bounds else "-" for t in tilts]
                 lines.append(f"| {task} | chance (best control, 95 % upper bound) | | | | | " + " | ".join(cells)
                              + " |")
-    rule = SuccessRule(**{k: recs[0]["rule"][k] for k in ("hold_steps", "supported")})
+    rule = _rule_of(recs[0])
     first = recs[0]["eval"]
     note = (f"\nRule: {'the instantaneous check at any step (hold-1)' if hold1 else rule.describe()}. Cells: success "
             f"rate [95 % Wilson interval] (episodes). Episode seeds from {first['seed']} ({first['seed_range']} "
@@ -284,7 +289,7 @@ def render_chance(folder: str | Path, shown_as: str | None = None, kind: str = "
         counts = [level_counts(lv, hold1=True) for lv in r["levels"]]
         k1, n1 = sum(k for k, _ in counts), sum(n for _, n in counts)
         lines.append(f"| {r['task']} | {r['control']} | " + " | ".join(cells) + f" | {format_rate(k1, n1)} |")
-    rule = SuccessRule(**{k: recs[0]["rule"][k] for k in ("hold_steps", "supported")})
+    rule = _rule_of(recs[0])
     return ("\n".join(lines) + f"\n\nRule: {rule.describe()}. Episode seeds from {recs[0]['eval']['seed']}. "
             f"Records: `{shown_as or Path(folder).as_posix()}/`.\n")
 
@@ -331,7 +336,7 @@ def render_realtime(folder: str | Path, shown_as: str | None = None) -> str:
             held = sum(e["held"] for e in eps) / max(1, sum(e["ticks"] for e in eps))
             lines.append(f"| {r['task']} | {r['label']} | {row['ddim_steps']} | {row['round_trip_ms']:.0f} | "
                          f"{row['mode']} | {k}/{n} = {format_rate(k, n)} | {rate:.1f} | {100 * held:.0f} % |")
-    rule = SuccessRule(hold_steps=recs[0]["rule"]["hold_steps"], supported=recs[0]["rule"]["supported"]).describe()
+    rule = _rule_of(recs[0]).describe()
     seeds = ", ".join(sorted({f"{r['eval']['seed_range']} range from {r['eval']['seed']}" for r in recs}))
     lines += ["", f"Rule: {rule}. Episode seeds: {seeds}. Records: `{shown_as or Path(folder).as_posix()}/`."]
     return "\n".join(lines) + "\n"

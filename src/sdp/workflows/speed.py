@@ -255,12 +255,17 @@ def interleaved_latency(runs: list[tuple[Any, int]], repeats: int = 5, latency_b
     return [(statistics.median(w), statistics.median(c)) for w, c in zip(walls, cpus)]
 
 
+def bench_optimizer(policy):
+    """The optimiser of a timed training step: the one training uses (AdamW), with fixed settings."""
+    return make_optimizer(policy.parameters(), lr=1e-4, betas=(0.9, 0.999), weight_decay=1e-2)
+
+
 def _train_step_time(policy, batch, repeats: int, device: torch.device, train_compile: str, mixed_precision: str,
                      tf32_on: bool) -> tuple[float, float, float]:
     """Median wall and CPU seconds of one optimiser step on ``batch`` (the optimiser training uses), and the peak
     memory (MB) of one more step (:func:`benchmark_policy`)."""
     policy.train()
-    opt = make_optimizer(policy.parameters(), lr=1e-4, betas=(0.9, 0.999), weight_decay=1e-2)  # what training uses
+    opt = bench_optimizer(policy)
     loss_fn = policy.compute_loss if train_compile == "no" else compile_loss(policy.compute_loss, batch, train_compile)
     low = AUTOCAST_DTYPES[mixed_precision]
 

@@ -33,7 +33,7 @@ from ..base import Policy
 from ..diffpo import clip_prediction
 from ..diffusion import NoiseScheduler, clip_pose13
 from ..gripper_frame import GripperRelativeFrames, gripper_relative_normalizer
-from ..guidance import PrefixGuide, guided_denoiser
+from ..guidance import PrefixGuide
 from ..validation import validate_batch
 from .configuration import EquiBotConfig
 
@@ -131,7 +131,7 @@ class EquiBotPolicy(GripperRelativeFrames, Policy):
         if guide is not None:
             guide.check(shape[0], c.horizon, c.n_arms)
             target = self._to_internal(guide.actions.to(initial_noise), can["current"])
-            denoise = guided_denoiser(self.scheduler, denoise, target, guide.weights, guide.method, guide.max_weight)
+            denoise = guide.denoiser(self.scheduler, denoise, target)
         x = self.scheduler.sample(denoise, initial_noise, c.num_inference_steps, c.sampler, generator=generator)
         action = self._to_world(x, can["current"])
         if not torch.isfinite(action).all():
