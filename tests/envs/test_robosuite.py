@@ -226,3 +226,16 @@ def test_listing_does_not_import_robosuite():
     code = "import sys, sdp.envs, sdp.cli; sdp.cli.main(['tasks']); print('robosuite' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == "False"
+
+
+@needs_robosuite
+def test_an_episode_does_not_depend_on_the_episodes_before(env):
+    """Episode seed s starts the arm at the same joints whichever episodes ran before (the start pose is solved from
+    robosuite's nominal joints, not from the last episode's start)."""
+    env.tilt_deg = 30.0
+    env.reset(seed=5)
+    first = env.sim.data.qpos.copy()
+    for s in (1, 2, 3):
+        env.reset(seed=s)
+    env.reset(seed=5)
+    np.testing.assert_allclose(env.sim.data.qpos, first, rtol=0, atol=1e-12)  # solved from the last start: 3 mrad off

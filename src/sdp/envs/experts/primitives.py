@@ -8,7 +8,8 @@ from sdp.geometry.rotations import planar_yaw
 
 from .base import Phase, down_rotation, pick_yaw, speed_steps
 
-__all__ = ["pick_phases", "lift_phase", "with_arm", "grip_for", "hold_phase", "in_hand_offset", "tcp_for_object"]
+__all__ = ["pick_phases", "lift_phase", "with_arm", "grip_for", "hold_phase", "in_hand_offset", "tcp_for_object",
+           "wait_phases"]
 
 
 def pick_phases(sim, rng, body: int, half_height: float, symmetry: int, yaw_offset: float = 0.0, arm: int = 0,
@@ -94,3 +95,22 @@ def in_hand_offset(sim, body: int, arm: int = 0) -> tuple[np.ndarray, np.ndarray
 def tcp_for_object(obj_pos: np.ndarray, tcp_rot: np.ndarray, offset: np.ndarray) -> np.ndarray:
     """TCP position that puts an object held at ``offset`` (TCP frame) at ``obj_pos`` with the TCP at ``tcp_rot``."""
     return obj_pos - tcp_rot @ offset
+
+
+def wait_phases(sim, grip, tol: float = 0.004, seconds: float = 1.5, body: int | None = None,
+                speed: float = 0.01, arm: int = 0) -> list[Phase]:
+    """Holds of one step each, skipped from the first one that finds the TCP within ``tol`` metres of its command (and,
+    with ``body``, that body moving slower than ``speed`` m/s between two control steps): the expert waits (at most
+    ``seconds``) for the arm, whose OSC controller lags its target by centimetres near the edges of its reach and
+    swings past it at the end of a long carry, before it closes or lowers."""
+    last = {}
+
+    def arrived(s):
+        near = float(np.linalg.norm(s.ee_pose(arm)[0] - s.command[0][arm])) < tol
+        if body is None:
+            return near
+        p, p0 = s.data.xpos[body].copy(), last.get("p")
+        last["p"] = p
+        return near and p0 is not None and float(np.linalg.norm(p - p0)) * 20 < speed
+
+    return [Phase("wait", lambda s: s.command, 1, list(grip), skip=arrived) for _ in range(int(round(seconds * 20)))]

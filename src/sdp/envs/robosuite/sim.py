@@ -81,6 +81,7 @@ class ArmRef:
         self.pad_geoms = [{model.geom(g).id for g in self.gripper.important_geoms[k]}
                           for k in ("left_fingerpad", "right_fingerpad")]  # robosuite's two finger-pad groups
         self.R_site_tcp, self.p_site_tcp = self._tcp_transform(model, data)
+        self.nominal_q = np.array(robot.init_qpos, dtype=np.float64)  # robosuite's, before any episode moves it
 
     def _tcp_transform(self, model, data) -> tuple[np.ndarray, np.ndarray]:
         """``(C (3, 3), d (3,))``: TCP rotation ``R_site C`` and position ``p_site + R_site d`` (site frame)."""
@@ -244,13 +245,14 @@ class SuiteSim:
     # ---- start pose --------------------------------------------------------------------------------------------------
     def solve_joints(self, arm: int, p_tcp, R_tcp, q0=None, iters: int = 200, damping: float = 1e-3) -> np.ndarray:
         """Arm joint positions that put the TCP of ``arm`` at ``p_tcp``, ``R_tcp`` (damped least squares on a scratch
-        copy of the state, from ``q0`` or the robot's nominal joints); raises when it does not get within 0.1 mm and
+        copy of the state, from ``q0`` or robosuite's nominal joints of the robot, never the last episode's start, so an
+        episode's start does not depend on the episodes before it); raises when it does not get within 0.1 mm and
         0.01 degrees."""
         a = self.arms[arm]
         m = self.model
         d = mujoco.MjData(m)
-        d.qpos[:] = self.data.qpos
-        d.qpos[a.joint_qadr] = a.robot.init_qpos if q0 is None else q0
+        d.qpos[:] = m.qpos0  # the scratch state a function of the model alone (the arm does not depend on the rest)
+        d.qpos[a.joint_qadr] = a.nominal_q if q0 is None else q0
         p_site, R_site = self.tcp_to_site(arm, np.asarray(p_tcp, float), np.asarray(R_tcp, float))
         jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
         for _ in range(iters):

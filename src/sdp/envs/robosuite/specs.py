@@ -35,5 +35,12 @@ ROBOSUITE_TASKS: dict[str, TaskSpec] = {
             summary="robosuite TwoArmLift: two Pandas side by side lift the pot by its two handles",
             success_text="pot bottom > 10 cm above the table plane and its axis within 30 deg of the table normal "
                          "(robosuite: world height)"),
+        TaskSpec(
+            name="rs-threading", n_arms=1, max_episode_steps=400, robosuite_env="SdpThreading",
+            task_class="robosuite.threading:RsThreadingTask",
+            summary="Threading (MimicGen D0, built here): a Panda picks the needle up by its handle and pushes it "
+                    "through the ring on a tripod",
+            success_text="shaft through the 1.6 cm ring (its centre line crosses the ring plane inside the hole), tip "
+                         ">= 2 cm beyond it"),
     )
 }

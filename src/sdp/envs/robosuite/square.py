@@ -19,7 +19,7 @@ import numpy as np
 from sdp.geometry.rotations import planar_yaw, rot_z
 
 from ..experts.base import Phase, PhaseExpert, speed_steps
-from ..experts.primitives import hold_phase, in_hand_offset, pick_phases
+from ..experts.primitives import hold_phase, in_hand_offset, pick_phases, wait_phases
 from ..sim import mj_mat_to_quat, mj_quat_to_mat
 from ..success import touches_other
 from .tasks import SETTLE_BEFORE_CLOSE, RobosuiteTask
@@ -168,7 +168,7 @@ class RsSquareTask(RobosuiteTask):
         (nominal): robosuite's OSC arm lags a moving target by centimetres near the edges of its reach and swings past
         it when the target stops, so before the descent to the handle, the close, each re-centring and the lowering the
         expert waits (up to 30 control steps each) for the arm to reach its command and, over the peg, for the nut to
-        be still (:func:`_wait`)."""
+        be still (:func:`~sdp.envs.experts.primitives.wait_phases`)."""
         speed = rng.uniform(0.8, 1.25)
         peg_top = float(self.peg_local[self.peg][2]) + float(sim.model.geom_size[self._peg_geom(sim)][2])
         hover = peg_top + self.half + rng.uniform(0.015, 0.03)  # nut centre above the table while carrying
@@ -177,15 +177,15 @@ class RsSquareTask(RobosuiteTask):
                                                       yaw_offset=np.pi / 2, speed=speed, along=self.GRASP_ALONG,
                                                       align_height=0.03)
         return PhaseExpert(sim, [
-            pregrasp, *_wait(sim, [-1.0], tol=0.006), align, *_wait(sim, [-1.0]), descend,
-            hold_phase(rng, SETTLE_BEFORE_CLOSE, [-1.0], "settle"), *_wait(sim, [-1.0]), close,
+            pregrasp, *wait_phases(sim, [-1.0], tol=0.006), align, *wait_phases(sim, [-1.0]), descend,
+            hold_phase(rng, SETTLE_BEFORE_CLOSE, [-1.0], "settle"), *wait_phases(sim, [-1.0]), close,
             Phase("lift", m.lift, speed_steps(rng, 1.2, speed), [1.0]),
             Phase("turn", m.turn, speed_steps(rng, 2.0, speed), [1.0], skip=m.small_turn),
-            *_wait(sim, [1.0], tol=0.01),
+            *wait_phases(sim, [1.0], tol=0.01),
             Phase("carry", m.carry, speed_steps(rng, self.CARRY_SECONDS, speed), [1.0]),
-            hold_phase(rng, 0.4, [1.0], "hover"), *_wait(sim, [1.0], body=self.nut),
-            Phase("centre", m.centre, speed_steps(rng, 0.4, 1.0), [1.0]), *_wait(sim, [1.0], body=self.nut),
-            Phase("centre2", m.centre, speed_steps(rng, 0.3, 1.0), [1.0]), *_wait(sim, [1.0], body=self.nut),
+            hold_phase(rng, 0.4, [1.0], "hover"), *wait_phases(sim, [1.0], body=self.nut),
+            Phase("centre", m.centre, speed_steps(rng, 0.4, 1.0), [1.0]), *wait_phases(sim, [1.0], body=self.nut),
+            Phase("centre2", m.centre, speed_steps(rng, 0.3, 1.0), [1.0]), *wait_phases(sim, [1.0], body=self.nut),
             Phase("lower", m.lower, speed_steps(rng, 1.0, speed), [1.0]),
             hold_phase(rng, 0.4, [-1.0], "release"),
             Phase("retreat", m.retreat, speed_steps(rng, 0.8, speed), [-1.0]),
@@ -222,25 +222,6 @@ class RsSquareTask(RobosuiteTask):
     def _peg_geom(self, sim) -> int:
         m = sim.model
         return next(g for g in range(m.ngeom) if m.geom_bodyid[g] == self.peg)
-
-
-def _wait(sim, grip, tol: float = 0.004, seconds: float = 1.5, body: int | None = None,
-          speed: float = 0.01) -> list[Phase]:
-    """Holds of one step each, skipped from the first one that finds the TCP within ``tol`` metres of its command (and,
-    with ``body``, that body moving slower than ``speed`` m/s between two control steps): the expert waits (at most
-    ``seconds``) for the arm, whose OSC controller lags its target by centimetres near the edges of its reach and
-    swings past it at the end of a long carry, before it closes or lowers."""
-    last = {}
-
-    def arrived(s):
-        near = float(np.linalg.norm(s.ee_pose(0)[0] - s.command[0][0])) < tol
-        if body is None:
-            return near
-        p, p0 = s.data.xpos[body].copy(), last.get("p")
-        last["p"] = p
-        return near and p0 is not None and float(np.linalg.norm(p - p0)) * 20 < speed
-
-    return [Phase("wait", lambda s: s.command, 1, list(grip), skip=arrived) for _ in range(int(round(seconds * 20)))]
 
 
 class _PlaceMoves:

@@ -1,0 +1,202 @@
+"""robosuite environments built in this repository, for the paper's tasks that robosuite does not ship (MimicGen's
+environments and meshes cannot be installed here): the objects are MuJoCo primitives put together in code
+(:class:`Part` lists turned into robosuite ``CompositeObject`` s), the scene is robosuite's ``TableArena`` with one
+Panda, exactly as robosuite's own single-arm tasks build it.
+
+Importing this module registers the environment classes with robosuite (its environment metaclass does so for every
+subclass), so ``robosuite.make(env_name="SdpThreading", ...)`` finds them; :mod:`sdp.envs.robosuite.tasks` imports
+a task's module before the environment is made.
+
+Frames: every object is described in its own body frame (metres; the origin at the centre of its bounding box unless
+said otherwise). Static objects (``joints=None``) are bodies of the world whose pose the task writes into the compiled
+model per episode, in the table frame (as ``rs-square`` moves robosuite's pegs), so they stand on the tilted top.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
+from robosuite.models.arenas import TableArena
+from robosuite.models.objects import CompositeObject
+from robosuite.models.tasks import ManipulationTask
+
+__all__ = ["Part", "composite", "needle_parts", "ring_tripod_parts", "TableScene", "SdpThreading", "NEEDLE",
+           "RING"]
+
+
+@dataclass(frozen=True)
+class Part:
+    """One primitive of a composite object: MuJoCo ``kind`` (``box``, ``capsule``, ``cylinder``), its ``size`` (MuJoCo
+    half sizes), position ``pos`` (3,) in the object frame, orientation ``quat`` (w, x, y, z), colour, name and
+    sliding friction (``None``: MuJoCo's default)."""
+
+    kind: str
+    size: tuple
+    pos: tuple
+    name: str
+    rgba: tuple = (0.5, 0.5, 0.5, 1.0)
+    quat: tuple = (1.0, 0.0, 0.0, 0.0)
+    friction: float | None = None
+
+
+def composite(name: str, parts: list[Part], half_size, density: float, free: bool = True,
+              solref=(0.02, 1.0)) -> CompositeObject:
+    """A robosuite object of ``parts`` (collision and visual geoms alike) with bounding half size ``half_size``; a free
+    joint when ``free``, else a static body (no joint)."""
+    return CompositeObject(
+        name=name, total_size=list(half_size), geom_types=[p.kind for p in parts],
+        geom_sizes=[tuple(p.size) for p in parts], geom_locations=[tuple(p.pos) for p in parts],
+        geom_quats=[tuple(p.quat) for p in parts], geom_names=[p.name for p in parts],
+        geom_rgbas=[list(p.rgba) for p in parts],
+        geom_frictions=[None if p.friction is None else (p.friction, 5e-3, 1e-4) for p in parts],
+        density=density, solref=solref, locations_relative_to_center=True, joints="default" if free else None,
+        obj_types="all")
+
+
+# ---- threading ------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class NeedleSize:
+    """The needle (MimicGen's Threading: a 1 x 1 x 12 cm shaft from one face of a 4 cm handle cube). Body frame: the
+    centre of the bounding box, the shaft along ``-x`` (tip at ``x = -0.08``), the handle at ``+x``."""
+
+    shaft_half: tuple = (0.06, 0.005, 0.005)
+    handle_half: float = 0.02
+
+    @property
+    def shaft_centre(self) -> float:
+        return -self.handle_half  # x of the shaft's centre
+
+    @property
+    def handle_centre(self) -> float:
+        return self.shaft_half[0]  # x of the handle's centre
+
+    @property
+    def tip(self) -> float:
+        return -(self.shaft_half[0] + self.handle_half)
+
+    @property
+    def root(self) -> float:
+        return self.shaft_half[0] - self.handle_half  # x where the shaft meets the handle
+
+
+@dataclass(frozen=True)
+class RingSize:
+    """The ring on its tripod (MimicGen's Threading: a square ring, 2.4 cm outside, a 1.6 cm square hole, 1 cm deep
+    along its axis, its centre 18.8 cm above the table). Body frame: origin on the table top below the ring, ``z`` up,
+    the hole's axis along ``x``."""
+
+    outer_half: float = 0.012
+    hole_half: float = 0.008
+    depth_half: float = 0.005
+    height: float = 0.188
+    post_half: float = 0.005
+    leg_radius: float = 0.008
+    leg_spread: float = 0.045  # metres from the post to a foot
+    hub: float = 0.06  # height where the legs meet the post
+
+
+NEEDLE = NeedleSize()
+RING = RingSize()
+_DARK_WOOD = (0.36, 0.22, 0.12, 1.0)
+_LIGHT_WOOD = (0.80, 0.65, 0.42, 1.0)
+_RING_COLOUR = (0.85, 0.15, 0.10, 1.0)
+
+
+def needle_parts(n: NeedleSize = NEEDLE) -> list[Part]:
+    """The needle's shaft and handle (low-friction shaft, as MimicGen's, for an easy slide through the ring)."""
+    h = n.handle_half
+    return [Part("box", n.shaft_half, (n.shaft_centre, 0.0, 0.0), "shaft", _DARK_WOOD, friction=0.3),
+            Part("box", (h, h, h), (n.handle_centre, 0.0, 0.0), "handle", _DARK_WOOD)]
+
+
+def _axis_quat(direction) -> tuple:
+    """Quaternion (w, x, y, z) turning ``z`` onto the unit vector ``direction`` (capsules lie along their ``z``)."""
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    axis = np.cross([0.0, 0.0, 1.0], d)
+    s, c = np.linalg.norm(axis), float(d[2])
+    if s < 1e-12:
+        return (1.0, 0.0, 0.0, 0.0)
+    half = np.arctan2(s, c) / 2
+    v = axis / s * np.sin(half)
+    return (float(np.cos(half)), float(v[0]), float(v[1]), float(v[2]))
+
+
+def ring_tripod_parts(r: RingSize = RING) -> list[Part]:
+    """The ring (four bars around the hole, low friction), the post under it and three capsule legs from the hub on
+    the post out to the table (:class:`RingSize`'s frame: origin on the table top below the ring)."""
+    bar = (r.outer_half - r.hole_half) / 2  # half thickness of a bar
+    mid = r.hole_half + bar
+    parts = [Part("box", (r.depth_half, r.outer_half, bar), (0.0, 0.0, r.height + s * mid), f"ring_{k}",
+                  _RING_COLOUR, friction=0.3) for k, s in enumerate((1, -1))]
+    parts += [Part("box", (r.depth_half, bar, r.hole_half), (0.0, s * mid, r.height), f"ring_{k + 2}",
+                   _RING_COLOUR, friction=0.3) for k, s in enumerate((1, -1))]
+    post_top, post_bottom = r.height - r.outer_half, r.hub - r.leg_radius
+    parts.append(Part("box", (r.post_half, r.post_half, (post_top - post_bottom) / 2),
+                      (0.0, 0.0, (post_top + post_bottom) / 2), "post", _LIGHT_WOOD))
+    for k in range(3):
+        a = 2 * np.pi * k / 3 + np.pi  # one leg along -x, two beside it
+        foot = np.array([r.leg_spread * np.cos(a), r.leg_spread * np.sin(a), r.leg_radius])
+        top = np.array([0.0, 0.0, r.hub])
+        d = top - foot
+        parts.append(Part("capsule", (r.leg_radius, float(np.linalg.norm(d)) / 2), tuple((foot + top) / 2),
+                          f"leg_{k}", _LIGHT_WOOD, quat=_axis_quat(d)))
+    return parts
+
+
+def ring_tripod_half_size(r: RingSize = RING) -> tuple:
+    """Half size of the tripod's bounding box (robosuite's bookkeeping; the body origin is on the table, not at its
+    centre)."""
+    return (r.leg_spread + r.leg_radius, r.leg_spread + r.leg_radius, (r.height + r.outer_half) / 2)
+
+
+# ---- environments ---------------------------------------------------------------------------------------------------
+class TableScene(ManipulationEnv):
+    """One Panda at robosuite's table (0.8 x 0.8 m top, 0.8 m high, as robosuite's Lift and MimicGen's tasks) with the
+    objects of :meth:`make_objects`; no placement sampler (the task places the objects) and a sparse reward of
+    :meth:`_check_success` (``False``: the tasks judge success in the table frame themselves)."""
+
+    TABLE_FULL_SIZE = (0.8, 0.8, 0.05)
+    TABLE_FRICTION = (1.0, 5e-3, 1e-4)
+
+    def __init__(self, robots, use_object_obs: bool = False, **kwargs):
+        self.table_full_size = self.TABLE_FULL_SIZE
+        self.table_offset = np.array((0.0, 0.0, 0.8))
+        self.objects: dict[str, CompositeObject] = {}
+        super().__init__(robots=robots, **kwargs)
+
+    def make_objects(self) -> dict[str, CompositeObject]:
+        raise NotImplementedError
+
+    def _load_model(self):
+        super()._load_model()
+        robot = self.robots[0].robot_model
+        robot.set_base_xpos(robot.base_xpos_offset["table"](self.table_full_size[0]))
+        arena = TableArena(table_full_size=self.table_full_size, table_friction=self.TABLE_FRICTION,
+                           table_offset=self.table_offset)
+        arena.set_origin([0, 0, 0])
+        self.objects = self.make_objects()
+        self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[r.robot_model for r in self.robots],
+                                      mujoco_objects=list(self.objects.values()))
+
+    def _setup_references(self):
+        super()._setup_references()
+        self.obj_body_id = {k: self.sim.model.body_name2id(o.root_body) for k, o in self.objects.items()}
+
+    def reward(self, action=None):
+        return float(self._check_success())
+
+    def _check_success(self):
+        return False
+
+
+class SdpThreading(TableScene):
+    """The Threading scene: the needle (free, 7.6 g as MimicGen's density 100 kg/m^3 gives) and the ring tripod
+    (static)."""
+
+    def make_objects(self):
+        return {"needle": composite("needle", needle_parts(), (0.08, 0.02, 0.02), density=100.0),
+                "tripod": composite("tripod", ring_tripod_parts(), ring_tripod_half_size(), density=100.0,
+                                    free=False)}
