@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from sdp.geometry.rotations import planar_yaw
+from sdp.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle, planar_yaw
 
 from .base import Phase, down_rotation, pick_yaw, speed_steps
 
 __all__ = ["pick_phases", "lift_phase", "with_arm", "grip_for", "hold_phase", "in_hand_offset", "tcp_for_object",
-           "wait_phases"]
+           "wait_phases", "path_margin", "turn_poses"]
 
 
 def pick_phases(sim, rng, body: int, half_height: float, symmetry: int, yaw_offset: float = 0.0, arm: int = 0,
@@ -114,3 +114,27 @@ def wait_phases(sim, grip, tol: float = 0.004, seconds: float = 1.5, body: int |
         return near and p0 is not None and float(np.linalg.norm(p - p0)) * 20 < speed
 
     return [Phase("wait", lambda s: s.command, 1, list(grip), skip=arrived) for _ in range(int(round(seconds * 20)))]
+
+
+def path_margin(sim, poses, arm: int = 0) -> float:
+    """The smallest distance (radians) of the arm's joints to their limits along ``poses`` (a sequence of TCP
+    ``(position (3,), rotation (3, 3))``, world frame), each pose solved by damped least squares from the solution of
+    the one before, starting at the arm's current joints, as the arm would move through them; ``-inf`` when one is
+    not reached. The experts choose among equivalent grasps by it: on a steep table one of them drives the wrist into
+    its limits."""
+    ref = sim.arms[arm]
+    q, margin = sim.data.qpos[ref.joint_qadr].copy(), np.inf
+    for p, R in poses:
+        try:
+            q = sim.solve_joints(arm, p, R, q0=q)
+        except RuntimeError:
+            return -np.inf
+        margin = min(margin, float(np.min([q - ref.joint_range[:, 0], ref.joint_range[:, 1] - q])))
+    return margin
+
+
+def turn_poses(p, R_from, R_to, parts: int = 4) -> list:
+    """TCP poses at ``p`` along the geodesic from rotation ``R_from`` to ``R_to`` (``parts + 1`` of them, both ends
+    included): a turn in place as :class:`~sdp.envs.experts.base.PhaseExpert` makes it."""
+    w = matrix_to_axis_angle(R_from.T @ R_to)
+    return [(p, R_from @ axis_angle_to_matrix(w * k / parts)) for k in range(parts + 1)]

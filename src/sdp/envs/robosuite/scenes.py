@@ -4,8 +4,8 @@ environments and meshes cannot be installed here): the objects are MuJoCo primit
 Panda, exactly as robosuite's own single-arm tasks build it.
 
 Importing this module registers the environment classes with robosuite (its environment metaclass does so for every
-subclass), so ``robosuite.make(env_name="SdpThreading", ...)`` finds them; :mod:`sdp.envs.robosuite.tasks` imports
-a task's module before the environment is made.
+subclass), so ``robosuite.make(env_name="SdpThreading", ...)`` (and ``SdpThreePieceAssembly``) finds them;
+:mod:`sdp.envs.robosuite.tasks` imports a task's module before the environment is made.
 
 Frames: every object is described in its own body frame (metres; the origin at the centre of its bounding box unless
 said otherwise). Static objects (``joints=None``) are bodies of the world whose pose the task writes into the compiled
@@ -22,8 +22,9 @@ from robosuite.models.arenas import TableArena
 from robosuite.models.objects import CompositeObject
 from robosuite.models.tasks import ManipulationTask
 
-__all__ = ["Part", "composite", "needle_parts", "ring_tripod_parts", "TableScene", "SdpThreading", "NEEDLE",
-           "RING"]
+__all__ = ["Part", "composite", "needle_parts", "ring_tripod_parts", "assembly_base_parts", "assembly_piece1_parts",
+           "assembly_piece2_parts", "TableScene", "SdpThreading", "SdpThreePieceAssembly", "NEEDLE", "RING",
+           "ASSEMBLY"]
 
 
 @dataclass(frozen=True)
@@ -152,6 +153,66 @@ def ring_tripod_half_size(r: RingSize = RING) -> tuple:
     return (r.leg_spread + r.leg_radius, r.leg_spread + r.leg_radius, (r.height + r.outer_half) / 2)
 
 
+# ---- three-piece assembly ------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class AssemblySize:
+    """The three pieces (MimicGen's ThreePieceAssembly D0): a base plate 19 x 19 x 3.8 cm with an 11.4 cm square hole
+    through it; piece 1, a 10.2 x 10.2 x 3.4 cm slab with a ridge 3.4 cm wide and 6.8 cm tall across its top; piece
+    2, a 12 x 12 x 12 cm block with a slot 4 cm wide and 8 cm deep along its underside and a 4 cm knob on top. The slab
+    has 6 mm of clearance on each side in the hole, the ridge 3 mm in the slot. Body frames: origin at the centre of
+    the bottom face, ``z`` up; the ridge and the slot along ``x``."""
+
+    base_half: float = 0.095
+    hole_half: float = 0.057
+    base_height: float = 0.038
+    slab_half: float = 0.051
+    slab_height: float = 0.034
+    ridge_half_width: float = 0.017
+    ridge_height: float = 0.068
+    block_half: float = 0.06
+    slot_half_width: float = 0.02
+    slot_height: float = 0.08
+    top_height: float = 0.04
+    knob_half: float = 0.02
+
+
+ASSEMBLY = AssemblySize()
+_BASE_COLOUR = (0.45, 0.30, 0.20, 1.0)
+_PIECE1_COLOUR = (0.80, 0.20, 0.15, 1.0)
+_PIECE2_COLOUR = (0.20, 0.40, 0.80, 1.0)
+
+
+def assembly_base_parts(z: AssemblySize = ASSEMBLY) -> list[Part]:
+    """Four bars around the square hole."""
+    w = (z.base_half - z.hole_half) / 2  # half width of a bar
+    mid, h = z.hole_half + w, z.base_height / 2
+    return ([Part("box", (z.base_half, w, h), (0.0, s * mid, h), f"bar_{k}", _BASE_COLOUR)
+             for k, s in enumerate((1, -1))]
+            + [Part("box", (w, z.hole_half, h), (s * mid, 0.0, h), f"bar_{k + 2}", _BASE_COLOUR)
+               for k, s in enumerate((1, -1))])
+
+
+def assembly_piece1_parts(z: AssemblySize = ASSEMBLY) -> list[Part]:
+    """The slab and its ridge."""
+    return [Part("box", (z.slab_half, z.slab_half, z.slab_height / 2), (0.0, 0.0, z.slab_height / 2), "slab",
+                 _PIECE1_COLOUR),
+            Part("box", (z.slab_half, z.ridge_half_width, z.ridge_height / 2),
+                 (0.0, 0.0, z.slab_height + z.ridge_height / 2), "ridge", _PIECE1_COLOUR)]
+
+
+def assembly_piece2_parts(z: AssemblySize = ASSEMBLY) -> list[Part]:
+    """The two walls beside the slot, the top layer and the knob."""
+    wall = (z.block_half - z.slot_half_width) / 2
+    mid = z.slot_half_width + wall
+    parts = [Part("box", (z.block_half, wall, z.slot_height / 2), (0.0, s * mid, z.slot_height / 2), f"wall_{k}",
+                  _PIECE2_COLOUR) for k, s in enumerate((1, -1))]
+    top = z.slot_height + z.top_height / 2
+    parts.append(Part("box", (z.block_half, z.block_half, z.top_height / 2), (0.0, 0.0, top), "top", _PIECE2_COLOUR))
+    parts.append(Part("box", (z.knob_half,) * 3, (0.0, 0.0, z.slot_height + z.top_height + z.knob_half), "knob",
+                      _PIECE2_COLOUR))
+    return parts
+
+
 # ---- environments ---------------------------------------------------------------------------------------------------
 class TableScene(ManipulationEnv):
     """One Panda at robosuite's table (0.8 x 0.8 m top, 0.8 m high, as robosuite's Lift and MimicGen's tasks) with the
@@ -200,3 +261,18 @@ class SdpThreading(TableScene):
         return {"needle": composite("needle", needle_parts(), (0.08, 0.02, 0.02), density=100.0),
                 "tripod": composite("tripod", ring_tripod_parts(), ring_tripod_half_size(), density=100.0,
                                     free=False)}
+
+
+class SdpThreePieceAssembly(TableScene):
+    """The Three-piece assembly scene: the base (static: MimicGen's weighs 8.8 kg, density 10000 kg/m^3) and the two
+    pieces (free, density 100 kg/m^3: 59 g and 141 g)."""
+
+    def make_objects(self):
+        z = ASSEMBLY
+        return {"base": composite("base", assembly_base_parts(), (z.base_half, z.base_half, z.base_height / 2),
+                                  density=100.0, free=False),
+                "piece_1": composite("piece_1", assembly_piece1_parts(),
+                                     (z.slab_half, z.slab_half, (z.slab_height + z.ridge_height) / 2), density=100.0),
+                "piece_2": composite("piece_2", assembly_piece2_parts(),
+                                     (z.block_half, z.block_half, (z.slot_height + z.top_height) / 2 + z.knob_half),
+                                     density=100.0)}

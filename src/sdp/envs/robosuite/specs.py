@@ -36,6 +36,13 @@ ROBOSUITE_TASKS: dict[str, TaskSpec] = {
             success_text="pot bottom > 10 cm above the table plane and its axis within 30 deg of the table normal "
                          "(robosuite: world height)"),
         TaskSpec(
+            name="rs-three-piece-assembly", n_arms=1, max_episode_steps=800, robosuite_env="SdpThreePieceAssembly",
+            task_class="robosuite.assembly:RsThreePieceAssemblyTask",
+            summary="Three-piece assembly (MimicGen D0, built here): a Panda puts piece 1 into the base's hole, then "
+                    "piece 2 over piece 1's ridge",
+            success_text="piece 1 in the hole and piece 2 on its slab over the ridge (centres within 1 cm, heights "
+                         "within 6 mm, sides within 6 deg), both let go"),
+        TaskSpec(
             name="rs-threading", n_arms=1, max_episode_steps=400, robosuite_env="SdpThreading",
             task_class="robosuite.threading:RsThreadingTask",
             summary="Threading (MimicGen D0, built here): a Panda picks the needle up by its handle and pushes it "

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from sdp.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle, planar_yaw, rot_z
+from sdp.geometry.rotations import axis_angle_to_matrix, planar_yaw, rot_z
 
 from ..experts.base import Phase, PhaseExpert, speed_steps
-from ..experts.primitives import hold_phase, in_hand_offset, pick_phases, wait_phases
+from ..experts.primitives import hold_phase, in_hand_offset, path_margin, pick_phases, turn_poses, wait_phases
 from ..gripper import UPRIGHT
 from ..sim import mj_mat_to_quat
 from ..success import touches_other
@@ -163,7 +163,7 @@ class RsThreadingTask(RobosuiteTask):
         keeps the arm's joints farthest from their limits, each pose solved by damped least squares from the one
         before, as the arm moves through them. The turn is made mostly by the last joint, whose range (+-166 degrees)
         leaves room for the needle's turn on one side only when the grasp already turned it far."""
-        tab, arm = sim.table, sim.arms[0]
+        tab = sim.table
         R_needle = tab.R.T @ sim.data.xmat[self.needle].reshape(3, 3)
         yaw = planar_yaw(R_needle)
         grasp = tab.to_table(sim.data.xpos[self.needle]) + R_needle[:, 0] * scenes.NEEDLE.handle_centre
@@ -176,20 +176,10 @@ class RsThreadingTask(RobosuiteTask):
             end = [moves.tcp_for(*moves.needle_goal(before, above)) for before, above in
                    ((self.PRE_INSERT + moves.stage, moves.stage), (self.PRE_INSERT, 0.0),
                     (self.PRE_INSERT - self.INSERT, 0.0))]
-            R_turned = tab.R.T @ end[0][1][0]
-            turn = matrix_to_axis_angle(R_grasp.T @ R_turned)
-            path = [(tab.to_world(grasp), tab.R @ R_grasp)]
-            path += [(tab.to_world(lifted), tab.R @ R_grasp @ axis_angle_to_matrix(turn * f)) for f in
-                     (0.0, 0.25, 0.5, 0.75, 1.0)]
-            path += [(p[0], R[0]) for p, R in end]
-            q, margin = sim.data.qpos[arm.joint_qadr].copy(), np.inf
-            for p, R in path:
-                try:
-                    q = sim.solve_joints(0, p, R, q0=q)
-                except RuntimeError:
-                    margin = -np.inf
-                    break
-                margin = min(margin, float(np.min([q - arm.joint_range[:, 0], arm.joint_range[:, 1] - q])))
+            lift_w = tab.to_world(lifted)
+            path = [(tab.to_world(grasp), tab.R @ R_grasp), *turn_poses(lift_w, tab.R @ R_grasp, end[0][1][0]),
+                    *((p[0], R[0]) for p, R in end)]
+            margin = path_margin(sim, path)
             if best is None or margin > best[0]:
                 best = (margin, side)
         moves.offset = moves.R_off = None
