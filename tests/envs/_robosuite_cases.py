@@ -54,3 +54,17 @@ def collect_and_validate(task: str, out, n_arms: int = 1, tilt: float = 15.0, n_
         g = f["data/demo_0"]
         assert g["obs/point_cloud"].shape[1:] == (n_points, 6) and g["actions"].shape[1] == 7 * n_arms
     return report
+
+
+def train_and_evaluate(task: str, data, run_dir, tilts=(0.0, 30.0)) -> list[dict]:
+    """A small DiffPo-C trained two steps on ``data``, then evaluated one episode per level of ``tilts`` through the
+    runner: the pipeline after collection runs on ``task``. Returns the records."""
+    from sdp.training import TrainConfig, train
+    from sdp.workflows.evaluation import evaluate_run
+
+    train(TrainConfig(data=(str(data),), out=str(run_dir), policy="diffpo", steps=2, batch_size=2, progress=False,
+                      policy_overrides={"n_points": 32, "encoder_channels": (8, 16), "encoder_out_channels": 8,
+                                        "unet_dims": (8, 16), "time_channels": 8, "num_inference_steps": 2}))
+    records = evaluate_run(run_dir, task, tilts=tilts, episodes=1, n_envs=1, progress=False)
+    assert [r["tilt_deg"] for r in records] == list(tilts) and all(r["episodes"] == 1 for r in records)
+    return records

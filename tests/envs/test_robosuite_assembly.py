@@ -1,11 +1,11 @@
 """The robosuite task ``rs-three-piece-assembly`` (built here, :mod:`sdp.envs.robosuite.scenes`): the pieces'
 geometry and clearances, the base fixed in the table frame, the tilt protocol, the geometric success check, the replay
-of an expert's actions and collection -> validation. tests/envs/test_tasks.py runs its generic checks on it too when
-robosuite is installed."""
+of an expert's actions, and collect -> validate -> train a few steps -> evaluate. tests/envs/test_tasks.py runs its
+generic checks on it too when robosuite is installed."""
 
 import numpy as np
 import pytest
-from _robosuite_cases import assert_replays, collect_and_validate, hold_action, run_expert
+from _robosuite_cases import assert_replays, collect_and_validate, hold_action, run_expert, train_and_evaluate
 
 from sdp.envs import make_env
 from sdp.envs.robosuite import INSTALL_HINT, available
@@ -116,5 +116,8 @@ def test_expert_actions_replay_to_the_same_success(env):
 
 
 @needs_robosuite
-def test_collect_then_validate(tmp_path):
-    collect_and_validate("rs-three-piece-assembly", tmp_path / "asm.hdf5")
+def test_collect_validate_train_evaluate(tmp_path):
+    """Two demos at tilt 30 validate clean; a small policy trains two steps on them and is evaluated."""
+    data = tmp_path / "asm.hdf5"
+    collect_and_validate("rs-three-piece-assembly", data, tilt=30.0)
+    train_and_evaluate("rs-three-piece-assembly", data, tmp_path / "run", tilts=(30.0,))

@@ -5,7 +5,7 @@ on it too when robosuite is installed."""
 
 import numpy as np
 import pytest
-from _robosuite_cases import assert_replays, collect_and_validate, hold_action, run_expert
+from _robosuite_cases import assert_replays, collect_and_validate, hold_action, run_expert, train_and_evaluate
 
 from sdp.envs import make_env
 from sdp.envs.robosuite import INSTALL_HINT, available
@@ -122,16 +122,8 @@ def test_expert_actions_replay_to_the_same_success(env):
 
 @needs_robosuite
 def test_collect_validate_train_evaluate(tmp_path):
-    """The whole pipeline on the task at tilt 30: two demos validate clean; a small DiffPo-C trains two steps on them and
-    its evaluation runs one episode per level through the runner."""
-    from sdp.training import TrainConfig, train
-    from sdp.workflows.evaluation import evaluate_run
-
+    """The whole pipeline on the task at tilt 30: two demos validate clean; a small policy trains two steps on them
+    and its evaluation runs one episode per level through the runner."""
     data = tmp_path / "thr.hdf5"
     collect_and_validate("rs-threading", data, tilt=30.0)
-    run = tmp_path / "run"
-    train(TrainConfig(data=(str(data),), out=str(run), policy="diffpo", steps=2, batch_size=2, progress=False,
-                      policy_overrides={"n_points": 32, "encoder_channels": (8, 16), "encoder_out_channels": 8,
-                                        "unet_dims": (8, 16), "time_channels": 8, "num_inference_steps": 2}))
-    records = evaluate_run(run, "rs-threading", tilts=(0.0, 30.0), episodes=1, n_envs=1, progress=False)
-    assert [r["tilt_deg"] for r in records] == [0.0, 30.0] and all(r["episodes"] == 1 for r in records)
+    train_and_evaluate("rs-threading", data, tmp_path / "run")
