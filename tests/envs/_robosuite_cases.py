@@ -68,3 +68,16 @@ def train_and_evaluate(task: str, data, run_dir, tilts=(0.0, 30.0)) -> list[dict
     records = evaluate_run(run_dir, task, tilts=tilts, episodes=1, n_envs=1, progress=False)
     assert [r["tilt_deg"] for r in records] == list(tilts) and all(r["episodes"] == 1 for r in records)
     return records
+
+
+def robosuite_env(task: str, tilt: float = 30.0, **kwargs):
+    """A module fixture's body: ``yield from robosuite_env(...)`` gives the environment (skips without robosuite) and
+    closes it after the module."""
+    from sdp.envs import make_env
+    from sdp.envs.robosuite import INSTALL_HINT, available
+
+    if not available():
+        pytest.skip(f"robosuite not installed ({INSTALL_HINT})")
+    e = make_env(task, tilt, **kwargs)
+    yield e
+    e.close()

@@ -5,7 +5,14 @@ generic checks on it too when robosuite is installed."""
 
 import numpy as np
 import pytest
-from _robosuite_cases import assert_replays, collect_and_validate, hold_action, run_expert, train_and_evaluate
+from _robosuite_cases import (
+    assert_replays,
+    collect_and_validate,
+    hold_action,
+    robosuite_env,
+    run_expert,
+    train_and_evaluate,
+)
 
 from sdp.envs import make_env
 from sdp.envs.robosuite import INSTALL_HINT, available
@@ -16,11 +23,7 @@ needs_robosuite = pytest.mark.skipif(not available(), reason=f"robosuite not ins
 
 @pytest.fixture(scope="module")
 def env():
-    if not available():
-        pytest.skip(f"robosuite not installed ({INSTALL_HINT})")
-    e = make_env("rs-three-piece-assembly", 30.0, point_cloud=False)
-    yield e
-    e.close()
+    yield from robosuite_env("rs-three-piece-assembly", 30.0, point_cloud=False)
 
 
 def _assemble(env, d1=(0.0, 0.0, 0.0), yaw1=0.0, d2=(0.0, 0.0, 0.0), yaw2=0.0) -> bool:

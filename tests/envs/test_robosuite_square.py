@@ -4,7 +4,7 @@ validation. tests/envs/test_tasks.py runs its generic checks on ``rs-square`` to
 
 import numpy as np
 import pytest
-from _robosuite_cases import assert_replays, collect_and_validate, hold_action, run_expert
+from _robosuite_cases import assert_replays, collect_and_validate, hold_action, robosuite_env, run_expert
 
 from sdp.envs import make_env
 from sdp.envs.robosuite import INSTALL_HINT, available
@@ -16,11 +16,7 @@ PEG_XY = (0.23, 0.10)  # robosuite's square peg, metres from the centre of the t
 
 @pytest.fixture(scope="module")
 def env():
-    if not available():
-        pytest.skip(f"robosuite not installed ({INSTALL_HINT})")
-    e = make_env("rs-square", 30.0, point_cloud=False)
-    yield e
-    e.close()
+    yield from robosuite_env("rs-square", 30.0, point_cloud=False)
 
 
 @needs_robosuite
