@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sdp.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle, planar_yaw
+from sdp.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle, planar_yaw, rot_x
 
 from .base import Phase, down_rotation, pick_yaw, speed_steps
 
@@ -14,7 +14,7 @@ __all__ = ["pick_phases", "lift_phase", "with_arm", "grip_for", "hold_phase", "i
 
 def pick_phases(sim, rng, body: int, half_height: float, symmetry: int, yaw_offset: float = 0.0, arm: int = 0,
                 speed: float | None = None, along: float = 0.0, other_grip: float = -1.0,
-                align_height: float | None = None) -> list[Phase]:
+                align_height: float | None = None, pitch: float = 0.0) -> list[Phase]:
     """Phases of a top-down grasp of ``body`` (resting on the table): pre-grasp above it, descend, close.
 
     The grasp yaw is one of the ``symmetry`` equivalent closing directions of the object (``yaw_offset`` from its x
@@ -23,7 +23,8 @@ def pick_phases(sim, rng, body: int, half_height: float, symmetry: int, yaw_offs
     along the object's planar x axis (metres). With several arms, the other arms hold their poses with gripper command
     ``other_grip``. ``align_height`` (metres above the grasp point) adds an ``align`` phase after the pre-grasp, which
     takes out the pre-grasp's lateral offset there, so that the descent is straight along the normal (a lagging arm
-    on a slanted descent lands short of the grasp point): ``[pregrasp, align, descend, close]``.
+    on a slanted descent lands short of the grasp point): ``[pregrasp, align, descend, close]``. ``pitch`` (radians)
+    tilts the approach about the closing axis (``0``: along the table normal).
     """
     speed = rng.uniform(0.8, 1.25) if speed is None else speed
     tab = sim.table
@@ -42,7 +43,7 @@ def pick_phases(sim, rng, body: int, half_height: float, symmetry: int, yaw_offs
                 choice["yaw"] = pick_yaw(rng, tab.R, R_cur[arm], obj_yaw + yaw_offset, symmetry)
             shift = along * np.array([np.cos(obj_yaw), np.sin(obj_yaw), 0.0])
             p = tab.to_world(np.array([p_obj[0], p_obj[1], half_height + height]) + np.asarray(offset) + shift)
-            return with_arm(s, arm, p, down_rotation(tab.R, choice["yaw"]))
+            return with_arm(s, arm, p, down_rotation(tab.R, choice["yaw"]) @ rot_x(pitch))
         return target
 
     open_ = grip_for(sim, arm, -1.0, other_grip)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sdp.geometry.rotations import axis_angle_to_matrix, planar_yaw, rot_z
+from sdp.geometry.rotations import axis_angle_to_matrix, planar_yaw, rot_x, rot_z
 
 from ..experts.base import Phase, PhaseExpert, speed_steps
 from ..experts.primitives import hold_phase, in_hand_offset, path_margin, pick_phases, turn_poses, wait_phases
@@ -50,6 +50,7 @@ class RsThreadingTask(RobosuiteTask):
     INSERT_PARTS = 4  # the insertion in parts, each re-aimed from the needle's measured pose (expert)
     TURN_HEIGHT = 0.10  # metres of the TCP above the table where the needle is turned (expert)
     CARRY_SECONDS = 2.4  # nominal duration of the carry to the ring (expert)
+    GRASP_PITCH = -0.35  # radians: the approach tilted 20 degrees about the closing axis, along the shaft (expert)
 
     def bind(self, sim) -> None:
         env, m = sim.env, sim.model
@@ -124,18 +125,21 @@ class RsThreadingTask(RobosuiteTask):
         """Grasp the handle from above (closing across the shaft), lift the needle above the ring's height, carry it,
         turned about the table normal, to a pose behind and above the ring with the shaft along the hole's axis, lower
         it onto the axis ``PRE_INSERT`` before the ring, wait for the arm, re-centre the tip from the needle's measured
-        pose (twice), push it ``INSERT`` along the axis at
-        constant speed in ``INSERT_PARTS`` parts, each re-aimed, and hold.
+        pose (twice), push it ``INSERT`` along the axis at constant speed in ``INSERT_PARTS`` parts, each re-aimed,
+        and hold.
 
         The targets put the needle, not the gripper, where it should be: they use the needle's pose in the hand
         measured after the lift (:func:`in_hand_offset`: the grip point on the handle and any tilt of the needle in the
-        fingers). Of the two sides the handle can be gripped from, the expert takes the one whose insertion poses
-        leave the arm's joints farthest from their limits (:meth:`_grasp_side`)."""
+        fingers). The approach is tilted 20 degrees about the closing axis (``GRASP_PITCH``): straight down the
+        normal, the wrist's pitch joint reached its limit at the grasp or during the carry on steep tables
+        (docs/benchmark.md). Of the two sides the handle can be gripped from, the expert takes the one whose insertion
+        poses leave the arm's joints farthest from their limits (:meth:`_grasp_side`)."""
         speed = rng.uniform(0.8, 1.25)
         m = _ThreadMoves(self, sim.table, stage=rng.uniform(0.03, 0.05))
         pregrasp, align, descend, close = pick_phases(sim, rng, self.needle, scenes.NEEDLE.handle_half, symmetry=1,
                                                       yaw_offset=self._grasp_side(sim, m), speed=speed,
-                                                      along=scenes.NEEDLE.handle_centre, align_height=0.03)
+                                                      along=scenes.NEEDLE.handle_centre, align_height=0.03,
+                                                      pitch=self.GRASP_PITCH)
         return PhaseExpert(sim, [
             pregrasp, *wait_phases(sim, [-1.0], tol=0.006), align, *wait_phases(sim, [-1.0]), descend,
             hold_phase(rng, SETTLE_BEFORE_CLOSE, [-1.0], "settle"), *wait_phases(sim, [-1.0]), close,
@@ -170,7 +174,7 @@ class RsThreadingTask(RobosuiteTask):
         lifted = grasp + np.array([0.0, 0.0, self.TURN_HEIGHT - grasp[2]])
         best = None
         for side in (np.pi / 2, -np.pi / 2):
-            R_grasp = rot_z(yaw + side) @ UPRIGHT  # the TCP at the grasp, table frame
+            R_grasp = rot_z(yaw + side) @ UPRIGHT @ rot_x(self.GRASP_PITCH)  # the TCP at the grasp, table frame
             moves.R_off = R_grasp.T @ R_needle
             moves.offset = moves.R_off @ np.array([-scenes.NEEDLE.handle_centre, 0.0, 0.0])
             end = [moves.tcp_for(*moves.needle_goal(before, above)) for before, above in
