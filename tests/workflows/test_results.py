@@ -149,3 +149,21 @@ def test_plot_survives_rates_of_0_and_100_percent(tmp_path):
     recs = [{"task": "lift", "tilt_deg": t, "successes": k, "episodes": 50, "success_rate": k / 50}
             for t, k in ((0.0, 50), (15.0, 49), (30.0, 0))]  # Wilson ends equal to the rate up to rounding
     assert R.plot_success_vs_tilt({"a": recs}, tmp_path / "p.png").stat().st_size > 0
+
+
+def test_a_record_of_policy_best_names_it_and_its_step(tmp_path):
+    """Evaluating ``policy_best`` (chosen on the tuning seeds during training) is said in the record, with the step it
+    was saved at: the best mean over the levels, the first of equals."""
+    run = tmp_path / "run"
+    (run / "eval").mkdir(parents=True)
+    evals = [{"train_step": s, "tilt_deg": t, "success_rate": r} for s, rates in
+             ((1200, (0.5, 0.1)), (2400, (0.7, 0.4)), (3600, (0.4, 0.7)), (4800, (0.6, 0.3))) for t, r in
+             zip((0.0, 30.0), rates)]
+    (run / "eval" / "during_training.json").write_text(json.dumps(evals))
+    assert R.best_step(run) == 2400  # 2400 and 3600 tie at 0.55: the first
+    records = [{"task": "lift", "tilt_deg": 0.0, "seed": 200000,
+                "per_episode": [{"seed": 200000, "success": True, "steps": 50}]}]
+    rec = R.policy_record(run, "lift", records, policy_subdir="policy_best")
+    assert rec["run"]["policy_dir"] == "policy_best" and rec["run"]["selected_step"] == 2400
+    assert "policy_dir" not in R.policy_record(run, "lift", records)["run"]
+    assert R.best_step(tmp_path / "none") is None

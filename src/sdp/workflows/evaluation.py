@@ -91,7 +91,7 @@ def evaluate_run(run_dir: str | Path, task: str, tilts: Sequence[float] = (0.0, 
     if all(r.get("per_episode") for r in records):
         n_params = sum(p.numel() for p in policy.parameters()) if hasattr(policy, "parameters") else None
         full = policy_record(run_dir, task, records, label=label, rule=rule, inference=inference, parameters=n_params,
-                             commit=commit)
+                             commit=commit, policy_subdir=policy_subdir)
         for path in [records_path(run_dir, task, inference_tag(inference))] + ([records_file] if records_file else []):
             write_record(path, full)
     for r in records:

@@ -114,13 +114,32 @@ def _eval_facts(seed: int, n: int, inference: dict | None, commit: str | None) -
             "seed_range": check_seeds(seed, n), "inference": dict(inference or {})}
 
 
+def best_step(run_dir: str | Path) -> int | None:
+    """The training step whose evaluation during training (``eval/during_training.json``, tuning seeds) had the
+    highest mean success over its tilt levels, the first of equals: the step ``policy_best/`` was saved at."""
+    evals = _json(Path(run_dir) / "eval" / "during_training.json")
+    by_step: dict[int, list[float]] = {}
+    for r in evals if isinstance(evals, list) else []:
+        by_step.setdefault(int(r["train_step"]), []).append(float(r["success_rate"]))
+    if not by_step:
+        return None
+    return max(sorted(by_step), key=lambda k: (sum(by_step[k]) / len(by_step[k]), -k))
+
+
 def policy_record(run_dir: str | Path, task: str, records: Sequence[dict], label: str | None = None,
                   rule: SuccessRule = DEFAULT_RULE, inference: dict | None = None,
-                  parameters: int | None = None, commit: str | None = None) -> dict[str, Any]:
+                  parameters: int | None = None, commit: str | None = None,
+                  policy_subdir: str = "policy") -> dict[str, Any]:
     """The records file of one evaluated run (``records``: :func:`sdp.rollouts.records.evaluate_policy`'s output;
-    ``commit``: of the code that ran the evaluation, taken before it started; default: now)."""
+    ``commit``: of the code that ran the evaluation, taken before it started; default: now). ``policy_subdir``: the
+    saved policy evaluated; another than ``policy`` (the end of training) is named in the run facts, with the training
+    step of ``policy_best`` (:func:`best_step`)."""
     run = run_facts(run_dir)
     run["parameters"] = parameters
+    if policy_subdir != "policy":
+        run["policy_dir"] = policy_subdir
+        if policy_subdir == "policy_best":
+            run["selected_step"] = best_step(run_dir)
     n = max(len(r.get("per_episode", [])) for r in records)
     return {"schema": SCHEMA, "kind": "policy", "label": label or f"{run['policy']} ({run['preset'] or 'default'})",
             "task": task, "rule": rule.to_dict(), "run": run,
@@ -256,8 +275,10 @@ def render_table(folder: str | Path, chance_folder: str | Path | None = None, ho
         cells = [_cell(by.get(t), hold1) for t in tilts]
         run = r["run"]
         params = run.get("parameters")
+        steps = (f"{run['selected_step']} of {run.get('steps')} (best)" if run.get("selected_step") is not None
+                 else run.get("steps"))
         lines.append(f"| {r['task']} | {r['label']} | {'-' if params is None else f'{params / 1e6:.2f} M'} | "
-                     f"{run.get('train_seed')} | {run.get('steps')} | {_fmt_minutes(run.get('cpu_minutes'))} | "
+                     f"{run.get('train_seed')} | {steps} | {_fmt_minutes(run.get('cpu_minutes'))} | "
                      + " | ".join(cells) + " |")
     if not hold1:
         for task in sorted({r["task"] for r in recs}):
