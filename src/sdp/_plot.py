@@ -7,7 +7,7 @@ from pathlib import Path
 
 from sdp._atomic import atomic_write_bytes
 
-__all__ = ["pyplot", "save_figure"]
+__all__ = ["pyplot", "save_figure", "interval_error_bars"]
 
 
 def pyplot():
@@ -27,3 +27,10 @@ def save_figure(fig, path: str | Path) -> Path:
     pyplot().close(fig)
     atomic_write_bytes(Path(path), buf.getvalue())
     return Path(path)
+
+
+def interval_error_bars(rates_percent, intervals) -> list[list[float]]:
+    """matplotlib's ``yerr`` (below, above) of rates in percent and their intervals as fractions ``(lo, hi)``, clamped
+    at 0: at 0 % or 100 % the interval's end equals the rate up to rounding, and matplotlib refuses a negative bar."""
+    return [[max(0.0, v - 100.0 * lo) for v, (lo, _) in zip(rates_percent, intervals)],
+            [max(0.0, 100.0 * hi - v) for v, (_, hi) in zip(rates_percent, intervals)]]

@@ -170,3 +170,15 @@ def test_training_takes_the_arm_count_from_the_data(tmp_path):
     res = train(TrainConfig(data=[str(data)], out=str(tmp_path / "r"), policy="tiny", steps=2, batch_size=2,
                             progress=False))
     assert res.policy.config.n_arms == 2
+
+
+def test_learning_curves_draw_success_of_0_and_100_percent(tmp_path):
+    """A closed-loop evaluation during training at 10 of 10 (or 0 of 10): the interval's end equals the rate up to
+    rounding; the curves are drawn all the same (a negative error bar stopped a run at its last evaluation)."""
+    run = tmp_path / "run"
+    (run / "eval").mkdir(parents=True)
+    evals = [{"train_step": s, "tilt_deg": t, "successes": k, "episodes": 10, "success_rate": k / 10}
+             for s, ks in ((1200, (5, 0)), (2400, (10, 8)), (3600, (10, 10))) for t, k in zip((0.0, 30.0), ks)]
+    (run / "eval" / "during_training.json").write_text(json.dumps(evals))
+    path = plot_learning_curves(run)
+    assert path.is_file() and path.stat().st_size > 1000

@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from sdp._plot import pyplot, save_figure
+from sdp._plot import interval_error_bars, pyplot, save_figure
 from sdp.stats import wilson_interval
 
 __all__ = ["OFFLINE_METRICS_FILE", "CURVES_FILE", "load_curves", "plot_learning_curves"]
@@ -59,9 +59,7 @@ def plot_learning_curves(run_dir: str | Path, path: str | Path | None = None) ->
         x = [s for s, _, _ in rows]
         y = [100.0 * k / n for _, k, n in rows]
         ci = [wilson_interval(k, n) for _, k, n in rows]
-        ax.errorbar(x, y, yerr=[[v - 100 * lo for v, (lo, _) in zip(y, ci)],
-                                [100 * hi - v for v, (_, hi) in zip(y, ci)]],
-                    marker="o", capsize=3, label=f"tilt {tilt:g}")
+        ax.errorbar(x, y, yerr=interval_error_bars(y, ci), marker="o", capsize=3, label=f"tilt {tilt:g}")
     ax.set_ylim(-2, 102)
     ax.set_title("closed-loop success (%)")
     if closed:

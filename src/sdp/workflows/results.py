@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from sdp._atomic import atomic_write_bytes
-from sdp._plot import pyplot, save_figure
+from sdp._plot import interval_error_bars, pyplot, save_figure
 from sdp._provenance import file_sha256, source_commit
 from sdp.envs.seeds import check_seeds
 from sdp.envs.success import DEFAULT_RULE, SuccessRule
@@ -394,10 +394,7 @@ def plot_success_vs_tilt(results: dict[str, list[dict[str, Any]]], path: str | P
         y = [100.0 * r["success_rate"] for r in recs]
         if all("successes" in r and r.get("episodes") for r in recs):  # 95 % Wilson intervals as error bars
             ci = [wilson_interval(int(r["successes"]), int(r["episodes"])) for r in recs]
-            # clamped at 0: at 0 % or 100 % the interval's end equals the rate up to rounding
-            err = [[max(0.0, v - 100 * lo) for v, (lo, _) in zip(y, ci)],
-                   [max(0.0, 100 * hi - v) for v, (_, hi) in zip(y, ci)]]
-            ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=label)
+            ax.errorbar(x, y, yerr=interval_error_bars(y, ci), marker="o", capsize=3, label=label)
         else:
             ax.plot(x, y, marker="o", label=label)
     for task in sorted({r["task"] for recs in results.values() for r in recs if "task" in r}):
