@@ -18,16 +18,17 @@ from ..experts.primitives import hold_phase, in_hand_offset, pick_phases, wait_p
 from ..sim import mj_mat_to_quat
 from ..success import touches_other
 from . import scenes
-from .tasks import SETTLE_BEFORE_CLOSE, RobosuiteTask
+from .tasks import SETTLE_BEFORE_CLOSE, BuiltSceneTask
 
 __all__ = ["RsThreePieceAssemblyTask"]
 
 
-def _angle(a: float) -> float:
-    return float(np.angle(np.exp(1j * a)))
+def _angle(a: float, period: float = 2 * np.pi) -> float:
+    """``a`` wrapped into ``[-period / 2, period / 2)`` (a yaw modulo a part's symmetry)."""
+    return float(np.angle(np.exp(2j * np.pi * a / period))) * period / (2 * np.pi)
 
 
-class RsThreePieceAssemblyTask(RobosuiteTask):
+class RsThreePieceAssemblyTask(BuiltSceneTask):
     """``rs-three-piece-assembly``: the base (19 cm square, 3.8 cm thick, an 11.4 cm square hole), piece 1 (a 10.2 cm
     slab with a 3.4 cm ridge, 59 g) and piece 2 (a 12 cm block with a 4 cm slot under it and a knob on top, 141 g);
     :class:`~sdp.envs.robosuite.scenes.AssemblySize`.
@@ -59,9 +60,7 @@ class RsThreePieceAssemblyTask(RobosuiteTask):
         self.pieces = [int(env.obj_body_id["piece_1"]), int(env.obj_body_id["piece_2"])]
         self.joints = [env.objects["piece_1"].joints[0], env.objects["piece_2"].joints[0]]
         self.piece_geoms = [{m.geom(g).id for g in env.objects[k].contact_geoms} for k in ("piece_1", "piece_2")]
-        arm = sim.arms[0]
-        self.finger_geoms = {g for g in range(m.ngeom) if arm._in_finger(m, int(m.geom_bodyid[g]))
-                             and (m.geom_contype[g] or m.geom_conaffinity[g])}
+        self.finger_geoms = sim.finger_geoms(0)
 
     def place(self, sim, rng, forced: dict | None = None) -> dict:
         tab, z = sim.table, scenes.ASSEMBLY
@@ -98,17 +97,13 @@ class RsThreePieceAssemblyTask(RobosuiteTask):
             q, Q = self.pose(sim, self.pieces[0])
             goal, yaw_goal, period = q + Q[:, 2] * z.slab_height, planar_yaw(Q), np.pi
         d = p - goal
-        dyaw = _angle((planar_yaw(R) - yaw_goal) * 2 * np.pi / period) * period / (2 * np.pi)
+        dyaw = _angle(planar_yaw(R) - yaw_goal, period)
         return bool(np.hypot(d[0], d[1]) < self.XY_TOL and abs(d[2]) < self.Z_TOL and abs(dyaw) < self.YAW_TOL
                     and R[2, 2] > np.cos(self.YAW_TOL))
 
     def success(self, sim) -> bool:
         return (self.seated(sim, 1) and self.seated(sim, 2)
                 and not any(sim.touching(g, self.finger_geoms) for g in self.piece_geoms))
-
-    def robosuite_success(self, sim) -> bool:
-        """No robosuite check exists for a scene built here: the task's own."""
-        return self.success(sim)
 
     def supported(self, sim) -> bool:
         return all(touches_other(sim.data, g) for g in self.piece_geoms)
@@ -197,7 +192,7 @@ class _Placing:
         _, R = self.task.pose(s, self.body)
         _, g, period = self.goal(s)
         psi = planar_yaw(R)
-        return psi + _angle((g - psi) * 2 * np.pi / period) * period / (2 * np.pi)
+        return psi + _angle(g - psi, period)
 
     def pose_at(self, s, height: float):
         """The TCP that puts the piece's origin ``height`` over its goal, at the chosen yaw, flat."""

@@ -208,6 +208,12 @@ class SuiteSim:
         """Whether any active contact joins a geom of ``geoms_a`` and a geom of ``geoms_b`` (sets of ids)."""
         return touching(self.data, geoms_a, geoms_b)
 
+    def finger_geoms(self, arm: int = 0) -> set[int]:
+        """Ids of the colliding geoms of ``arm``'s fingers (pads and finger bodies): what a "let go" check tests."""
+        m, ref = self.model, self.arms[arm]
+        return {g for g in range(m.ngeom) if ref._in_finger(m, int(m.geom_bodyid[g]))
+                and (m.geom_contype[g] or m.geom_conaffinity[g])}
+
     def grasping(self, arm: int, geoms) -> bool:
         """robosuite's ``_check_grasp``: a geom of each finger-pad group of ``arm`` touches ``geoms``."""
         return all(self.touching(p, geoms) for p in self.arms[arm].pad_geoms)

@@ -78,9 +78,7 @@ class RsSquareTask(RobosuiteTask):
         inner = [abs(m.geom_pos[g][0]) - m.geom_size[g][0] for g in bars if abs(m.geom_pos[g][1]) < 1e-6
                  and abs(m.geom_pos[g][0]) < self.HANDLE - 1e-3]
         self.hole_half = float(min(inner))
-        arm = sim.arms[0]
-        self.finger_geoms = {g for g in range(m.ngeom) if arm._in_finger(m, int(m.geom_bodyid[g]))
-                             and (m.geom_contype[g] or m.geom_conaffinity[g])}
+        self.finger_geoms = sim.finger_geoms(0)
 
     def place(self, sim, rng, forced: dict | None = None) -> dict:
         tab = sim.table

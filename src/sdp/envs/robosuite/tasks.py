@@ -23,7 +23,7 @@ from ..success import touches_other
 from ..tasks.base import Task, sample_in_rect
 from .specs import ROBOSUITE_TASKS
 
-__all__ = ["RobosuiteTask", "RsLiftTask", "get_robosuite_task", "place_on_table"]
+__all__ = ["RobosuiteTask", "BuiltSceneTask", "RsLiftTask", "get_robosuite_task", "place_on_table"]
 
 
 SETTLE_BEFORE_CLOSE = 0.4  # seconds the experts hold the grasp pose before closing (the arm catches up)
@@ -100,6 +100,14 @@ class RobosuiteTask:
     def phases(self, sim) -> dict[str, bool]:
         """As :meth:`sdp.envs.tasks.base.Task.phases`."""
         return {}
+
+
+class BuiltSceneTask(RobosuiteTask):
+    """A task on a scene built here (:mod:`sdp.envs.robosuite.scenes`): robosuite has no check of its own, so
+    ``info["robosuite_success"]`` is the task's."""
+
+    def robosuite_success(self, sim) -> bool:
+        return self.success(sim)
 
 
 class RsLiftTask(RobosuiteTask):

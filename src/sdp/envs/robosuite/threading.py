@@ -18,12 +18,12 @@ from ..gripper import UPRIGHT
 from ..sim import mj_mat_to_quat
 from ..success import touches_other
 from . import scenes
-from .tasks import SETTLE_BEFORE_CLOSE, RobosuiteTask, place_on_table
+from .tasks import SETTLE_BEFORE_CLOSE, BuiltSceneTask, place_on_table
 
 __all__ = ["RsThreadingTask"]
 
 
-class RsThreadingTask(RobosuiteTask):
+class RsThreadingTask(BuiltSceneTask):
     """``rs-threading``: the needle (a 1 x 1 x 12 cm shaft on a 4 cm handle cube, 7.6 g) and a square ring (1.6 cm
     hole, 1 cm deep) 18.8 cm above the table on a tripod; the shaft has 3 mm of clearance on each side in the hole.
 
@@ -60,9 +60,7 @@ class RsThreadingTask(RobosuiteTask):
         self.needle_geoms = {m.geom(g).id for g in needle.contact_geoms}
         self.tripod = int(env.obj_body_id["tripod"])
         self.tripod_geoms = {m.geom(g).id for g in tripod.contact_geoms}
-        arm = sim.arms[0]
-        self.finger_geoms = {g for g in range(m.ngeom) if arm._in_finger(m, int(m.geom_bodyid[g]))
-                             and (m.geom_contype[g] or m.geom_conaffinity[g])}
+        self.finger_geoms = sim.finger_geoms(0)
 
     def place(self, sim, rng, forced: dict | None = None) -> dict:
         tab = sim.table
@@ -103,10 +101,6 @@ class RsThreadingTask(RobosuiteTask):
 
     def success(self, sim) -> bool:
         return self.through(sim)
-
-    def robosuite_success(self, sim) -> bool:
-        """No robosuite check exists for a scene built here: the task's own."""
-        return self.success(sim)
 
     def supported(self, sim) -> bool:
         return touches_other(sim.data, self.needle_geoms)
