@@ -18,6 +18,10 @@ import time
 
 import torch
 
+from sdp.denoisers.reference import sdtu as sdtu_reference
+from sdp.encoders import reference as encoder_reference
+from sdp.policies import reference as policy_reference
+
 
 def cpu_time(fn) -> float:
     c0 = time.process_time()
@@ -77,11 +81,12 @@ def main(argv: list[str] | None = None) -> int:
         return run
 
     rows = {
-        "encoder B=1": (no_grad(lambda: enc(xyz, rgb, query)), no_grad(lambda: enc.forward_reference(xyz, rgb, query))),
+        "encoder B=1": (no_grad(lambda: enc(xyz, rgb, query)),
+                        no_grad(lambda: encoder_reference.spherical_encoder(enc, xyz, rgb, query))),
         "SDTU step B=1": (no_grad(lambda: den(x, t, projected=proj)),
-                          no_grad(lambda: den.forward_reference(x, t, scene))),
+                          no_grad(lambda: sdtu_reference(den, x, t, scene))),
         f"chunk K={a.steps} B=1": (no_grad(lambda: policy.predict_action(obs)),
-                                   no_grad(lambda: policy.predict_action(obs, reference=True))),
+                                   no_grad(lambda: policy_reference.predict_action(policy, obs))),
     }
     if a.train_batch:
         batch = synthetic_batch(cfg, a.train_batch, dev, seed=2)
@@ -102,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         rows[f"SDTU step B={a.train_batch}"] = (no_grad(lambda: den(xb, tb, projected=pb)), None)
         rows[f"encoder fwd+bwd B={a.train_batch}"] = (fb(lambda: enc(xyzb, rgbb, qb)), None)
         rows[f"SDTU fwd+bwd B={a.train_batch}"] = (fb(lambda: den(xb, tb, sb)),
-                                                   fb(lambda: den.forward_reference(xb, tb, sb)))
+                                                   fb(lambda: sdtu_reference(den, xb, tb, sb)))
     print(f"preset {a.preset}, {torch.get_num_threads()} thread(s), load average {os.getloadavg()[0]:.2f}; "
           f"median CPU ms of {a.repeats}")
     print(f"{'part':<26} {'fast':>9} {'reference':>10} {'speed-up':>9}")

@@ -14,6 +14,7 @@ import time
 import torch
 
 from sdp import so3
+from sdp.so3 import reference as so3_reference
 from sdp.so3.testing import equivariance_error
 
 
@@ -44,7 +45,7 @@ def main() -> None:
     cond = torch.randn(b, 1, c, k)
     layers = {
         "SO3Linear": (so3.SO3Linear(c, c, L), lambda m: m(x)),
-        "SO3Linear (reference)": (so3.SO3Linear(c, c, L), lambda m: m.forward_reference(x)),
+        "SO3Linear (reference)": (so3.SO3Linear(c, c, L), lambda m: so3_reference.so3_linear(m, x)),
         "SO3RMSNorm": (so3.SO3RMSNorm(c, L), lambda m: m(x)),
         "GatedActivation": (so3.GatedActivation(c, L), lambda m: m(x)),
         "S2Activation (8,16)": (so3.S2Activation(L, (8, 16)), lambda m: m(x)),
@@ -53,7 +54,8 @@ def main() -> None:
         "SeparableS2Activation (16,32)": (so3.SeparableS2Activation(L, (16, 32)), lambda m: m(x)),
         "SphericalFiLM": (so3.SphericalFiLM(c, c, L), lambda m: m(x, cond)),
         "SphericalConv1d k=5": (so3.SphericalConv1d(c, c, L, 5), lambda m: m(x)),
-        "SphericalConv1d k=5 (reference)": (so3.SphericalConv1d(c, c, L, 5), lambda m: m.forward_reference(x)),
+        "SphericalConv1d k=5 (reference)": (so3.SphericalConv1d(c, c, L, 5),
+                                             lambda m: so3_reference.spherical_conv1d(m, x)),
         "SphericalDownsample1d": (so3.SphericalDownsample1d(c, L), lambda m: m(x)),
         "SphericalUpsample1d": (so3.SphericalUpsample1d(c, L), lambda m: m(x)),
     }

@@ -50,9 +50,9 @@ def test_training_step_options_are_applied_and_recorded(monkeypatch):
     policy = make_policy("sdp", **TINY)
     loss = policy.compute_loss
 
-    def recording_loss(batch, reference=False):
+    def recording_loss(batch):
         seen.append(torch.is_autocast_enabled("cpu"))
-        return loss(batch, reference)
+        return loss(batch)
 
     monkeypatch.setattr(policy, "compute_loss", recording_loss)
     real_compile = torch.compile

@@ -1,17 +1,20 @@
 """The optimised SDP computes the same function as its unoptimised reference path (issue 7: fast without changing the
 function).
 
-``reference=True`` routes the encoder and the SDTU through their plain reference paths (naive per-target attention with
-e3nn's Wigner-D, per-level farthest point sampling, every layer's ``forward`` in the public layout) and projects the
-whole SFiLM condition at every denoising step; the default path caches and batches everything it can. In float64 the
-two agree to 1e-10 relative: actions, training loss and every parameter's gradient. Several environments' observations
-as one batch give the same actions as one at a time.
+:mod:`sdp.policies.reference` routes the encoder and the SDTU through their plain definitions (naive per-target
+attention with e3nn's Wigner-D, per-level farthest point sampling, every layer's ``forward`` in the public layout) and
+projects the whole SFiLM condition at every denoising step; the default path caches and batches everything it can. In
+float64 the two agree to 1e-10 relative: actions, training loss and every parameter's gradient. Several environments'
+observations as one batch give the same actions as one at a time.
 """
+
+import functools
 
 import pytest
 import torch
 
 from sdp import SDPConfig, SphericalDiffusionPolicy
+from sdp.policies import reference
 from sdp.so3 import rand_rotation
 
 D64 = torch.float64
@@ -61,8 +64,7 @@ def test_actions_of_the_fast_path_equal_the_reference_path(arms, kw):
     obs = observation(2, arms)
     noise = torch.randn(2, p.config.horizon, arms, 13, dtype=D64)
     fast = p.predict_action(obs, initial_noise=noise, generator=torch.Generator().manual_seed(5))["action"]
-    ref = p.predict_action(obs, initial_noise=noise, generator=torch.Generator().manual_seed(5),
-                           reference=True)["action"]
+    ref = reference.predict_action(p, obs, initial_noise=noise, generator=torch.Generator().manual_seed(5))["action"]
     assert rel_err(fast, ref) < 1e-10, rel_err(fast, ref)
 
 
@@ -71,9 +73,9 @@ def test_training_loss_and_gradients_of_the_fast_path_equal_the_reference_path()
     batch = training_batch(3, 1, p.config.horizon)
     params = [q for q in p.parameters() if q.requires_grad]
     results = []
-    for reference in (False, True):
+    for loss_of in (p.compute_loss, functools.partial(reference.compute_loss, p)):
         torch.manual_seed(3)  # same noise and timesteps for both
-        loss = p.compute_loss(batch, reference=reference)
+        loss = loss_of(batch)
         results.append((loss, torch.autograd.grad(loss, params)))
     (loss, grads), (loss_ref, grads_ref) = results
     assert rel_err(loss, loss_ref) < 1e-10
@@ -89,3 +91,28 @@ def test_several_environments_as_one_batch_equal_one_at_a_time():
     for i in range(3):
         alone = p.predict_action({k: v[i: i + 1] for k, v in obs.items()}, initial_noise=noise[i: i + 1])["action"]
         assert rel_err(together[i: i + 1], alone) < 1e-10
+
+
+def test_the_oracles_live_outside_the_layers_and_the_policy_api():
+    """No layer carries a second, reference forward and no policy method takes a ``reference`` flag: the oracles are
+    the ``reference`` modules' functions (docs/design.md section 9)."""
+    import importlib
+    import inspect
+    import pkgutil
+
+    import sdp
+    from sdp.policies.base import Policy
+
+    found = []
+    for info in pkgutil.walk_packages(sdp.__path__, "sdp."):
+        if not info.name.startswith(("sdp.so3", "sdp.encoders", "sdp.denoisers", "sdp.policies")):
+            continue
+        module = importlib.import_module(info.name)
+        for name, cls in inspect.getmembers(module, inspect.isclass):
+            if issubclass(cls, torch.nn.Module) and cls.__module__ == info.name and "forward_reference" in vars(cls):
+                found.append(f"{info.name}.{name}")
+            if issubclass(cls, Policy):
+                for method in ("compute_loss", "predict_action"):
+                    if "reference" in inspect.signature(getattr(cls, method)).parameters:
+                        found.append(f"{info.name}.{name}.{method}(reference=)")
+    assert not found, found

@@ -2,6 +2,7 @@ import pytest
 import torch
 
 from sdp.denoisers import SDTU
+from sdp.denoisers.reference import sdtu as sdtu_reference
 from sdp.so3 import num_coeffs
 from sdp.so3.testing import assert_equivariant, equivariance_error
 
@@ -76,13 +77,13 @@ def test_fast_path_matches_reference_path_values_and_gradients(activation):
         for p in m.parameters():
             p.add_(0.2 * torch.randn_like(p))
     x, t, s = inputs()
-    ref = m.forward_reference(x, t, s)
+    ref = sdtu_reference(m, x, t, s)
     with torch.no_grad():
         assert torch.allclose(m(x, t, s), ref, atol=1e-12, rtol=1e-10)
     params = list(m.parameters())
     gy = torch.randn_like(ref)
     s = s.clone().requires_grad_(True)
-    g_ref = torch.autograd.grad(m.forward_reference(x, t, s), [s, *params], gy)
+    g_ref = torch.autograd.grad(sdtu_reference(m, x, t, s), [s, *params], gy)
     g_fast = torch.autograd.grad(m(x, t, s), [s, *params], gy)
     for a, b in zip(g_fast, g_ref):
         assert torch.allclose(a, b, atol=1e-11, rtol=1e-9)
@@ -96,7 +97,7 @@ def test_time_projection_of_several_steps_at_once():
     projected = m.project_condition(s)
     for i, tt in enumerate([torch.tensor([90, 90]), torch.tensor([40, 40])]):
         tp = [p[2 * i: 2 * i + 2] for p in both]
-        assert torch.allclose(m(x, tt, projected=projected, time_projected=tp), m.forward_reference(x, tt, s),
+        assert torch.allclose(m(x, tt, projected=projected, time_projected=tp), sdtu_reference(m, x, tt, s),
                               atol=1e-12)
 
 
@@ -111,9 +112,9 @@ def test_time_gain_is_exactly_equivariant_and_fast_path_equals_reference():
     m = _with_random_gains(make("gate", time_gain=True))
     x, t, s = inputs()
     assert_equivariant(lambda x, s: m(x, t, s), (x, s), ("sph", "sph"), "sph")
-    assert torch.allclose(m(x, t, s), m.forward_reference(x, t, s), atol=1e-12)
+    assert torch.allclose(m(x, t, s), sdtu_reference(m, x, t, s), atol=1e-12)
     assert torch.allclose(m(x, t, projected=m.project_condition(s), time_projected=m.project_time(t)),
-                          m.forward_reference(x, t, s), atol=1e-12)
+                          sdtu_reference(m, x, t, s), atol=1e-12)
 
 
 def test_time_gain_scales_vector_features_with_the_diffusion_step():

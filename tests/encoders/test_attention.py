@@ -4,6 +4,7 @@ gradients."""
 import torch
 
 from sdp.encoders import SO2GraphAttention, knn
+from sdp.encoders.reference import graph_attention
 from sdp.so3 import num_coeffs
 from sdp.so3.testing import assert_equivariant
 
@@ -45,7 +46,7 @@ def test_batched_path_matches_naive_gather():
         valid[1, 3] = False  # a target with no valid edge at all
         s = s_tgt if use_target else None
         out = m(h, s, r, idx, valid)
-        ref = m.forward_reference(h, s, r, idx, valid)
+        ref = graph_attention(m, h, s, r, idx, valid)
         assert out.shape == (2, 10, 8, K)
         assert torch.allclose(out, ref, atol=1e-12), (out - ref).abs().max()
         assert torch.count_nonzero(out[1, 3, :, 1:]) == 0  # nothing arrives: only the projection's degree-0 bias
@@ -54,7 +55,7 @@ def test_batched_path_matches_naive_gather():
 def test_mmax_truncation_matches_reference():
     m = make(mmax=1)
     h, s_tgt, r, idx, valid = graph()
-    assert torch.allclose(m(h, s_tgt, r, idx, valid), m.forward_reference(h, s_tgt, r, idx, valid), atol=1e-12)
+    assert torch.allclose(m(h, s_tgt, r, idx, valid), graph_attention(m, h, s_tgt, r, idx, valid), atol=1e-12)
     assert_equivariant(m, (h, s_tgt, r, idx, valid), ("sph", "scalar", "vec", None, None), "sph")
 
 
@@ -100,6 +101,6 @@ def test_scalar_input_path_equals_the_general_path_on_degree_zero_inputs():
     h[..., 1:] = 0.0  # degree 0 only, as at the first level
     out = scalar(h, s_tgt, r, idx, valid)
     assert torch.allclose(out, general(h, s_tgt, r, idx, valid), atol=1e-12)
-    assert torch.allclose(out, scalar.forward_reference(h, s_tgt, r, idx, valid), atol=1e-12)
+    assert torch.allclose(out, graph_attention(scalar, h, s_tgt, r, idx, valid), atol=1e-12)
     assert out[..., 1:].abs().max() > 1e-3  # geometry creates l > 0 from scalars
     assert_equivariant(scalar, (h, s_tgt, r, idx, valid), ("sph", "scalar", "vec", None, None), "sph")

@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from sdp.encoders import ENCODER_PRESETS, PRESET_N_POINTS, SphericalEncoder, encoder_preset
+from sdp.encoders.reference import spherical_encoder
 from sdp.so3 import rand_rotation, wigner_D
 from sdp.so3.testing import assert_equivariant, equivariance_error
 
@@ -103,7 +104,7 @@ def test_two_queries_are_two_independent_poolings():
 def test_fast_path_matches_reference_path():
     enc = small("s2")
     xyz, rgb, q = scene(B=2, N=64, Q=2)
-    assert torch.allclose(enc(xyz, rgb, q), enc.forward_reference(xyz, rgb, q), atol=1e-11)
+    assert torch.allclose(enc(xyz, rgb, q), spherical_encoder(enc, xyz, rgb, q), atol=1e-11)
 
 
 def test_colour_and_geometry_both_reach_the_output():

@@ -14,6 +14,7 @@ from sdp.encoders import (
     packed_degrees,
     to_edge_frame,
 )
+from sdp.encoders.reference import so2_linear
 from sdp.so3 import edge_rotation, num_coeffs, wigner_D
 from sdp.so3.testing import assert_equivariant
 
@@ -34,7 +35,7 @@ def dense_matrix(lin, lmax):
     """The map as a (C_out K) x (C_in K) matrix on the standard layout (reference path, no radial weights)."""
     ci, K = lin.in_channels, num_coeffs(lmax)
     basis = torch.eye(ci * K, dtype=D64).reshape(ci * K, ci, K)
-    y, _ = lin.forward_reference(basis)
+    y, _ = so2_linear(lin, basis)
     return y.reshape(ci * K, -1).T  # (C_out K, C_in K)
 
 
@@ -47,7 +48,7 @@ def test_fast_path_matches_reference(lmax, mmax):
     rad = torch.randn(11, lin.radial_size, dtype=D64)
     for r in (None, rad):
         y, extra = lin(pack(x, lmax, mmax), r)
-        y_ref, extra_ref = lin.forward_reference(x, r)
+        y_ref, extra_ref = so2_linear(lin, x, r)
         assert torch.allclose(y, pack(y_ref, lmax, mmax), atol=1e-13)
         assert torch.allclose(extra, extra_ref, atol=1e-13)
     blocks, _ = lin.forward_blocks(lin.split(pack(x, lmax, mmax)), rad)

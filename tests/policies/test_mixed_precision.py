@@ -7,7 +7,7 @@ from policy_fixtures import SMALL_SDP, TINY_BASELINES, make_batch
 
 from sdp.encoders._sampling import knn
 from sdp.policies import make_policy
-from sdp.so3 import S2Activation, compute_dtype, degree_matmul, full_precision, to_coeff_major
+from sdp.so3 import S2Activation, compute_dtype, degree_matmul, full_precision, reference, to_coeff_major
 
 BF16 = dict(device_type="cpu", dtype=torch.bfloat16)
 
@@ -47,7 +47,7 @@ def test_bf16_autocast_loss_and_gradients_are_close_to_float32(name):
 def test_s2_activation_under_autocast_runs_in_bf16_forward_and_backward():
     act = S2Activation(2, (10, 20))
     x = torch.randn(3000, 9, dtype=torch.float32).requires_grad_(True)  # rows that span several chunks
-    ref = act.forward_reference(x)
+    ref = reference.s2_activation(act, x)
     (gref,) = torch.autograd.grad(ref.square().sum(), x)
     for path in ("forward", "forward_cm"):
         xx = x.detach().clone().requires_grad_(True)

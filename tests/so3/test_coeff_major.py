@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from sdp import so3
-from sdp.so3 import from_coeff_major, num_coeffs, to_coeff_major
+from sdp.so3 import from_coeff_major, num_coeffs, reference, to_coeff_major
 
 L = 2
 K = num_coeffs(L)
@@ -63,7 +63,7 @@ def test_forward_cm_equals_forward(name, dtype):
 def test_s2_chunks_of_columns_match_one_chunk():
     m = so3.S2Activation(L, (10, 20), chunk_values=200 * 7).double()  # 7 columns per chunk: many ragged chunks
     z = torch.randn(K, 2, 5, 11, dtype=torch.float64, requires_grad=True)
-    ref = m.forward_reference(from_coeff_major(z))
+    ref = reference.s2_activation(m, from_coeff_major(z))
     y = from_coeff_major(m.forward_cm(z))
     assert torch.allclose(y, ref, atol=1e-13)
     gy = torch.randn_like(ref)

@@ -18,6 +18,7 @@ from sdp.so3 import (
     embed_scalars,
     num_coeffs,
     rand_rotation,
+    reference,
     spherical_film,
     wigner_D,
 )
@@ -37,7 +38,7 @@ def test_linear_equivariant_and_matches_reference(lmax):
     m = SO3Linear(6, 5, lmax).double()
     x = torch.randn(3, 4, 6, num_coeffs(lmax), dtype=D64)
     assert_equivariant(m, (x,), ("sph",), "sph")
-    assert torch.allclose(m(x), m.forward_reference(x), atol=1e-12)
+    assert torch.allclose(m(x), reference.so3_linear(m, x), atol=1e-12)
     assert m(x).shape == (3, 4, 5, num_coeffs(lmax))
 
 
@@ -153,7 +154,7 @@ def test_temporal_conv_equivariant_and_matches_reference(make):
     m = make().double()
     x = feats(3, 16, 5)
     assert_equivariant(m, (x,), ("sph",), "sph")
-    assert torch.allclose(m(x), m.forward_reference(x), atol=1e-12)
+    assert torch.allclose(m(x), reference.spherical_conv1d(m, x), atol=1e-12)
 
 
 def test_temporal_resampling_shapes():

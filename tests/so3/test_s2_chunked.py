@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from sdp.so3 import S2Activation, SeparableS2Activation
+from sdp.so3 import S2Activation, SeparableS2Activation, reference
 
 D64 = torch.float64
 
@@ -15,10 +15,10 @@ def test_chunked_matches_plain_values_and_gradients(cls, act):
     assert m.rows == 5
     x = torch.randn(3, 7, 6, 9, dtype=D64, requires_grad=True)
     y = m(x)
-    assert torch.allclose(y, m.forward_reference(x), atol=1e-13)
+    assert torch.allclose(y, reference.s2_activation(m, x), atol=1e-13)
     gy = torch.randn_like(y)
     (g,) = torch.autograd.grad(y, x, gy)
-    (g_ref,) = torch.autograd.grad(m.forward_reference(x), x, gy)
+    (g_ref,) = torch.autograd.grad(reference.s2_activation(m, x), x, gy)
     assert torch.allclose(g, g_ref, atol=1e-12)
 
 
@@ -27,6 +27,6 @@ def test_gradcheck_and_float32():
     x = torch.randn(2, 5, 9, dtype=D64, requires_grad=True)
     assert torch.autograd.gradcheck(m, (x,))
     x32 = torch.randn(4, 8, 9)
-    assert m(x32).dtype == torch.float32 and torch.allclose(m(x32), m.forward_reference(x32), atol=1e-5)
+    assert m(x32).dtype == torch.float32 and torch.allclose(m(x32), reference.s2_activation(m, x32), atol=1e-5)
     with pytest.raises(ValueError, match="expects"):
         m(torch.randn(3, 4))

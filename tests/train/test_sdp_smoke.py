@@ -59,9 +59,9 @@ def test_sdp_trains_with_bf16_mixed_precision(demos, tmp_path, monkeypatch):
     seen = []
     loss = SphericalDiffusionPolicy.compute_loss
 
-    def recording_loss(self, batch, reference=False):
+    def recording_loss(self, batch):
         seen.append(torch.is_autocast_enabled("cpu") and torch.get_autocast_dtype("cpu") == torch.bfloat16)
-        return loss(self, batch, reference)
+        return loss(self, batch)
 
     monkeypatch.setattr(SphericalDiffusionPolicy, "compute_loss", recording_loss)
     out = tmp_path / "run_bf16"

@@ -11,9 +11,9 @@ once per action chunk and :meth:`SDTU.project_time` the timestep part of every S
 
 Fast path: :meth:`SDTU.forward` runs every layer on the coefficient-major layout ``(K, B, T, C)`` (the layers'
 ``forward_cm`` methods, :mod:`sdp.so3._coeff_major`): one conversion at the input and one at the output, and in
-between one matrix product per degree without transposes or concatenations. :meth:`SDTU.forward_reference` is the
-plain path (every layer's ``forward`` in the public layout, the condition projected at every call); the two agree to
-float precision (``tests/denoisers/test_sdtu.py``, ``tests/test_performance_equivalence.py``).
+between one matrix product per degree without transposes or concatenations. :func:`sdp.denoisers.reference.sdtu` is
+the plain definition (every layer's ``forward`` in the public layout, the condition projected at every call), the test
+oracle it equals to float precision (``tests/denoisers/test_sdtu.py``, ``tests/test_performance_equivalence.py``).
 """
 
 from __future__ import annotations
@@ -234,28 +234,3 @@ class SDTU(nn.Module):
             h = up.forward_cm(h)
         block, conv = self.final
         return from_coeff_major(conv.forward_cm(block.forward_cm(h)))
-
-    def forward_reference(self, x: torch.Tensor, t: torch.Tensor, scene: torch.Tensor) -> torch.Tensor:
-        """Plain path: every layer's ``forward`` in the public layout, the whole condition projected here; equals
-        :meth:`forward`."""
-        self._check_input(x)
-        self._check_scene(scene)
-        t_emb = self.time_embedding(t)[..., 0]  # (B, C_t)
-        blocks = iter(self.res_blocks())
-
-        def res(h: torch.Tensor) -> torch.Tensor:
-            b = next(blocks)
-            return b(h, b.project_scene(scene), t_emb)
-
-        skips = []
-        h = x
-        for _, _, down in self.down:
-            h = res(res(h))
-            skips.append(h)
-            h = down(h)
-        for _ in self.mid:
-            h = res(h)
-        for _, _, up in self.up:
-            h = torch.cat([h, skips.pop()], dim=2)
-            h = up(res(res(h)))
-        return self.final(h)

@@ -1,6 +1,7 @@
 """Point-cloud encoders. :class:`SphericalEncoder` is SDP's SE(3)-equivariant spherical encoder (EquiformerV2-style).
 
-Pieces, each with a plain reference path: :func:`farthest_point_sampling`, :func:`knn` (geometric sampling and graphs),
+Pieces, each with a plain definition beside it (functions) or in :mod:`sdp.encoders.reference` (modules, the test
+oracles): :func:`farthest_point_sampling`, :func:`knn` (geometric sampling and graphs),
 :class:`SO2Linear` (edge-frame SO(2) convolution), :class:`SO2GraphAttention`, :class:`EncoderBlock`.
 Presets: :data:`ENCODER_PRESETS` (``"paper"``, ``"cpu-small"``), :func:`encoder_preset`, :data:`PRESET_N_POINTS`.
 """

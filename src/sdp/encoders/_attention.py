@@ -22,7 +22,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from sdp.so3 import SO3Linear, edge_rotation, full_precision, num_coeffs, wigner_D_reference
+from sdp.so3 import SO3Linear, full_precision, num_coeffs
 
 from ._edge_frame import SAFE_AXIS, edge_frame_wigner, to_edge_frame
 from ._layer_norm import layer_norm
@@ -149,40 +149,3 @@ class SO2GraphAttention(nn.Module):
             out = torch.bmm(Pt, vb) if out is None else torch.baddbmm(out, Pt, vb)
             row += rows
         return self.proj(out.view(B, T, K, C).transpose(-1, -2))
-
-    def forward_reference(self, h_src: torch.Tensor, s_tgt: torch.Tensor | None, r: torch.Tensor, idx: torch.Tensor,
-                          valid: torch.Tensor) -> torch.Tensor:
-        """Naive path: loops over samples and targets, e3nn's Wigner-D per edge, the per-order SO(2) reference; equals
-        :meth:`forward`."""
-        self._check(h_src, s_tgt, r, idx, valid)
-        B, T, k = idx.shape
-        C, L, K = self.channels, self.lmax, num_coeffs(self.lmax)
-        deg = torch.tensor([l for l in range(L + 1) for _ in range(2 * l + 1)])
-        n_alpha = self.n_heads * self.alpha_channels
-        out = h_src.new_zeros(B, T, C, K)
-        for b in range(B):
-            for t in range(T):
-                js = [j for j in range(k) if valid[b, t, j]]
-                if not js:
-                    continue
-                rv = r[b, t, js]  # (n, 3)
-                tgt = None
-                if self.use_target and s_tgt is not None:
-                    tgt = self.radial.lin_tgt(s_tgt[b, t])
-                rad = self.radial(self.rbf(rv.norm(dim=-1)), self.radial.lin_src(h_src[b, idx[b, t, js], :, 0]), tgt)
-                if self.scalar_input:  # weights for the degree-0 input only; the other inputs are zero
-                    rad = torch.cat([rad, rad.new_zeros(rad.shape[0], self.conv1.radial_size - C)], dim=1)
-                D = wigner_D_reference(edge_rotation(rv), L)  # (n, K, K)
-                x = h_src[b, idx[b, t, js]] @ D.transpose(-1, -2)  # (n, C, K) in the edge frame
-                z, extra = self.conv1.forward_reference(x, rad)
-                g = torch.sigmoid(extra[:, n_alpha:].reshape(-1, L, C))  # (n, L, C)
-                gated = z.clone()
-                gated[:, :, 0] = nn.functional.silu(z[:, :, 0])
-                for c in range(1, K):
-                    gated[:, :, c] = z[:, :, c] * g[:, deg[c] - 1]
-                attn = torch.softmax(self._logits(extra[:, :n_alpha]), dim=0)  # (n, heads)
-                gated = (gated.reshape(-1, self.n_heads, C // self.n_heads, K)
-                         * attn[:, :, None, None]).reshape(-1, C, K)
-                v, _ = self.conv2.forward_reference(gated)  # (n, C, K)
-                out[b, t] = (v @ D).sum(0)  # D^T per channel, summed over neighbours
-        return self.proj(out)

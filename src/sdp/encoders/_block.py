@@ -74,21 +74,23 @@ class EncoderBlock(nn.Module):
         self.skip = (nn.Identity() if in_channels == out_channels
                      else SO3Linear(in_channels, out_channels, lmax, bias=False))
 
-    def forward(self, x_src: torch.Tensor, x_tgt: torch.Tensor | None, r: torch.Tensor, idx: torch.Tensor,
-                valid: torch.Tensor, reference: bool = False) -> torch.Tensor:
-        """``x_src (B, S, C_in, K)``, ``x_tgt (B, T, C_in, K)`` or None, edges ``r (B, T, k, 3)`` metres (source minus
-        target), ``idx, valid (B, T, k)`` -> ``(B, T, C_out, K)``. ``reference=True`` runs the naive attention path."""
+    def _check(self, x_src: torch.Tensor, x_tgt: torch.Tensor | None, r: torch.Tensor) -> None:
         if self.targets_have_features != (x_tgt is not None):
             raise ValueError("x_tgt must be given exactly when the block was built with targets_have_features=True")
         K = num_coeffs(self.lmax)
         if x_tgt is not None and x_tgt.shape != (r.shape[0], r.shape[1], self.in_channels, K):
             raise ValueError(f"x_tgt must be (B, T, {self.in_channels}, {K}), got {tuple(x_tgt.shape)}")
+
+    def forward(self, x_src: torch.Tensor, x_tgt: torch.Tensor | None, r: torch.Tensor, idx: torch.Tensor,
+                valid: torch.Tensor) -> torch.Tensor:
+        """``x_src (B, S, C_in, K)``, ``x_tgt (B, T, C_in, K)`` or None, edges ``r (B, T, k, 3)`` metres (source minus
+        target), ``idx, valid (B, T, k)`` -> ``(B, T, C_out, K)``."""
+        self._check(x_src, x_tgt, r)
         h = self.norm1(x_src)
         # the targets' normalised degree-0 features: targets are rows of the sources with their own features, so
         # normalising x_tgt equals gathering h at the targets
         s_tgt = self.norm1(x_tgt)[..., 0] if x_tgt is not None else None
-        attention = self.attn.forward_reference if reference else self.attn
-        u = attention(h, s_tgt, r, idx, valid)
+        u = self.attn(h, s_tgt, r, idx, valid)
         if x_tgt is not None:
             u = u + x_tgt
         return self.skip(u) + self.ffn(self.norm2(u))

@@ -25,7 +25,6 @@ import math
 import torch
 from torch import nn
 
-from sdp.so3 import num_coeffs
 from sdp.so3._cache import constant_cache
 
 __all__ = ["SO2Linear", "m_major_index", "m_major_order", "packed_degrees"]
@@ -175,42 +174,3 @@ class SO2Linear(nn.Module):
         self._check(x, rad)
         blocks, extra = self.forward_blocks(self.split(x), rad)
         return torch.cat(blocks, dim=1), extra
-
-    def forward_reference(self, x: torch.Tensor, rad: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """Plain path on the standard layout: ``x (E, C_in, K)`` -> ``y (E, C_out, K)`` (zero where ``|m| > mmax``),
-        ``extra``.
-
-        Loops over orders and over input and output degrees, one ``C_out x C_in`` matrix per (degree, degree) pair.
-        """
-        E, L, ci, co = x.shape[0], self.lmax, self.in_channels, self.out_channels
-        if x.shape[1:] != (ci, num_coeffs(L)):
-            raise ValueError(f"forward_reference expects (E, {ci}, {num_coeffs(L)}), got {tuple(x.shape)}")
-        y = x.new_zeros(E, co, num_coeffs(L))
-        w0 = self.weight_m0.reshape(L + 1, ci, -1)  # (l_in, c_in, out)
-        extra = x.new_zeros(E, self.extra_m0)
-        rpos = 0
-        for li in range(L + 1):
-            xi = x[:, :, li * li + li]  # (E, C_in), the m = 0 coefficient of degree li
-            if rad is not None:
-                xi = xi * rad[:, li * ci:(li + 1) * ci]
-            for lo in range(L + 1):
-                y[:, :, lo * lo + lo] += xi @ w0[li, :, lo * co:(lo + 1) * co]
-            extra = extra + xi @ w0[li, :, (L + 1) * co:]
-        rpos = (L + 1) * ci
-        for m in range(1, self.mmax + 1):
-            n = L - m + 1
-            w = self.weight_m[m - 1].reshape(n, ci, 2, n, co)  # (l_in - m, c_in, [W_1, W_2], l_out - m, c_out)
-            for li in range(m, L + 1):
-                x_neg, x_pos = x[:, :, li * li + li - m], x[:, :, li * li + li + m]  # (E, C_in) each
-                if rad is not None:
-                    r = rad[:, rpos + (li - m) * ci: rpos + (li - m + 1) * ci]
-                    x_neg, x_pos = x_neg * r, x_pos * r
-                for lo in range(m, L + 1):
-                    w1, w2 = w[li - m, :, 0, lo - m], w[li - m, :, 1, lo - m]  # (C_in, C_out)
-                    y[:, :, lo * lo + lo - m] += x_neg @ w1 - x_pos @ w2
-                    y[:, :, lo * lo + lo + m] += x_neg @ w2 + x_pos @ w1
-            rpos += n * ci
-        if self.bias is not None:
-            y[:, :, 0] += self.bias[:co]
-            extra = extra + self.bias[co:]
-        return y, extra

@@ -25,7 +25,7 @@ from torch import nn
 from sdp.so3 import SO3RMSNorm, embed_scalars, num_coeffs
 
 from ._block import EncoderBlock
-from ._sampling import farthest_point_sampling, farthest_point_sampling_reference, gather_points, knn, knn_reference
+from ._sampling import farthest_point_sampling, gather_points, knn
 
 __all__ = ["SphericalEncoder"]
 
@@ -114,42 +114,29 @@ class SphericalEncoder(nn.Module):
 
     def forward(self, xyz: torch.Tensor, rgb: torch.Tensor, query: torch.Tensor) -> torch.Tensor:
         """``xyz (B, N, 3)``, ``rgb (B, N, in_channels)``, ``query (B, Q, 3)`` ->
-        ``(B, Q, out_channels, (lmax+1)**2)``."""
-        return self._run(xyz, rgb, query, reference=False)
-
-    def forward_reference(self, xyz: torch.Tensor, rgb: torch.Tensor, query: torch.Tensor) -> torch.Tensor:
-        """Slow path: farthest point sampling recomputed per level by a plain loop, per-target kNN, naive attention."""
-        return self._run(xyz, rgb, query, reference=True)
-
-    def _run(self, xyz: torch.Tensor, rgb: torch.Tensor, query: torch.Tensor, reference: bool) -> torch.Tensor:
+        ``(B, Q, out_channels, (lmax+1)**2)``. One farthest point sampling for all levels (every level's sample is a
+        prefix of the first's); :func:`sdp.encoders.reference.spherical_encoder` is the plain definition."""
         self._check(xyz, rgb, query)
         B = xyz.shape[0]
         sizes = self.level_sizes(xyz.shape[1])
         x = embed_scalars(self.embed(rgb), self.lmax)  # (B, N, C_0, K)
         src = xyz
-        if self.n_levels and not reference:
+        if self.n_levels:
             order = farthest_point_sampling(xyz, sizes[1])  # (B, N/2): every level's sample is a prefix
         for n, block in enumerate(self.blocks):
             T = sizes[n + 1]
-            if reference:  # each level's own FPS; later levels start from their first point, as the nested run does
-                start = None if n == 0 else torch.zeros(B, dtype=torch.long)
-                tgt_idx = farthest_point_sampling_reference(src, T, start)
-            elif n == 0:
-                tgt_idx = order[:, :T]
-            else:
-                tgt_idx = torch.arange(T, device=xyz.device).expand(B, T)
+            tgt_idx = order[:, :T] if n == 0 else torch.arange(T, device=xyz.device).expand(B, T)
             tgt = gather_points(src, tgt_idx)  # (B, T, 3)
-            find = knn_reference if reference else knn
-            idx, valid = find(tgt, src, self.k, tgt_idx, _EPS)  # (B, T, k)
+            idx, valid = knn(tgt, src, self.k, tgt_idx, _EPS)  # (B, T, k)
             r = gather_points(src, idx) - tgt[:, :, None]  # (B, T, k, 3) source minus target, metres
-            x_tgt = x[:, :T] if (n > 0 and not reference) else gather_points(x, tgt_idx)  # later levels: a prefix
-            x = block(x, x_tgt, r, idx, valid, reference=reference)
+            x_tgt = x[:, :T] if n > 0 else gather_points(x, tgt_idx)  # later levels: a prefix
+            x = block(x, x_tgt, r, idx, valid)
             src = tgt
         P = src.shape[1]
         r = src[:, None] - query[:, :, None]  # (B, Q, P, 3): every remaining point onto every query
         idx = torch.arange(P, device=xyz.device).expand(*r.shape[:3])
         valid = r.detach().pow(2).sum(-1) > _EPS * _EPS
-        y = self.origin(x, None, r, idx, valid, reference=reference)  # (B, Q, out, K)
+        y = self.origin(x, None, r, idx, valid)  # (B, Q, out, K)
         return self.out_norm(y)
 
     def extra_repr(self) -> str:

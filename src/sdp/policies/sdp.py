@@ -11,12 +11,14 @@ Pipeline of one prediction (frames in brackets):
 5. un-normalise, project each predicted rotation onto SO(3) (SVD, equivariant), add back the gripper positions [world].
 
 Several environments' observations run as one batch (``B`` > 1): every step above is batched over samples.
-``reference=True`` (:meth:`SphericalDiffusionPolicy.predict_action`, :meth:`~SphericalDiffusionPolicy.compute_loss`)
-routes the encoder and the SDTU through their plain reference paths and projects the whole condition at every step: the
-unoptimised function, which the fast path equals to float precision (``tests/test_performance_equivalence.py``).
+:mod:`sdp.policies.reference` is the same policy through the encoder's and the SDTU's plain definitions, the whole
+condition projected at every step: the unoptimised function, the test oracle that the fast path equals to float
+precision (``tests/test_performance_equivalence.py``).
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import torch
 
@@ -63,15 +65,15 @@ class SphericalDiffusionPolicy(GripperRelativeFrames, Policy):
         self._traces = TraceCache()
 
     # ---- frames and normalisation: GripperRelativeFrames -------------------------------------------------------------
-    def _scene_condition(self, can: dict[str, torch.Tensor], reference: bool = False) -> torch.Tensor:
+    def _scene_condition(self, can: dict[str, torch.Tensor], encode: Callable | None = None) -> torch.Tensor:
         """Scene condition ``(B, C_s, K)``: encoder features per arm and cloud step, then end-effector state
-        channels."""
+        channels. ``encode(xyz, rgb, query)`` stands for the encoder (the reference passes its oracle)."""
         c = self.config
         s = c.n_cloud_steps
         xyz, rgb = can["xyz"][:, -s:], can["rgb"][:, -s:]  # (B, s, N, 3)
         b = xyz.shape[0]
         query = can["query"][:, None].expand(b, s, -1, -1)  # (B, s, A, 3)
-        encode = self.encoder.forward_reference if reference else self.encoder
+        encode = self.encoder if encode is None else encode
         feats = encode(xyz.flatten(0, 1), rgb.flatten(0, 1), query.flatten(0, 1))  # (B s, A, C_enc, K)
         feats = feats.unflatten(0, (b, s)).transpose(1, 2).flatten(1, 3)  # (B, A s C_enc, K)
         pos = self.normalizer.normalize("position", can["ee_pos_rel"])  # (B, To, A, 3)
@@ -88,15 +90,10 @@ class SphericalDiffusionPolicy(GripperRelativeFrames, Policy):
         x = features_to_pose(pose_to_features(x, self.config.lmax), self.config.n_arms)
         return self._to_world(x, can["current"])
 
-    def _denoise(self, x: torch.Tensor, t: torch.Tensor, projected: list[torch.Tensor] | None,
-                 time_projected: list[torch.Tensor] | None = None, scene: torch.Tensor | None = None) -> torch.Tensor:
-        """``x (B, H, A, 13)`` internal layout -> predicted noise in the same layout. With ``projected=None`` the SDTU's
-        reference path runs on the unprojected ``scene``."""
-        f = pose_to_features(x, self.config.lmax)
-        if projected is None:
-            f = self.denoiser.forward_reference(f, t, scene)
-        else:
-            f = self.denoiser(f, t, projected=projected, time_projected=time_projected)
+    def _denoise(self, x: torch.Tensor, t: torch.Tensor, projected: list[torch.Tensor],
+                 time_projected: list[torch.Tensor] | None = None) -> torch.Tensor:
+        """``x (B, H, A, 13)`` internal layout -> predicted noise in the same layout, on the projected condition."""
+        f = self.denoiser(pose_to_features(x, self.config.lmax), t, projected=projected, time_projected=time_projected)
         return features_to_pose(f, self.config.n_arms)
 
     def _scene_projected(self, *parts: torch.Tensor) -> tuple[torch.Tensor, ...]:
@@ -121,92 +118,97 @@ class SphericalDiffusionPolicy(GripperRelativeFrames, Policy):
         return {v: [p[i * batch:(i + 1) * batch] for p in parts] for i, v in enumerate(steps)}
 
     # ---- the interface ----------------------------------------------------------------------------------------------
-    def compute_loss(self, batch: dict[str, torch.Tensor], reference: bool = False) -> torch.Tensor:
+    def compute_loss(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """Denoising MSE (noise or clean sample, ``prediction_type``) on a training batch (keys of
         docs/interfaces.md, ``action (B, H, A, 13)`` world).
 
-        ``reference=True`` runs the plain reference paths (same value and gradients, slower). With ``noise_samples``
-        ``S > 1`` every window's chunk is noised ``S`` times (the batch of the SDTU is ``S B``; the encoder's ``B``)."""
+        With ``noise_samples`` ``S > 1`` every window's chunk is noised ``S`` times (the batch of the SDTU is ``S B``;
+        the encoder's ``B``)."""
+        can, x0, noise, t, xt = self._noised(batch)
+        scene = self._scene_condition(can).repeat_interleave(self.config.noise_samples, dim=0)
+        pred = self._denoise(xt, t, self.denoiser.project_condition(scene))
+        # in x0's dtype, also under autocast
+        return self.scheduler.loss(pred.to(x0.dtype), x0, noise, t, self.config.loss_weighting)
+
+    def _noised(self, batch: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor], torch.Tensor, ...]:
+        """The loss's inputs: ``(can, x0, noise, t, xt)``, the canonical batch and the internal-layout chunks
+        ``(S B, H, A, 13)`` (``S = noise_samples``) clean, their noise, timesteps ``(S B,)`` and noised."""
         k = self.config.noise_samples
         with full_precision(self.device):  # frames, noise and loss in full precision under autocast (sdp.so3._autocast)
             batch = validate_batch(batch, self.config, with_action=True)
             can = self._canonical(batch)
-            x0 = self._to_internal(batch["action"], can["current"])
-            if k > 1:
-                x0 = x0.repeat_interleave(k, dim=0)
+            x0 = self._to_internal(batch["action"], can["current"]).repeat_interleave(k, dim=0)
             noise = torch.randn_like(x0)
             t = self.scheduler.sample_timesteps(x0.shape[0], x0.device)
             xt = self.scheduler.add_noise(x0, noise, t)
-        scene = self._scene_condition(can, reference)
-        if k > 1:
-            scene = scene.repeat_interleave(k, dim=0)
-        projected = None if reference else self.denoiser.project_condition(scene)
-        pred = self._denoise(xt, t, projected, scene=scene)
-        # in x0's dtype, also under autocast
-        return self.scheduler.loss(pred.to(x0.dtype), x0, noise, t, self.config.loss_weighting)
+        return can, x0, noise, t, xt
 
     @torch.no_grad()
     def predict_action(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None = None,
-                       generator: torch.Generator | None = None, reference: bool = False,
+                       generator: torch.Generator | None = None,
                        guide: PrefixGuide | None = None) -> dict[str, torch.Tensor]:
         """Sample an action chunk ``{"action": (B, H, A, 13)}`` in the world frame (rotations on SO(3)).
 
         ``initial_noise (B, H, A, 13)`` is in the internal layout ``[p / s, r0, r1, r2, g~]`` (gripper-relative), so a
         caller can rotate it; with DDIM (``eta = 0``) the result is then a deterministic, equivariant function.
-        ``B`` observations (e.g. one per environment) are sampled together. ``reference=True``: the unoptimised path
-        (module docstring), equal to the default to float precision. ``guide``: agree with a previous plan (real-time
-        chunking, :mod:`sdp.policies.guidance`).
+        ``B`` observations (e.g. one per environment) are sampled together. ``guide``: agree with a previous plan
+        (real-time chunking, :mod:`sdp.policies.guidance`).
 
         Runs under ``torch.inference_mode`` (less bookkeeping per operation than ``no_grad``; ``no_grad`` for a guide
         that needs the denoiser's Jacobian); the returned tensor is an ordinary one.
         """
         grad = guide is not None and guide.needs_grad
         with torch.no_grad() if grad else torch.inference_mode():
-            action = self._sample(obs, initial_noise, generator, reference, guide)
+            action = self._sample(obs, initial_noise, generator, guide)
         return {"action": action.clone()}
 
     def _sample(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None,
-                generator: torch.Generator | None, reference: bool, guide: PrefixGuide | None) -> torch.Tensor:
+                generator: torch.Generator | None, guide: PrefixGuide | None) -> torch.Tensor:
         """:meth:`predict_action`'s body: the world-frame action chunk ``(B, H, A, 13)``."""
+        can, initial_noise = self._start(obs, initial_noise, generator)
+        c = self.config
+        jit = c.jit_inference and not torch.is_grad_enabled()
+        if jit:  # encoder and scene projections through one trace as well (same signature -> same trace)
+            parts = tuple(can[k] for k in _SCENE_KEYS)
+            projected = list(self._traces("scene", self, self._scene_projected, *parts))
+        else:
+            projected = self.denoiser.project_condition(self._scene_condition(can))  # scene part: once per chunk
+        times = self._time_projections(initial_noise.shape[0], initial_noise.device)  # timestep part: one call
+        traced = None
+        if jit and not (guide is not None and guide.needs_grad):  # one trace per signature and weights
+            example = (initial_noise, *projected, *next(iter(times.values())))
+            traced = self._traces.get("denoise", self, self._denoise_projected, example)
+
+        def denoise(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+            key = int(t[0])
+            tp = times.get(key) if bool((t == key).all()) else None
+            if (traced is not None and tp is not None and x.shape == initial_noise.shape
+                    and x.dtype == initial_noise.dtype):
+                return traced(x, *projected, *tp)
+            return self._denoise(x, t, projected, tp)
+
+        return self._finish(denoise, initial_noise, can, generator, guide)
+
+    def _start(self, obs: dict[str, torch.Tensor], initial_noise: torch.Tensor | None,
+               generator: torch.Generator | None) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+        """A chunk's start: the canonical observation and the initial noise ``(B, H, A, 13)`` (drawn, or checked)."""
         obs = validate_batch(obs, self.config, with_action=False)
         c = self.config
         can = self._canonical(obs)
-        b = obs["ee_pos"].shape[0]
-        shape = (b, c.horizon, c.n_arms, 13)
+        shape = (obs["ee_pos"].shape[0], c.horizon, c.n_arms, 13)
         if initial_noise is None:
             initial_noise = torch.randn(shape, generator=generator, dtype=obs["ee_pos"].dtype).to(obs["ee_pos"].device)
         elif tuple(initial_noise.shape) != shape:
             raise ValueError(f"initial_noise must have shape {shape}, got {tuple(initial_noise.shape)}")
-        jit = c.jit_inference and not reference and not torch.is_grad_enabled()
-        if jit:  # encoder and scene projections through one trace as well (same signature -> same trace)
-            parts = tuple(can[k] for k in _SCENE_KEYS)
-            projected = list(self._traces("scene", self, self._scene_projected, *parts))
-            scene = None
-        else:
-            scene = self._scene_condition(can, reference)
-        if reference:  # the whole condition projected at every step, the SDTU's plain path
+        return can, initial_noise
 
-            def denoise(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-                return self._denoise(x, t, None, scene=scene)
-        else:
-            if scene is not None:
-                projected = self.denoiser.project_condition(scene)  # scene part: once per chunk
-            times = self._time_projections(b, initial_noise.device)  # timestep part: every step in one call
-            traced = None
-            if jit and not (guide is not None and guide.needs_grad):  # one trace per signature and weights
-                example = (initial_noise, *projected, *next(iter(times.values())))
-                traced = self._traces.get("denoise", self, self._denoise_projected, example)
-
-            def denoise(x: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-                key = int(t[0])
-                tp = times.get(key) if bool((t == key).all()) else None
-                if (traced is not None and tp is not None and x.shape == initial_noise.shape
-                        and x.dtype == initial_noise.dtype):
-                    return traced(x, *projected, *tp)
-                return self._denoise(x, t, projected, tp)
-
+    def _finish(self, denoise: Callable, initial_noise: torch.Tensor, can: dict[str, torch.Tensor],
+                generator: torch.Generator | None, guide: PrefixGuide | None) -> torch.Tensor:
+        """Run the sampler with ``denoise(x, t)`` from ``initial_noise`` (pulled towards the guide's plan, if any)
+        and return the world-frame chunk ``(B, H, A, 13)``."""
+        c = self.config
         if guide is not None:
-            guide.check(b, c.horizon, c.n_arms)
+            guide.check(initial_noise.shape[0], c.horizon, c.n_arms)
             target = self._to_internal(guide.actions.to(initial_noise), can["current"])
             denoise = guide.denoiser(self.scheduler, denoise, target)
         x = self.scheduler.sample(denoise, initial_noise, c.num_inference_steps, c.sampler, generator=generator,

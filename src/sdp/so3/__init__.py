@@ -4,7 +4,8 @@ Layers: :class:`SO3Linear`, :class:`SO3RMSNorm`, :class:`S2Activation`, :class:`
 :class:`GatedActivation`, :class:`SphericalFiLM`, :class:`SphericalConv1d` (+ down/up-sampling),
 :class:`TimestepEmbedding`. Geometry: :func:`wigner_D`, :func:`rand_rotation`, :func:`edge_rotation`. Checks:
 :func:`sdp.so3.testing.assert_equivariant`. Fast paths: ``forward_cm`` methods on the coefficient-major layout
-``(K, ..., C)`` (:func:`to_coeff_major`, :func:`from_coeff_major`), each equal to the layer's ``forward``.
+``(K, ..., C)`` (:func:`to_coeff_major`, :func:`from_coeff_major`), each equal to the layer's ``forward``; the test
+oracles both equal are in :mod:`sdp.so3.reference`.
 Degree-1 only: the vector-neuron layers of :mod:`sdp.so3.vector_neurons` on ``(..., C, 3)`` (not re-exported here).
 """
 

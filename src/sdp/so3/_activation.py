@@ -154,8 +154,8 @@ class S2Activation(nn.Module):
 
     Shapes: ``x (..., C, K) -> (..., C, K)``. Every output degree, degree 0 included, depends on every input degree.
     :meth:`forward` is chunked with recomputation (see :class:`_ChunkedGrid`); :meth:`forward_cm` does the same on the
-    coefficient-major layout ``(K, ..., C)`` as two plain products per chunk (no transposes); :meth:`forward_reference`
-    is the plain path, equal to both.
+    coefficient-major layout ``(K, ..., C)`` as two plain products per chunk (no transposes);
+    :func:`sdp.so3.reference.s2_activation` is the plain definition, equal to both.
     """
 
     separable = False
@@ -228,12 +228,6 @@ class S2Activation(nn.Module):
                     return torch.cat([y0[None], y[1:]])
                 y[0] = y0
             return y
-
-    def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
-        """Plain, unchunked path (autograd stores the grid values); equals :meth:`forward`."""
-        self._check(x)
-        A, B = self._mats(x.dtype, x.device)
-        return _grid_apply(x.reshape(-1, x.shape[-1]), A, B, self.act, self.separable).view(x.shape)
 
 
 class SeparableS2Activation(S2Activation):

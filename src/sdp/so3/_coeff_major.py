@@ -7,8 +7,8 @@ results a concatenation. With the coefficient axis first and channels last, the 
 of a contiguous tensor is a contiguous ``((2l+1) N, C)`` matrix, and so is the matching block of the output: one plain
 product per degree, written straight into its rows. An S2 grid activation reads the same tensor as a ``(K, M)`` matrix.
 
-Layers offer ``forward_cm`` methods on this layout beside their ``forward`` (the reference, in the public layout); a
-network converts once at its input (:func:`to_coeff_major`) and once at its output (:func:`from_coeff_major`).
+Layers offer ``forward_cm`` methods on this layout beside their ``forward`` (the public layout, which the encoder
+runs); a network converts once at its input (:func:`to_coeff_major`) and once at its output (:func:`from_coeff_major`).
 
 :func:`cached` keeps tensors derived from parameters (transposed, flattened or gathered weights) between calls while
 autograd is not recording, rebuilt whenever a parameter changes (its version counter, storage, dtype or device).

@@ -71,13 +71,3 @@ class SO3Linear(nn.Module):
         bias = self.bias if with_bias else None
         y = degree_matmul(z.reshape(k, -1, self.in_channels), self.matmul_weights(), bias)
         return y.view(*z.shape[:-1], self.out_channels)
-
-    def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
-        """Weights gathered per coefficient and one einsum; equals :meth:`forward`."""
-        self._check(x)
-        w = self.weight[self.degree_index]  # (K, C_out, C_in)
-        y = torch.einsum("...ik,koi->...ok", x, w)  # (..., C_in, K) x (K, C_out, C_in) -> (..., C_out, K)
-        if self.bias is not None:
-            y = y.clone()
-            y[..., 0] = y[..., 0] + self.bias
-        return y

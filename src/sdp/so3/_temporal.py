@@ -21,7 +21,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ._coeff_major import cached, degree_matmul
-from ._layout import degree_of_coeff, num_coeffs
+from ._layout import num_coeffs
 
 __all__ = ["SphericalConv1d", "SphericalDownsample1d", "SphericalUpsample1d"]
 
@@ -120,33 +120,6 @@ class SphericalConv1d(nn.Module):
         cols = win.reshape(k, b * tp, self.in_channels * ks)  # im2col rows, (C_in, ks) flattened as the kernels are
         weights = cached(self, "correlation", lambda: tuple(self._correlation_weights()), [self.weight])
         return degree_matmul(cols, weights, self.bias).view(k, b, tp, self.out_channels)
-
-    def forward_reference(self, x: torch.Tensor) -> torch.Tensor:
-        """The definition, tap by tap: ``y[t'] = sum_j x[t' s + j - p] W_l[:, :, j]`` for a convolution, and for a
-        transposed one every input step scattered to ``y[t s + j - p] += x[t] W_l[:, :, j]``; equals
-        :meth:`forward`."""
-        self._check(x)
-        b, t, _, k = x.shape
-        ks, s, p = self.kernel_size, self.stride, self.padding
-        # per coefficient: (K, C_out, C_in, ks) or (K, C_in, C_out, ks)
-        w = self.weight[degree_of_coeff(self.lmax, x.device)]
-        if self.transposed:
-            t_out = (t - 1) * s - 2 * p + ks + self.output_padding
-            full = x.new_zeros(b, (t - 1) * s + ks + self.output_padding, self.out_channels, k)  # before cropping p
-            for j in range(ks):
-                contrib = torch.einsum("btik,kio->btok", x, w[..., j])  # (B, T, C_out, K)
-                full[:, j: j + (t - 1) * s + 1: s] += contrib
-            y = full[:, p: p + t_out]
-        else:
-            t_out = (t + 2 * p - ks) // s + 1
-            xp = F.pad(x, (0, 0, 0, 0, p, p))
-            y = x.new_zeros(b, t_out, self.out_channels, k)
-            for j in range(ks):
-                y = y + torch.einsum("btik,koi->btok", xp[:, j: j + (t_out - 1) * s + 1: s], w[..., j])
-        if self.bias is not None:
-            y = y.clone()
-            y[..., 0] += self.bias
-        return y
 
 
 class SphericalDownsample1d(SphericalConv1d):
