@@ -6,6 +6,11 @@ Writes ``OUT/results.md`` (a success-rate table per task and tilt level, like th
 ``dp3-canonical``, ``equibot``, ``equibot-abs``; docs/baselines.md) or ``LABEL=NAME,key=value,...``.
 ``--budget MINUTES`` chooses the training steps (the same for every policy) and, if needed, fewer evaluation episodes
 so that the whole comparison fits; ``--from-results`` only redraws the table and plot of an earlier comparison.
+
+``--table FILE`` runs the benchmark table instead (:mod:`sdp.workflows.compare.table`): every cell of the table file
+that has no records file under ``--results`` yet is collected, trained (resuming) and evaluated into one, with its
+runs and demos under ``--out``; ``--only`` picks cells (a task, ``task:policy`` or a records path), ``--status``
+only lists the cells and what is done. ``sdp results`` then regenerates the docs' tables from the records.
 """
 
 from __future__ import annotations
@@ -36,6 +41,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     options = add_config_options(parser, CompareConfig, exclude=EXCLUDED, flags=RENAMED, extra=_ARGPARSE)
     parser.add_argument("--from-results", metavar="JSON", help="only redraw the table and plot from a results.json")
+    parser.add_argument("--table", metavar="FILE", help="run the cells of a benchmark table file into records files "
+                        "(e.g. benchmarks/table.json; runs and demos under --out)")
+    parser.add_argument("--results", metavar="DIR", default="results",
+                        help="with --table: the records folder (default results)")
+    parser.add_argument("--only", nargs="+", metavar="SEL", help="with --table: only these cells (task, task:policy "
+                        "or a records path such as push/sdp_seed0.json)")
+    parser.add_argument("--status", action="store_true", help="with --table: list the cells and their state, run none")
     parser.set_defaults(_config_options=options)
 
 
@@ -64,6 +76,8 @@ def run(args) -> int:
     from sdp.workflows.compare import compare, plot_results, results_table
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
+    if args.table:
+        return _run_table(args)
     if args.from_results:
         records = json.loads(Path(args.from_results).read_text())
         print(results_table(records))
@@ -76,4 +90,24 @@ def run(args) -> int:
     print(f"steps per run: {steps}, {result.plan.episodes} episodes per setting; "
           f"wall time {result.seconds / 60:.1f} min")
     print(f"report: {result.markdown}\nplot: {result.plot}\nrecords: {result.json}")
+    return 0
+
+
+def _run_table(args) -> int:
+    """``--table``: run (or with ``--status`` list) the table file's cells."""
+    from pathlib import Path
+
+    from sdp.workflows.compare.table import cell_status, load_table, run_table, select_cells
+
+    try:
+        cells = select_cells(load_table(args.table), args.only)
+    except ValueError as e:
+        raise SystemExit(f"sdp compare: {e}") from None
+    results, work = Path(args.results), Path(args.out or "compare")
+    if not args.status:
+        run_table(cells, results, work, threads=args.threads or 1, progress=args.progress is not False)
+    print("| records | task | policy | label | seed | steps | state |\n|---|---|---|---|---|---|---|")
+    for c in cells:
+        print(f"| {c.record} | {c.task} | {c.policy} | {c.label} | {c.seed} | {c.steps} | "
+              f"{cell_status(c, results, work)} |")
     return 0

@@ -1,5 +1,6 @@
 """``sdp compare``: several policies trained and evaluated on the same demos and seeds (:mod:`.run`), planned to fit a
-time budget (:mod:`.plan`), reported as a paper-style table and a plot (:mod:`.report`)."""
+time budget (:mod:`.plan`), reported as a paper-style table and a plot (:mod:`.report`); the benchmark table's cells run
+resumably into records files (:mod:`.table`)."""
 
 from .plan import (
     VARIANTS,
