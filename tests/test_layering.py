@@ -1,54 +1,57 @@
 """Imports flow one way, floor by floor; every module of ``src/sdp`` is on a floor; no import cycles; no loops between
 the parts of a package (its modules and folders).
 
-Floors, bottom to top (a package may import its own floor's packages only where ``ALLOWED`` says so)::
-
-    base        _atomic, _plot, _provenance, _keys, _chunking, _fields, stats, geometry   (no other sdp import)
-    layers      so3, data                            (data: files and windows; no models)
-    parts       encoders, denoisers, envs            (envs: the benchmark; no models)
-    policies    policies, rollouts                   (rollouts: runner, collection, controls, videos in the envs)
-    training    training, serving                    (serving: the server, protocol and client of sdp serve)
-    workflows   workflows                            (evaluation, compare, quickstart, diagnose, speed, selfcheck,
-                                                      realtime)
-    interface   cli, __main__, client                (client: the robot side of sdp serve)
-"""
+The floors and what each package may import are the table between the ``floors`` markers of docs/design.md (section
+2), read here: the one description of the layering."""
 
 import ast
 import pathlib
+import re
 
 import pytest
 
-SRC = pathlib.Path(__file__).resolve().parents[1] / "src" / "sdp"
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SRC = ROOT / "src" / "sdp"
+DESIGN = ROOT / "docs" / "design.md"
+FLOOR_ORDER = ("base", "layers", "parts", "policies", "training", "workflows", "interface", "root")
 
-BASE = {"_atomic", "_plot", "_provenance", "_keys", "_chunking", "_fields", "stats", "geometry"}
+
+def _floor_table() -> list[tuple[str, str, set[str]]]:
+    """``(floor, package, names it may import)`` per row of docs/design.md's floors table; ``base`` expanded to the
+    base floor's packages."""
+    text = DESIGN.read_text()
+    block = text[text.index("<!-- floors -->"):text.index("<!-- /floors -->")]
+    rows = []
+    for line in block.splitlines()[3:]:
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        floor, package, imports = cells[0], cells[1].strip("`"), cells[2]
+        rows.append((floor, package, {n.strip().strip("`") for n in imports.split(",") if n.strip()}))
+    base = {pkg for floor, pkg, _ in rows if floor == "base"}
+    return [(floor, pkg, (names - {"base"}) | (base if "base" in names else set())) for floor, pkg, names in rows]
+
+
+FLOORS = _floor_table()
+BASE = {pkg for floor, pkg, _ in FLOORS if floor == "base"}
 # top-level module or package of sdp -> the other top-level names of sdp it may import
-ALLOWED: dict[str, set[str]] = {
-    "_atomic": set(),
-    "_provenance": set(),
-    "_keys": set(),
-    "_chunking": set(),
-    "_fields": set(),
-    "_plot": {"_atomic"},
-    "stats": set(),
-    "geometry": set(),
-    "so3": BASE,
-    "data": BASE,
-    "encoders": BASE | {"so3"},
-    "denoisers": BASE | {"so3"},
-    "envs": BASE | {"data", "sdp"},  # "sdp": the package root (MUJOCO_GL before mujoco is imported)
-    "policies": BASE | {"so3", "data", "encoders", "denoisers"},
-    "rollouts": BASE | {"data", "envs", "sdp"},  # "sdp": the package root (MUJOCO_GL in worker processes)
-    "training": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies", "rollouts"},
-    "serving": BASE | {"so3", "data", "encoders", "denoisers", "policies"},
-    "client": {"serving"},  # the robot side: the client alone, no torch
-    "workflows": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies", "rollouts", "training", "serving",
-                         "sdp"},
-    "cli": BASE | {"so3", "data", "encoders", "denoisers", "envs", "policies", "rollouts", "training", "serving",
-                   "workflows", "sdp"},
-    "__main__": {"cli"},
-    "__init__": {"sdp", "_moved", "policies"},  # the package root: lazy attributes and the old-path aliases only
-    "_moved": set(),
-}
+ALLOWED: dict[str, set[str]] = {pkg: names for _, pkg, names in FLOORS}
+
+
+def test_the_floors_table_imports_only_downwards():
+    """Every name a row allows is a package on a lower floor, or on its own floor one way only (or the package root),
+    and every row's floor is known."""
+    floor_of = {pkg: floor for floor, pkg, _ in FLOORS}
+    assert set(floor_of.values()) <= set(FLOOR_ORDER), sorted(set(floor_of.values()) - set(FLOOR_ORDER))
+    assert re.search(r"\| floor \| package \| imports \|", DESIGN.read_text())
+    bad = []
+    for floor, pkg, names in FLOORS:
+        for name in names - {"sdp"}:
+            if name not in floor_of:
+                bad.append(f"{pkg} may import {name}, which is not in the table")
+            elif floor != "root" and FLOOR_ORDER.index(floor_of[name]) > FLOOR_ORDER.index(floor):
+                bad.append(f"{pkg} ({floor}) may import {name} ({floor_of[name]}): a higher floor")
+            elif pkg in ALLOWED[name]:
+                bad.append(f"{pkg} and {name} may import each other")
+    assert not bad, "\n".join(bad)
 
 
 def _top(path: pathlib.Path) -> str:
@@ -84,7 +87,7 @@ def _files() -> list[pathlib.Path]:
 
 def test_every_module_is_on_a_floor():
     tops = {_top(f) for f in _files()}
-    assert tops <= set(ALLOWED), f"not placed on a floor in tests/test_layering.py: {sorted(tops - set(ALLOWED))}"
+    assert tops <= set(ALLOWED), f"not placed on a floor in docs/design.md: {sorted(tops - set(ALLOWED))}"
     assert set(ALLOWED) <= tops, f"floors name packages that do not exist: {sorted(set(ALLOWED) - tops)}"
 
 
