@@ -18,7 +18,8 @@ from .specs import ROBOSUITE_TASKS, RobosuiteTaskSpec
 
 __all__ = ["RobosuiteTaskSpec", "ROBOSUITE_TASKS", "INSTALL_HINT", "available", "unavailable", "make_robosuite_env"]
 
-INSTALL_HINT = "pip install 'spherical-diffusion-policy[robosuite]'"
+INSTALL_HINT = ("pip install 'spherical-diffusion-policy[robosuite]' (numpy 1.26, so best in an environment of its "
+                "own: scripts/setup.sh makes .venv-robosuite)")
 
 
 def available() -> bool:
