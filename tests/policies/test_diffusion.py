@@ -141,4 +141,52 @@ def test_timesteps_leave_the_sampling_state_alone():
     assert s.timesteps(8, "ddim") != tuple(before[0]) and s.timesteps(100, "ddpm") != tuple(before[2])
     assert state() == before
     with pytest.raises(ValueError, match="unknown sampler"):
-        s.timesteps(8, "euler")
+        s.timesteps(8, "heun")
+    with pytest.raises(ValueError, match="is sampled by"):
+        s.timesteps(8, "euler")  # the flow's sampler, not this epsilon scheduler's
+
+
+def test_flow_noising_target_and_clean_estimate_agree_and_clip():
+    s = NoiseScheduler(prediction_type="flow")
+    x0, eps = 2 * torch.randn(6, 16, 1, 13, dtype=D64), torch.randn(6, 16, 1, 13, dtype=D64)
+    t = torch.tensor([0, 10, 40, 70, 90, 99])
+    level = ((t + 1).to(D64) / 100).reshape(-1, 1, 1, 1)
+    xt = s.add_noise(x0, eps, t)
+    assert torch.allclose(xt, (1 - level) * x0 + level * eps)
+    assert torch.equal(s.target(x0, eps, t), eps - x0)
+    assert torch.allclose(s.clean_estimate(s.target(x0, eps, t), xt, t), x0, atol=1e-12)
+    assert torch.allclose(s.prediction_from_clean(x0, xt, t), eps - x0, atol=1e-12)
+    clipped = s.clip_prediction(s.target(x0, eps, t), xt, t, clip_pose13)
+    assert torch.allclose(s.clean_estimate(clipped, xt, t), clip_pose13(x0), atol=1e-12)
+    with pytest.raises(ValueError, match="min_snr"):
+        s.loss(eps, x0, eps, t, "min_snr")
+
+
+@pytest.mark.parametrize("steps", [1, 2, 3, 4, 8, 100])
+def test_euler_steps_of_the_exact_flow_to_one_point_land_on_it(steps):
+    """For data that is one point ``x*``, the exact velocity is ``(x - x*) / s``; each Euler step then shrinks
+    ``x - x*`` by ``s_next / s``, so any number of steps ends on ``x*`` (up to rounding), visiting the trailing
+    timesteps from ``s = 1``."""
+    s = NoiseScheduler(prediction_type="flow")
+    target = torch.randn(1, 16, 1, 13, dtype=D64)
+    seen = []
+
+    def exact(x, t):
+        seen.append(int(t[0]))
+        return (x - target) / s.flow_level(t, x)
+
+    out = s.sample(exact, torch.randn(3, 16, 1, 13, dtype=D64), steps, "euler")
+    assert torch.allclose(out, target.expand_as(out), atol=1e-12)
+    assert tuple(seen) == s.timesteps(steps, "euler") and seen[0] == 99 and len(set(seen)) == steps
+
+
+@pytest.mark.parametrize("kind, sampler", [("flow", "ddim"), ("flow", "ddpm"), ("epsilon", "euler"),
+                                           ("v_prediction", "euler")])
+def test_flow_and_the_diffusion_samplers_do_not_mix(kind, sampler):
+    from sdp.policies import make_policy
+
+    s = NoiseScheduler(prediction_type=kind)
+    with pytest.raises(ValueError, match="is sampled by"):
+        s.sample(lambda x, t: x, torch.zeros(1, 4, 1, 13), 2, sampler)
+    with pytest.raises(ValueError, match=f"sampler '{sampler}' does not sample prediction_type '{kind}'"):
+        make_policy("sdp", preset="cpu-small", prediction_type=kind, sampler=sampler)

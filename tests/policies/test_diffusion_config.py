@@ -42,7 +42,10 @@ def test_every_policy_keeps_its_own_defaults(name, sampler, steps, prediction):
 def test_shared_checks_raise_for_every_policy(name):
     cls = policy_class(name).config_class
     with pytest.raises(ValueError, match="sampler must be one of"):
-        cls(sampler="euler")
+        cls(sampler="heun")
+    with pytest.raises(ValueError, match="sampler 'euler' does not sample prediction_type"):
+        cls(sampler="euler")  # every policy's default target is a diffusion one
+    assert cls(prediction_type="flow", sampler="euler").sampler == "euler"
     for steps in (0, 101):
         with pytest.raises(ValueError, match=r"num_inference_steps must be in \[1, 100\]"):
             cls(num_inference_steps=steps)

@@ -183,7 +183,10 @@ def test_training_after_a_first_prediction_in_a_fresh_process(tiny_sdp_kwargs):
                                      dict(prediction_type="v_prediction", loss_weighting="min_snr"),
                                      dict(position_scale="rms", prediction_type="sample", binary_gripper=True),
                                      # the cpu-small recipe
-                                     dict(position_scale="rms", prediction_type="v_prediction")])
+                                     dict(position_scale="rms", prediction_type="v_prediction"),
+                                     # rectified flow, four Euler steps
+                                     dict(position_scale="rms", prediction_type="flow", sampler="euler",
+                                          num_inference_steps=4)])
 def test_recipe_options_keep_exact_se3_equivariance(tiny_sdp_kwargs, arms, options):
     policy = train_briefly(build(tiny_sdp_kwargs, arms, **options))
     err = assert_policy_equivariant(policy, make_obs(arms=arms), noise_for(policy), tol=1e-6)

@@ -1,10 +1,18 @@
-"""DDPM training and DDIM / DDPM sampling through ``diffusers`` schedulers, shared by every diffusion policy.
+"""DDPM training and DDIM / DDPM sampling through ``diffusers`` schedulers, shared by every diffusion policy; and
+rectified flow (``prediction_type="flow"``, sampled by ``euler`` steps) beside them.
 
 The schedulers' own per-coordinate ``clip_sample`` is always off (docs/design.md rule 2: it breaks rotation
 equivariance), and so is thresholding. Sampling is a plain loop ``x <- step(denoise(x, t), t, x)`` over the scheduler's
 timesteps; clipping of the clean-sample estimate is done here instead, by a function the policy chooses
 (:meth:`NoiseScheduler.clip_prediction`): per coordinate for the non-equivariant baselines, by vector norm
 (:func:`clip_pose13`) for the equivariant policies.
+
+Rectified flow (Liu et al. 2023; the few-step route of E3Flow and EfficientFlow): ``x_t = (1 - s) x0 + s noise`` with
+``s = (t + 1) / T`` on the same integer timesteps ``t`` as the diffusion schedule (so every denoiser's timestep
+embedding is unchanged), the network regresses the velocity ``noise - x0``, and sampling integrates
+``dx/ds = v`` from ``s = 1`` to ``0`` by Euler steps at the trailing timesteps. Every operation is linear in ``x``,
+the noise and the prediction with scalar coefficients, so an equivariant denoiser and an isotropic Gaussian prior
+keep the sampled distribution equivariant, exactly as with DDIM.
 
 Why clip at all: squaredcos_cap_v2 caps the last beta at 0.999, so ``abar`` of the noisiest step is about 2.4e-7 and an
 epsilon error there is amplified about 2000-fold in the clean-sample estimate of the first step. Without clipping a
@@ -18,10 +26,12 @@ from collections.abc import Callable
 
 import torch
 
-__all__ = ["NoiseScheduler", "SAMPLERS", "PREDICTION_TYPES", "LOSS_WEIGHTINGS", "clip_pose13"]
+__all__ = ["NoiseScheduler", "SAMPLERS", "FLOW_SAMPLERS", "PREDICTION_TYPES", "LOSS_WEIGHTINGS", "clip_pose13"]
 
-SAMPLERS = ("ddim", "ddpm")
-PREDICTION_TYPES = ("epsilon", "sample", "v_prediction")
+SAMPLERS = ("ddim", "ddpm", "euler")
+PREDICTION_TYPES = ("epsilon", "sample", "v_prediction", "flow")
+FLOW_SAMPLERS = ("euler",)
+"""The samplers of ``prediction_type="flow"``; every other prediction type takes the diffusion samplers."""
 LOSS_WEIGHTINGS = ("none", "min_snr")
 
 
@@ -44,16 +54,20 @@ class NoiseScheduler:
     Args:
         num_train_timesteps: diffusion steps of training (100 in the paper).
         beta_schedule: ``diffusers`` schedule name (``squaredcos_cap_v2`` in the paper).
-        prediction_type: ``epsilon`` (the network predicts the noise), ``sample`` (the clean sample) or
-            ``v_prediction`` (``v = sqrt(abar) eps - sqrt(1 - abar) x0``).
+        prediction_type: ``epsilon`` (the network predicts the noise), ``sample`` (the clean sample),
+            ``v_prediction`` (``v = sqrt(abar) eps - sqrt(1 - abar) x0``) or ``flow`` (rectified flow: the velocity
+            ``eps - x0`` of ``x_s = (1 - s) x0 + s eps``, ``s = (t + 1) / T``; module docstring).
     """
 
     def __init__(self, num_train_timesteps: int = 100, beta_schedule: str = "squaredcos_cap_v2",
                  prediction_type: str = "epsilon"):
         from diffusers import DDIMScheduler, DDPMScheduler
 
+        if prediction_type not in PREDICTION_TYPES:
+            raise ValueError(f"prediction_type must be one of {PREDICTION_TYPES}, got {prediction_type!r}")
+        self.flow = prediction_type == "flow"
         common = dict(num_train_timesteps=num_train_timesteps, beta_schedule=beta_schedule, clip_sample=False,
-                      prediction_type=prediction_type)
+                      prediction_type="epsilon" if self.flow else prediction_type)
         self.num_train_timesteps = num_train_timesteps
         self.prediction_type = prediction_type
         self.ddpm = DDPMScheduler(**common, variance_type="fixed_small", thresholding=False)
@@ -67,14 +81,29 @@ class NoiseScheduler:
 
         Pure: the spacing is computed by a copy of the sampler's ``diffusers`` scheduler (and remembered per argument
         pair), so the sampling state of this one is left as it is."""
-        if sampler not in SAMPLERS:
-            raise ValueError(f"unknown sampler {sampler!r}; choose one of {SAMPLERS}")
+        self._check_sampler(sampler)
         key = (int(num_inference_steps), sampler)
+        if key not in self._timesteps and sampler == "euler":  # trailing: the first step at s = 1
+            n, k = self.num_train_timesteps, key[0]
+            self._timesteps[key] = tuple(int(round(n - 1 - i * n / k)) for i in range(k))
         if key not in self._timesteps:
             sched = copy.deepcopy(self.ddim if sampler == "ddim" else self.ddpm)
             sched.set_timesteps(key[0])
             self._timesteps[key] = tuple(int(t) for t in sched.timesteps)
         return self._timesteps[key]
+
+    def _check_sampler(self, sampler: str) -> None:
+        if sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {sampler!r}; choose one of {SAMPLERS}")
+        if self.flow != (sampler in FLOW_SAMPLERS):
+            kind = "flow" if self.flow else self.prediction_type
+            allowed = FLOW_SAMPLERS if self.flow else tuple(x for x in SAMPLERS if x not in FLOW_SAMPLERS)
+            raise ValueError(f"prediction_type {kind!r} is sampled by {allowed}, got sampler {sampler!r}")
+
+    def flow_level(self, t: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+        """Rectified flow's noise level ``s = (t + 1) / T`` shaped to broadcast against ``like (B, ...)``."""
+        s = (t.to(device=like.device, dtype=like.dtype) + 1) / self.num_train_timesteps
+        return s.reshape(-1, *([1] * (like.dim() - 1)))
 
     def sample_timesteps(self, batch: int, device: torch.device,
                          generator: torch.Generator | None = None) -> torch.Tensor:
@@ -82,7 +111,11 @@ class NoiseScheduler:
         return torch.randint(0, self.num_train_timesteps, (batch,), device=device, generator=generator)
 
     def add_noise(self, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        """``sqrt(abar_t) x0 + sqrt(1 - abar_t) noise``; ``x0, noise (B, ...)``, ``t (B,)``."""
+        """``sqrt(abar_t) x0 + sqrt(1 - abar_t) noise`` (flow: ``(1 - s) x0 + s noise``); ``x0, noise (B, ...)``,
+        ``t (B,)``."""
+        if self.flow:
+            s = self.flow_level(t, x0)
+            return (1 - s) * x0 + s * noise
         abar = self.ddpm.alphas_cumprod.to(device=x0.device, dtype=x0.dtype)[t]
         abar = abar.reshape(-1, *([1] * (x0.dim() - 1)))
         return abar.sqrt() * x0 + (1 - abar).sqrt() * noise
@@ -102,6 +135,8 @@ class NoiseScheduler:
         ``t (B,)``."""
         if self.prediction_type == "sample":
             return pred
+        if self.flow:  # x = x0 + s v
+            return x - self.flow_level(t, x) * pred
         abar = self.signal_level(t, x)
         if self.prediction_type == "v_prediction":  # x0 = sqrt(abar) x - sqrt(1 - abar) v
             return abar.sqrt() * x - (1 - abar).sqrt() * pred
@@ -112,20 +147,28 @@ class NoiseScheduler:
         inverse of :meth:`clean_estimate`."""
         if self.prediction_type == "sample":
             return x0
+        if self.flow:
+            return (x - x0) / self.flow_level(t, x)
         abar = self.signal_level(t, x)
         if self.prediction_type == "v_prediction":
             return (abar.sqrt() * x - x0) / (1 - abar).sqrt()
         return (x - abar.sqrt() * x0) / (1 - abar).sqrt()
 
     def signal_level(self, t: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
-        """``abar_t`` shaped to broadcast against ``like (B, ...)``."""
+        """``abar_t`` (flow: ``(1 - s)^2``, the squared signal coefficient) shaped to broadcast against
+        ``like (B, ...)``."""
+        if self.flow:
+            return (1 - self.flow_level(t, like)).square()
         abar = self.ddpm.alphas_cumprod.to(device=like.device, dtype=like.dtype)[t]
         return abar.reshape(-1, *([1] * (like.dim() - 1)))
 
     def target(self, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor | None = None) -> torch.Tensor:
-        """What the network regresses: the noise (``epsilon``), the clean sample (``sample``) or ``v`` (needs ``t``)."""
+        """What the network regresses: the noise (``epsilon``), the clean sample (``sample``), ``v`` (needs ``t``) or
+        the flow's velocity ``noise - x0``."""
         if self.prediction_type == "epsilon":
             return noise
+        if self.flow:
+            return noise - x0
         if self.prediction_type == "sample":
             return x0
         if t is None:
@@ -145,6 +188,8 @@ class NoiseScheduler:
             return err.mean()
         if weighting != "min_snr":
             raise ValueError(f"unknown loss weighting {weighting!r}; choose one of {LOSS_WEIGHTINGS}")
+        if self.flow:
+            raise ValueError("loss weighting 'min_snr' is defined for the diffusion targets, not for 'flow'")
         abar = self.ddpm.alphas_cumprod.to(device=x0.device, dtype=x0.dtype)[t]
         snr = abar / (1 - abar)
         # error of the target per unit of clean-sample error: 1 (sample), SNR (epsilon), 1 + SNR (v)
@@ -163,10 +208,12 @@ class NoiseScheduler:
 
         ``ddim`` with ``eta = 0`` is deterministic given the initial noise (the equivariance tests rely on it); ``ddpm``
         draws fresh noise at every step from ``generator`` and always runs ``num_train_timesteps`` steps when
-        ``num_inference_steps`` equals it.
+        ``num_inference_steps`` equals it. ``euler`` (flow): ``x <- x + (s_next - s) v`` at the :meth:`timesteps`,
+        the last step to ``s = 0``; deterministic.
         """
-        if sampler not in SAMPLERS:
-            raise ValueError(f"unknown sampler {sampler!r}; choose one of {SAMPLERS}")
+        self._check_sampler(sampler)
+        if sampler == "euler":
+            return self._euler(denoise, initial_noise, num_inference_steps, clip)
         sched = self.ddim if sampler == "ddim" else self.ddpm
         sched.set_timesteps(num_inference_steps)
         x = initial_noise
@@ -180,4 +227,19 @@ class NoiseScheduler:
                 x = sched.step(pred, int(t), x, eta=eta, generator=generator).prev_sample
             else:
                 x = sched.step(pred, int(t), x, generator=generator).prev_sample
+        return x
+
+    def _euler(self, denoise: Callable[[torch.Tensor, torch.Tensor], torch.Tensor], x: torch.Tensor, steps: int,
+               clip: Callable[[torch.Tensor], torch.Tensor] | None) -> torch.Tensor:
+        """Euler integration of the flow from ``s = 1`` (``x``, the initial noise) to ``s = 0``."""
+        ts = self.timesteps(steps, "euler")
+        b = x.shape[0]
+        for i, t in enumerate(ts):
+            tb = torch.full((b,), t, device=x.device, dtype=torch.long)
+            pred = denoise(x, tb)
+            if clip is not None:
+                pred = self.clip_prediction(pred, x, tb, clip)
+            s = (t + 1) / self.num_train_timesteps
+            s_next = (ts[i + 1] + 1) / self.num_train_timesteps if i + 1 < len(ts) else 0.0
+            x = x + (s_next - s) * pred
         return x

@@ -13,7 +13,7 @@ from typing import Any
 from sdp.encoders import PRESET_N_POINTS
 
 from .config import PolicyConfig
-from .diffusion import PREDICTION_TYPES, SAMPLERS
+from .diffusion import FLOW_SAMPLERS, PREDICTION_TYPES, SAMPLERS
 
 __all__ = ["DiffusionConfig", "CPU_SMALL_SHARED", "CPU_SMALL_SAMPLING"]
 
@@ -37,11 +37,13 @@ class DiffusionConfig(PolicyConfig):
         num_train_timesteps: diffusion steps ``T`` of training (timesteps ``0 .. T-1``).
         beta_schedule: ``diffusers`` noise schedule of training (``squaredcos_cap_v2``: the cosine schedule).
         prediction_type: what the denoiser regresses, one of :data:`~sdp.policies.diffusion.PREDICTION_TYPES`:
-            ``epsilon`` (the noise), ``sample`` (the clean action chunk) or ``v_prediction``
-            (``v = sqrt(abar) eps - sqrt(1 - abar) x0``).
+            ``epsilon`` (the noise), ``sample`` (the clean action chunk), ``v_prediction``
+            (``v = sqrt(abar) eps - sqrt(1 - abar) x0``) or ``flow`` (rectified flow's velocity, with ``sampler``
+            ``euler``; :mod:`sdp.policies.diffusion`).
         num_inference_steps: denoising steps at inference, ``1 .. num_train_timesteps``; the timesteps they visit are
             :meth:`NoiseScheduler.timesteps <sdp.policies.diffusion.NoiseScheduler.timesteps>`.
-        sampler: ``ddim`` (eta 0: deterministic given the initial noise) or ``ddpm`` (fresh noise at every step).
+        sampler: ``ddim`` (eta 0: deterministic given the initial noise), ``ddpm`` (fresh noise at every step) or,
+            for ``flow``, ``euler`` (deterministic).
         clip_sample: clip the clean-sample estimate of every denoising step
             (:meth:`NoiseScheduler.clip_prediction <sdp.policies.diffusion.NoiseScheduler.clip_prediction>`); how
             (per coordinate or by vector norm) is the policy's choice. Why clip: :mod:`sdp.policies.diffusion`.
@@ -65,6 +67,9 @@ class DiffusionConfig(PolicyConfig):
             raise ValueError(f"prediction_type must be one of {PREDICTION_TYPES}, got {self.prediction_type!r}")
         if self.sampler not in SAMPLERS:
             raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if (self.prediction_type == "flow") != (self.sampler in FLOW_SAMPLERS):
+            raise ValueError(f"sampler {self.sampler!r} does not sample prediction_type {self.prediction_type!r}: "
+                             f"'flow' takes {FLOW_SAMPLERS}, the diffusion targets 'ddim' or 'ddpm'")
         if not 1 <= self.num_inference_steps <= self.num_train_timesteps:
             raise ValueError(
                 f"num_inference_steps must be in [1, {self.num_train_timesteps}], got {self.num_inference_steps}"

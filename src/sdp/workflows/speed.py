@@ -213,8 +213,10 @@ def _inference(policy, **settings: Any) -> Iterator[None]:
 
 
 def _ddim(policy, ddim_steps: int) -> contextlib.AbstractContextManager[None]:
-    """Within the block ``policy`` samples with DDIM and ``ddim_steps`` steps (settings restored after)."""
-    return _inference(policy, num_inference_steps=ddim_steps, sampler="ddim")
+    """Within the block ``policy`` samples with DDIM (Euler for a rectified-flow policy) and ``ddim_steps`` steps
+    (settings restored after)."""
+    sampler = "euler" if policy.config.prediction_type == "flow" else "ddim"
+    return _inference(policy, num_inference_steps=ddim_steps, sampler=sampler)
 
 
 def _observation(cfg, batch: int, device: torch.device) -> dict[str, torch.Tensor]:
