@@ -10,8 +10,9 @@ import pytest
 
 from sdp.envs.seeds import EVAL_SEEDS
 from sdp.policies import policy_class
+from sdp.stats import format_rate
 from sdp.workflows.compare.table import cell_status, load_table, run_table, select_cells
-from sdp.workflows.results import load_records
+from sdp.workflows.results import level_counts, load_records
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = {"n_points": 32, "encoder_channels": [8, 16], "encoder_out_channels": 8, "unet_dims": [8, 16],
@@ -142,8 +143,15 @@ def test_cli_lists_the_cells_and_their_state(tmp_path, capsys):
     assert main(["compare", "--table", str(table), "--results", str(tmp_path / "results"),
                  "--out", str(tmp_path / "work"), "--status"]) == 0
     out = capsys.readouterr().out
-    assert "| lift/sdp.json | lift | sdp | x | 0 | 5 | done |" in out
-    assert "| push/dp3.json | push | dp3 | y | 0 | 5 | pending |" in out
+    assert "| lift/sdp.json | lift | sdp | x | 0 | 5 | done | (unreadable: KeyError) |" in out
+    assert "| push/dp3.json | push | dp3 | y | 0 | 5 | pending |  |" in out
+    shipped = ["compare", "--table", str(ROOT / "benchmarks" / "table.json"), "--results", str(ROOT / "results"),
+               "--out", str(tmp_path / "work"), "--only", "push:sdp", "--status"]
+    assert main(shipped) == 0
+    levels = json.loads((ROOT / "results" / "push" / "sdp_seed0.json").read_text())["levels"]
+    rates = "; ".join(f"{lv['tilt_level_deg']:g}: {format_rate(*level_counts(lv))} (50)" for lv in levels)
+    assert f"| push/sdp_seed0.json | push | sdp | SDP (cpu-small recipe) | 0 | 4800 | done | {rates} |" in \
+        capsys.readouterr().out
     with pytest.raises(SystemExit, match="--only 'stack' names no cell"):
         main(["compare", "--table", str(table), "--only", "stack", "--status"])
     with pytest.raises(SystemExit, match="not a readable JSON table file"):

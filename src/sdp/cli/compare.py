@@ -106,8 +106,25 @@ def _run_table(args) -> int:
     results, work = Path(args.results), Path(args.out or "compare")
     if not args.status:
         run_table(cells, results, work, threads=args.threads or 1, progress=args.progress is not False)
-    print("| records | task | policy | label | seed | steps | state |\n|---|---|---|---|---|---|---|")
+    print("| records | task | policy | label | seed | steps | state | success per tilt level |\n"
+          "|---|---|---|---|---|---|---|---|")
     for c in cells:
-        print(f"| {c.record} | {c.task} | {c.policy} | {c.label} | {c.seed} | {c.steps} | "
-              f"{cell_status(c, results, work)} |")
+        state = cell_status(c, results, work)
+        print(f"| {c.record} | {c.task} | {c.policy} | {c.label} | {c.seed} | {c.steps} | {state} | "
+              f"{_rates(results / c.record) if state == 'done' else ''} |")
     return 0
+
+
+def _rates(path) -> str:
+    """``0: 42% [29-56] (50); 15: ...`` of a records file, or why there are none."""
+    import json
+
+    from sdp.stats import format_rate
+    from sdp.workflows.results import level_counts
+
+    try:
+        levels = json.loads(path.read_text())["levels"]
+        return "; ".join(f"{lv['tilt_level_deg']:g}: {format_rate(*level_counts(lv))} ({len(lv['episodes'])})"
+                         for lv in levels)
+    except (OSError, ValueError, KeyError, TypeError, ZeroDivisionError) as e:
+        return f"(unreadable: {type(e).__name__})"
