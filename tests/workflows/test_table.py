@@ -24,7 +24,7 @@ def _table(path: Path, cells: list, defaults: dict | None = None) -> Path:
     return path
 
 
-def test_a_cell_runs_into_a_records_file_and_a_second_run_does_no_work(tmp_path):
+def test_a_cell_runs_into_a_records_file_and_a_second_run_does_no_work(tmp_path, monkeypatch):
     cell = {"task": "lift", "policy": "diffpo", "label": "DiffPo-C tiny", "steps": 4, "eval_every": 2,
             "tune_episodes": 1, "tune_tilts": [0], "record": "lift/diffpo_seed0.json", "preset": None,
             "overrides": TINY, "demos": 2, "demo_seed": 5, "episodes": 1, "tilts": [0, 30], "n_envs": 1}
@@ -48,6 +48,13 @@ def test_a_cell_runs_into_a_records_file_and_a_second_run_does_no_work(tmp_path)
     assert run_table(cells, results, work, progress=False, train_fn=spy, evaluate_fn=spy, collect_fn=spy) == \
         [(cells[0], "done")]
     assert calls == []
+    # the collected file is kept as it is when asked again for as many demos (nothing is collected)
+    import sdp.rollouts.collect as collect
+
+    demos = work / "demos" / "lift2_t15_s5.hdf5"
+    before = demos.read_bytes()
+    monkeypatch.setattr(collect, "collect_demos", lambda *a, **k: pytest.fail("collected again"))
+    assert collect.ensure_demos("lift", 2, 15.0, demos, seed=5) == 2 and demos.read_bytes() == before
 
 
 def test_a_trained_run_is_only_evaluated_and_a_started_one_resumes(tmp_path):

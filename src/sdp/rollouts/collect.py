@@ -23,7 +23,7 @@ import numpy as np
 
 from sdp.geometry.rotations import matrix_to_quat
 
-__all__ = ["rollout_expert", "collect_demos", "CollectResult", "env_args_for"]
+__all__ = ["rollout_expert", "collect_demos", "ensure_demos", "CollectResult", "env_args_for"]
 
 log = logging.getLogger(__name__)
 
@@ -241,3 +241,27 @@ def collect_demos(task: str, episodes: int, tilt_deg: float, out: str | Path, se
         log.warning("only %d of %d demos after %d attempts", writer.n_demos, episodes, attempts)
     writer.finish()
     return CollectResult(writer.n_demos, attempts, failures, time.perf_counter() - t0, str(out))
+
+
+def ensure_demos(task: str, episodes: int, tilt_deg: float, out: str | Path, seed: int = 0, workers: int = 1,
+                 n_points: int = 1024, progress: bool = True) -> int:
+    """Make ``out`` hold at least ``episodes`` expert demos of ``task`` (:func:`collect_demos`): a file that has them
+    is kept as it is, an interrupted one resumed, an unreadable or empty one collected anew. Returns the demos now in
+    the file; raises when the expert could not produce enough."""
+    from sdp.data.demos import list_demos
+
+    out = Path(out)
+    try:
+        have = len(list_demos(out)) if out.is_file() else 0
+    except (OSError, KeyError):
+        have = 0
+    if have >= episodes:
+        log.info("reusing %d demos in %s", have, out)
+        return have
+    out.parent.mkdir(parents=True, exist_ok=True)
+    res = collect_demos(task, episodes, tilt_deg, out, seed=seed, workers=workers, n_points=n_points,
+                        resume=have > 0, overwrite=out.exists() and have == 0, progress=progress)
+    if res.demos < episodes:
+        raise RuntimeError(f"the expert produced only {res.demos} of {episodes} demos of {task} "
+                           f"({res.attempts} attempts)")
+    return res.demos

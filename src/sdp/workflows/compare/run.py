@@ -55,25 +55,10 @@ class CompareResult:
 
 def _collect(config: CompareConfig, task: str, n_points: int, path: Path) -> None:
     """Collect ``config.demos`` expert demos of ``task`` at ``config.demo_tilt`` into ``path`` unless already there."""
-    import h5py
+    from sdp.rollouts.collect import ensure_demos
 
-    from sdp.rollouts.collect import collect_demos
-
-    have = 0
-    if path.exists():
-        try:
-            with h5py.File(path, "r") as f:
-                have = sum(1 for k in f["data"] if k.startswith("demo_"))
-        except (OSError, KeyError):
-            have = 0
-    if have >= config.demos:
-        log.info("reusing %d demos in %s", have, path)
-        return
-    res = collect_demos(task, config.demos, config.demo_tilt, path, seed=0, workers=config.workers, n_points=n_points,
-                        resume=have > 0, overwrite=path.exists() and have == 0, progress=config.progress)
-    if res.demos < config.demos:
-        raise RuntimeError(f"the expert produced only {res.demos} of {config.demos} demos of {task} "
-                           f"({res.attempts} attempts)")
+    ensure_demos(task, config.demos, config.demo_tilt, path, seed=0, workers=config.workers, n_points=n_points,
+                 progress=config.progress)
 
 
 def _train_and_evaluate(config: CompareConfig, spec: PolicySpec, task: str, seed: int, data: Path, plan: Plan,

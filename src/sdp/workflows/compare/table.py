@@ -157,24 +157,9 @@ def cell_status(cell: TableCell, results: Path, work: Path) -> str:
 
 def _collect(cell: TableCell, path: Path, progress: bool) -> None:
     """The cell's demos into ``path``: collected, or an interrupted collection resumed; a complete file is kept."""
-    import h5py
+    from sdp.rollouts.collect import ensure_demos
 
-    from sdp.rollouts.collect import collect_demos
-
-    have = 0
-    if path.is_file():
-        try:
-            with h5py.File(path, "r") as f:
-                have = sum(1 for k in f["data"] if k.startswith("demo_"))
-        except (OSError, KeyError):
-            have = 0
-    if have >= cell.demos:
-        return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    res = collect_demos(cell.task, cell.demos, cell.demo_tilt, path, seed=cell.demo_seed, resume=have > 0,
-                        overwrite=path.exists() and have == 0, progress=progress)
-    if res.demos < cell.demos:
-        raise RuntimeError(f"the expert produced only {res.demos} of {cell.demos} demos of {cell.task}")
+    ensure_demos(cell.task, cell.demos, cell.demo_tilt, path, seed=cell.demo_seed, progress=progress)
 
 
 def _train_config(cell: TableCell, data: Path, run: Path, threads: int | None, progress: bool):
