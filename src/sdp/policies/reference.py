@@ -38,7 +38,7 @@ def compute_loss(policy: SphericalDiffusionPolicy, batch: dict[str, torch.Tensor
     """:meth:`SphericalDiffusionPolicy.compute_loss` (same random draws from the global generator, so the same
     noise and timesteps under the same seed)."""
     can, x0, noise, t, xt = policy._noised(batch)
-    scene = _scene(policy, can).repeat_interleave(policy.config.noise_samples, dim=0)
+    scene = policy.per_noise_sample(_scene(policy, can))
     pred = _denoise(policy, xt, t, scene)
     return policy.scheduler.loss(pred.to(x0.dtype), x0, noise, t, policy.config.loss_weighting)
 

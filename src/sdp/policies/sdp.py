@@ -125,19 +125,24 @@ class SphericalDiffusionPolicy(GripperRelativeFrames, Policy):
         With ``noise_samples`` ``S > 1`` every window's chunk is noised ``S`` times (the batch of the SDTU is ``S B``;
         the encoder's ``B``)."""
         can, x0, noise, t, xt = self._noised(batch)
-        scene = self._scene_condition(can).repeat_interleave(self.config.noise_samples, dim=0)
+        scene = self.per_noise_sample(self._scene_condition(can))
         pred = self._denoise(xt, t, self.denoiser.project_condition(scene))
         # in x0's dtype, also under autocast
         return self.scheduler.loss(pred.to(x0.dtype), x0, noise, t, self.config.loss_weighting)
 
+    def per_noise_sample(self, x: torch.Tensor) -> torch.Tensor:
+        """``x (B, ...)`` repeated for each of the ``noise_samples`` noisings of a window, ``(S B, ...)``; ``x`` itself
+        (no copy) for one."""
+        k = self.config.noise_samples
+        return x if k == 1 else x.repeat_interleave(k, dim=0)
+
     def _noised(self, batch: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor], torch.Tensor, ...]:
         """The loss's inputs: ``(can, x0, noise, t, xt)``, the canonical batch and the internal-layout chunks
         ``(S B, H, A, 13)`` (``S = noise_samples``) clean, their noise, timesteps ``(S B,)`` and noised."""
-        k = self.config.noise_samples
         with full_precision(self.device):  # frames, noise and loss in full precision under autocast (sdp.so3._autocast)
             batch = validate_batch(batch, self.config, with_action=True)
             can = self._canonical(batch)
-            x0 = self._to_internal(batch["action"], can["current"]).repeat_interleave(k, dim=0)
+            x0 = self.per_noise_sample(self._to_internal(batch["action"], can["current"]))
             noise = torch.randn_like(x0)
             t = self.scheduler.sample_timesteps(x0.shape[0], x0.device)
             xt = self.scheduler.add_noise(x0, noise, t)
