@@ -19,12 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.arenas import TableArena
-from robosuite.models.objects import CompositeObject
+from robosuite.models.objects import CompositeBodyObject, CompositeObject
 from robosuite.models.tasks import ManipulationTask
 
 __all__ = ["Part", "composite", "needle_parts", "ring_tripod_parts", "assembly_base_parts", "assembly_piece1_parts",
-           "assembly_piece2_parts", "TableScene", "SdpThreading", "SdpThreePieceAssembly", "NEEDLE", "RING",
-           "ASSEMBLY"]
+           "assembly_piece2_parts", "coffee_machine", "coffee_pod_parts", "TableScene", "SdpThreading",
+           "SdpThreePieceAssembly", "SdpCoffee", "NEEDLE", "RING", "ASSEMBLY", "COFFEE"]
 
 
 @dataclass(frozen=True)
@@ -213,6 +213,121 @@ def assembly_piece2_parts(z: AssemblySize = ASSEMBLY) -> list[Part]:
     return parts
 
 
+# ---- coffee ---------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CoffeeSize:
+    """The coffee machine and its pod (MimicGen's Coffee D0, built from boxes and cylinders). Machine frame: origin on
+    the table top at the centre of the body's footprint, ``z`` up, the front (the pod holder's side) along ``+y``.
+
+    - Body: a 17.3 x 20.1 x 22.1 cm box (MimicGen's body mesh's bounding box); a drip tray 2 cm high, 10 cm deep in
+      front of it.
+    - Pod holder: a cup of 2.95 cm outer and 2.5 cm inner radius, 5.6 cm tall with a 5 mm floor (MimicGen's), its
+      wall 16 boxes; it hangs in front of the body on a bracket, its top just under the closed lid.
+    - Lid: a 5.9 x 8.8 x 1.9 cm plate over the holder on a hinge along the front edge of the body (axis ``x``, 2 cm in
+      front of the body, at the lid's mid-height), 0 (closed) to 120 degrees (MimicGen's range), damping 0.005 (its),
+      and dry friction ``lid_friction`` N m, so that the lid stays where it is put on a tilted table (MimicGen's lid
+      rests on its joint limit under gravity, which a tilted table can undo).
+    - Pod: a cylinder of 2 cm radius under a lip of 2.3 cm radius and 8 mm, 4.62 cm tall in all (MimicGen's pod is a
+      mesh with a 4.86 cm wide bounding box, 4.62 cm tall, the lip widest): 2 mm of clearance on each side at the lip,
+      5 mm at the body. Pod frame: origin at its centre, ``z`` along its axis.
+    """
+
+    body_half: tuple = (0.0865, 0.1005, 0.1105)
+    tray_half: tuple = (0.0865, 0.05, 0.01)
+    lid_half: tuple = (0.0295, 0.044, 0.0095)
+    lid_gap: float = 0.02  # metres between the body's front and the hinge (the lid opens past the body's edge)
+    lid_rise: float = 0.005  # metres of the closed lid's top above the body's top
+    lid_range: float = 2 * np.pi / 3
+    lid_friction: float = 0.03
+    cup_outer: float = 0.0295
+    cup_inner: float = 0.025
+    cup_height: float = 0.056
+    cup_floor: float = 0.005
+    cup_walls: int = 16
+    bracket_half: tuple = (0.01, 0.01305, 0.005)
+    pod_radius: float = 0.02
+    lip_radius: float = 0.023
+    lip_height: float = 0.008
+    pod_height: float = 0.0462
+
+    @property
+    def front(self) -> float:
+        return self.body_half[1]
+
+    @property
+    def hinge(self) -> np.ndarray:
+        """The hinge axis's point in the machine frame (the axis is along ``x``)."""
+        return np.array([0.0, self.front + self.lid_gap, self.lid_top - self.lid_half[2]])
+
+    @property
+    def lid_top(self) -> float:
+        return 2 * self.body_half[2] + self.lid_rise
+
+    @property
+    def lid_bottom(self) -> float:
+        return self.lid_top - 2 * self.lid_half[2]
+
+    @property
+    def cup_centre(self) -> np.ndarray:
+        """The holder's axis at its floor's top (machine frame): where a seated pod's bottom rests."""
+        y = self.front + 2 * self.bracket_half[1] + self.cup_outer
+        return np.array([0.0, y, self.lid_bottom - self.cup_height + self.cup_floor])
+
+
+COFFEE = CoffeeSize()
+_MACHINE_COLOUR = (0.15, 0.15, 0.17, 1.0)
+_HOLDER_COLOUR = (0.80, 0.15, 0.10, 1.0)
+_LID_COLOUR = (0.75, 0.75, 0.78, 1.0)
+_POD_COLOUR = (0.84, 0.84, 0.84, 1.0)
+
+
+def coffee_pod_parts(c: CoffeeSize = COFFEE) -> list[Part]:
+    """The pod's body and its lip (high friction, as MimicGen's, so that it does not turn in the fingers)."""
+    body_h = c.pod_height - c.lip_height
+    return [Part("cylinder", (c.pod_radius, body_h / 2), (0.0, 0.0, -c.pod_height / 2 + body_h / 2), "body",
+                 _POD_COLOUR, friction=1.0),
+            Part("cylinder", (c.lip_radius, c.lip_height / 2), (0.0, 0.0, c.pod_height / 2 - c.lip_height / 2),
+                 "lip", _POD_COLOUR, friction=1.0)]
+
+
+def _holder_parts(c: CoffeeSize) -> list[Part]:
+    """The holder (its floor and wall boxes around the axis) and the bracket that holds it to the body."""
+    centre = c.cup_centre
+    floor_z = centre[2] - c.cup_floor / 2
+    parts = [Part("cylinder", (c.cup_outer, c.cup_floor / 2), (0.0, centre[1], floor_z), "cup_floor",
+                  _HOLDER_COLOUR)]
+    thick = (c.cup_outer - c.cup_inner) / 2
+    mid = c.cup_inner + thick
+    along = c.cup_outer * np.tan(np.pi / c.cup_walls)
+    wall_z = c.lid_bottom - c.cup_height / 2
+    for k in range(c.cup_walls):
+        a = 2 * np.pi * k / c.cup_walls
+        parts.append(Part("box", (thick, along, c.cup_height / 2),
+                          (mid * np.cos(a), centre[1] + mid * np.sin(a), wall_z), f"cup_{k}", _HOLDER_COLOUR,
+                          quat=(float(np.cos(a / 2)), 0.0, 0.0, float(np.sin(a / 2)))))
+    b = c.bracket_half
+    parts.append(Part("box", b, (0.0, c.front + b[1], c.lid_bottom - b[2]), "bracket", _MACHINE_COLOUR))
+    return parts
+
+
+def coffee_machine(name: str = "machine", c: CoffeeSize = COFFEE) -> CompositeBodyObject:
+    """The machine (a static body of the world: body, drip tray, bracket and holder) with the lid as a child body on
+    its hinge (joint ``{name}_lid_root_joint0``; 0 is closed)."""
+    bh, th = c.body_half, c.tray_half
+    frame = [Part("box", bh, (0.0, 0.0, bh[2]), "body", _MACHINE_COLOUR),
+             Part("box", th, (0.0, c.front + th[1], th[2]), "tray", _MACHINE_COLOUR), *_holder_parts(c)]
+    extent = c.front + 2 * th[1]
+    half = ((bh[0], (extent + bh[1]) / 2, c.lid_top / 2))
+    base = composite("frame", frame, half, density=500.0, free=False)
+    lid = composite("lid", [Part("box", c.lid_half, (0.0, 0.0, 0.0), "plate", _LID_COLOUR)], c.lid_half,
+                    density=500.0, free=False)
+    hinge = dict(type="hinge", axis="1 0 0", pos=f"0 {-c.lid_half[1]} 0", limited="true",
+                 range=f"0 {c.lid_range}", damping="0.005", frictionloss=str(c.lid_friction))
+    lid_centre = c.hinge + np.array([0.0, c.lid_half[1], 0.0])
+    return CompositeBodyObject(name=name, objects=[base, lid], object_locations=[(0.0, 0.0, 0.0), tuple(lid_centre)],
+                               joints=None, body_joints={"lid_root": [hinge]})
+
+
 # ---- environments ---------------------------------------------------------------------------------------------------
 class TableScene(ManipulationEnv):
     """One Panda at robosuite's table (0.8 x 0.8 m top, 0.8 m high, as robosuite's Lift and MimicGen's tasks) with the
@@ -276,3 +391,14 @@ class SdpThreePieceAssembly(TableScene):
                 "piece_2": composite("piece_2", assembly_piece2_parts(),
                                      (z.block_half, z.block_half, (z.slot_height + z.top_height) / 2 + z.knob_half),
                                      density=100.0)}
+
+
+class SdpCoffee(TableScene):
+    """The Coffee scene: the machine (static, its lid on a hinge) and the pod (free, density 100 kg/m^3 as MimicGen's:
+    6 g)."""
+
+    def make_objects(self):
+        c = COFFEE
+        return {"machine": coffee_machine("machine"),
+                "pod": composite("pod", coffee_pod_parts(), (c.lip_radius, c.lip_radius, c.pod_height / 2),
+                                 density=100.0)}

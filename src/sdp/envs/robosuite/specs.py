@@ -49,5 +49,12 @@ ROBOSUITE_TASKS: dict[str, TaskSpec] = {
                     "through the ring on a tripod",
             success_text="shaft through the 1.6 cm ring (its centre line crosses the ring plane inside the hole), tip "
                          ">= 2 cm beyond it"),
+        TaskSpec(
+            name="rs-coffee", n_arms=1, max_episode_steps=600, robosuite_env="SdpCoffee",
+            task_class="robosuite.coffee:RsCoffeeTask",
+            summary="Coffee (MimicGen D0, built here): a Panda puts the pod into the machine's holder and closes the "
+                    "hinged lid over it",
+            success_text="pod in the holder (axis within 6.5 mm of the holder's, bottom < 2 cm above its floor, "
+                         "upright within 20 deg) and the lid closed (hinge < 15 deg)"),
     )
 }
