@@ -40,6 +40,7 @@ class RsCoffeeTask(BuiltSceneTask):
     """
 
     name = "rs-coffee"
+    home_offsets = ((-0.12, 0.15, 0.25),)  # over the pod's side: the default home's open hand reaches the machine
     MACHINE_XY = (0.0, -0.10)  # metres, table frame (MimicGen D0)
     MACHINE_YAW = -np.pi / 6
     X_RANGE = (-0.13, -0.07)  # metres, pod centre, table frame (MimicGen D0)
