@@ -1,9 +1,9 @@
-"""sdp._chunking: the soft mask and the re-indexing of the previous chunk for real-time chunking."""
+"""sdp_client.chunking: the soft mask and the re-indexing of the previous chunk for real-time chunking."""
 
 import numpy as np
 import pytest
 
-from sdp._chunking import aligned_plan, soft_mask
+from sdp_client.chunking import aligned_plan, soft_mask
 
 
 def test_soft_mask_is_one_then_decays_then_zero():

@@ -28,6 +28,10 @@ MOVED: dict[str, str] = {
     "sdp.diagnose": "sdp.workflows.diagnose",
     "sdp.selfcheck": "sdp.workflows.selfcheck",
     **{f"sdp.envs.{m}": f"sdp.rollouts.{m}" for m in ("runner", "records", "collect", "pool", "recording", "controls")},
+    "sdp.serving.protocol": "sdp_client.protocol",
+    "sdp.serving.client": "sdp_client.client",
+    "sdp._chunking": "sdp_client.chunking",
+    "sdp._keys": "sdp_client.keys",
 }
 
 

@@ -1,10 +1,10 @@
 """``from sdp.client import PolicyClient``: the client of ``sdp serve`` for the robot computer (no torch needed).
 
-See :mod:`sdp.serving.client` for the synchronous and asynchronous control-step modes and
-:mod:`sdp.serving.protocol` for the wire format.
+See :mod:`sdp_client.client` for the synchronous and asynchronous control-step modes and
+:mod:`sdp_client.protocol` for the wire format.
 """
 
-from sdp.serving.client import PolicyClient
-from sdp.serving.protocol import ProtocolError, RemoteError
+from sdp_client.client import PolicyClient
+from sdp_client.protocol import ProtocolError, RemoteError
 
 __all__ = ["PolicyClient", "RemoteError", "ProtocolError"]

@@ -1,5 +1,5 @@
 """Shared by the serving tests: the small fitted SDP they serve (saved as a run folder) and stopping a served
-subprocess."""
+subprocess (conftest.py's fixtures ``run_dir`` and ``served`` use them)."""
 
 import pathlib
 import subprocess

@@ -20,8 +20,8 @@ from policy_fixtures import SMALL_SDP, make_obs  # noqa: E402
 from serve_fixtures import small_sdp  # noqa: E402
 
 from sdp.cli import serve as serve_cli  # noqa: E402
-from sdp.serving.protocol import MAX_ERROR_CHARS, encode_array, pack  # noqa: E402
 from sdp.serving.server import Limits, PolicyServer, RefusalLog, is_loopback  # noqa: E402
+from sdp_client.protocol import MAX_ERROR_CHARS, encode_array, pack  # noqa: E402
 
 TIMEOUT_MS = 60_000
 

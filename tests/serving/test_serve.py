@@ -16,40 +16,16 @@ import zmq
 
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1] / "policies"))
 from policy_fixtures import SMALL_SDP, make_obs  # noqa: E402
-from serve_fixtures import save_run, stop  # noqa: E402
 
 from sdp.client import PolicyClient, RemoteError  # noqa: E402
-from sdp.serving.protocol import OBS_KEYS, encode_array, pack  # noqa: E402
 from sdp.serving.server import PolicyServer  # noqa: E402
+from sdp_client.protocol import OBS_KEYS, encode_array, pack  # noqa: E402
 
 TIMEOUT_S = 60.0
 
 
 def _numpy(obs):
     return {k: v.numpy() for k, v in obs.items()}
-
-
-@pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    return save_run(tmp_path_factory.mktemp("run"))
-
-
-@pytest.fixture(scope="module")
-def served(run_dir):
-    """``sdp serve --port 0`` in a subprocess; yields its port. Stops after a bounded number of requests or here."""
-    proc = subprocess.Popen([sys.executable, "-m", "sdp", "serve", "--run", str(run_dir), "--port", "0",
-                             "--max-requests", "500", "--threads", "1"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    line = ""
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if line.startswith("serving") or not line:
-            break
-    assert line.startswith("serving"), f"sdp serve did not start: {line!r}"
-    port = int(line.strip().rsplit(":", 1)[1])
-    yield port
-    stop(proc)
 
 
 def _local(run_dir):
@@ -362,7 +338,7 @@ class GuideRecordingPolicy(ScriptedPolicy):
 
 
 def test_real_time_chunking_sends_the_previous_chunk_aligned_to_the_new_steps():
-    from sdp._chunking import soft_mask
+    from sdp_client.chunking import soft_mask
 
     policy = GuideRecordingPolicy()
     server, close = _serve_in_thread(policy)

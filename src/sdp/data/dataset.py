@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from sdp._keys import OBS_KEYS
+from sdp_client.keys import OBS_KEYS
 
 from . import cache as _cache
 from .episodes import Episode, check_orientation_key, iter_episodes

@@ -21,7 +21,7 @@ from safetensors.torch import save as save_safetensors
 from torch import nn
 
 from sdp._atomic import atomic_write_bytes
-from sdp._keys import OBS_KEYS
+from sdp_client.keys import OBS_KEYS
 
 from .config import PolicyConfig
 from .guidance import PrefixGuide

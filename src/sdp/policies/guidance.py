@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import torch
 
-from sdp._chunking import soft_mask
+from sdp_client.chunking import soft_mask
 
 from .diffusion import NoiseScheduler
 
@@ -38,7 +38,7 @@ GUIDE_METHODS = ("guided", "replace")
 
 
 def prefix_weights(horizon: int, frozen: int, overlap: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
-    """The soft mask ``(horizon,)`` of real-time chunking (:func:`sdp._chunking.soft_mask`): 1 on the first
+    """The soft mask ``(horizon,)`` of real-time chunking (:func:`sdp_client.chunking.soft_mask`): 1 on the first
     ``frozen`` steps, an exponential decay over ``frozen .. overlap - 1`` (the rest of the previous plan), 0 after."""
     return torch.from_numpy(soft_mask(horizon, frozen, overlap)).to(dtype)
 

@@ -31,9 +31,9 @@ from typing import Any
 
 import numpy as np
 
-from sdp._keys import OBS_KEYS
 from sdp.envs.scene import OVERVIEW_CAMERA
 from sdp.envs.seeds import EVAL_SEED
+from sdp_client.keys import OBS_KEYS
 
 from .recording import caption_frames, save_gif, save_mp4, save_strip, video_caption
 

@@ -10,7 +10,7 @@ byte string's length (:class:`Bounds`). A message's decoded size is then a small
 pass one decodes the small top-level fields (``v``, ``id``, ``op``, ``token``, ``seed``) and only locates the bodies
 (``obs``, ``initial_noise``, ``guide``) by skipping them (a skip builds nothing); pass two (:meth:`Request.body`,
 called after the caller's checks) decodes a body. Every violation raises
-:class:`~sdp.serving.protocol.ProtocolError` naming the field, the bound and what was found; attacker-chosen text
+:class:`~sdp_client.protocol.ProtocolError` naming the field, the bound and what was found; attacker-chosen text
 in a message is shortened (:func:`short`).
 """
 
@@ -21,13 +21,13 @@ from typing import Any
 
 import msgpack
 
-from .protocol import MAX_NDIM, VERSION, ProtocolError
+from sdp_client.protocol import MAX_NDIM, VERSION, ProtocolError
 
 __all__ = ["Bounds", "REQUEST_BOUNDS", "REQUEST_KEYS", "MAX_ID", "BoundedReader", "Request",
            "read_request", "short"]
 
 REQUEST_KEYS = ("v", "id", "op", "token", "obs", "initial_noise", "seed", "guide")
-"""Every key a request may carry (:mod:`sdp.serving.protocol`)."""
+"""Every key a request may carry (:mod:`sdp_client.protocol`)."""
 _BODIES = ("obs", "initial_noise", "guide")
 MAX_ID = 2**63 - 1
 """Request ids are ints in ``[0, MAX_ID]``; anything else is refused and never echoed back."""

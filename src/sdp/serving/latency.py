@@ -9,7 +9,8 @@ import statistics
 import threading
 import time
 
-from .client import PolicyClient
+from sdp_client.client import PolicyClient
+
 from .server import Limits, PolicyServer, synthetic_observation
 
 __all__ = ["synthetic_observation", "measure_latency", "format_latency"]

@@ -1,6 +1,6 @@
 """A trained policy served over the network: ``sdp serve --run RUN_DIR`` or ``PolicyServer(policy).serve()``.
 
-One ZeroMQ ROUTER socket (messages: :mod:`sdp.serving.protocol`) serves any number of clients, one request at a
+One ZeroMQ ROUTER socket (messages: :mod:`sdp_client.protocol`) serves any number of clients, one request at a
 time, each connection getting an equal share of the requests answered (:mod:`sdp.serving.fair`: the waiting request
 of the connection with the fewest answered so far goes first, so a connection that pipelines many requests delays the
 others by one at a time). The server keeps no episode state: a request carries the
@@ -22,7 +22,7 @@ bounds:
   the trace cache is then frozen (:meth:`~sdp.policies.base.Policy.freeze_traces`): other shapes run eagerly, with
   the same numbers, so that a stream of new shapes cannot grow memory;
 - replies: the echoed ``id`` is an int (else refused and not echoed), error texts are cut to
-  :data:`~sdp.serving.protocol.MAX_ERROR_CHARS` characters;
+  :data:`~sdp_client.protocol.MAX_ERROR_CHARS` characters;
 - every refusal is logged with the peer's address and the reason, rate-limited (:class:`RefusalLog`).
 
 A valid request that the policy refuses gets an error reply with the same message the local API raises (the
@@ -42,9 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from .bounded import Request, read_request, short
-from .fair import FairQueue
-from .protocol import (
+from sdp_client.protocol import (
     DEFAULT_MAX_MESSAGE_BYTES,
     OBS_KEYS,
     OPS,
@@ -55,6 +53,9 @@ from .protocol import (
     error_text,
     pack,
 )
+
+from .bounded import Request, read_request, short
+from .fair import FairQueue
 
 __all__ = ["PolicyServer", "Limits", "RefusalLog", "QUEUE_PER_PEER", "synthetic_observation", "is_loopback"]
 

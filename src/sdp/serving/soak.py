@@ -20,8 +20,8 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from .client import PolicyClient
-from .protocol import encode_array, pack
+from sdp_client.client import PolicyClient
+from sdp_client.protocol import encode_array, pack
 
 __all__ = ["Attack", "hostile_requests", "SoakResult", "soak", "rss_mib"]
 

@@ -1,7 +1,7 @@
 """Episodes in wall-clock time through a policy server: what inference latency costs a robot.
 
 :func:`realtime_episodes` drives one benchmark env the way a robot runs: the controller ticks at ``control_hz``
-whether or not the policy has an action ready. Each tick asks the client (:class:`~sdp.serving.client.PolicyClient`,
+whether or not the policy has an action ready. Each tick asks the client (:class:`~sdp_client.client.PolicyClient`,
 synchronous or asynchronous) for the step's action; while a call blocks, the ticks that pass execute the last command
 again (the arm holds its target), and they count against the task's step limit as real time would. So a slow policy
 with synchronous inference stops and starts, and runs out of time; asynchronous inference executes the current chunk

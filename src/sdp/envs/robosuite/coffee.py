@@ -134,8 +134,8 @@ class RsCoffeeTask(BuiltSceneTask):
         """Grasp the pod near its top from above, closing along the hinge's axis (the hand is thin across it, so it
         passes in front of the open lid), lift it clear of the holder, carry it over the holder, wait until it is
         still, re-centre it from its measured pose (twice), lower it ``RELEASE_IN`` into the holder and let it drop in;
-        then, the fingers closed, go up, back over the open lid, down behind it, push it forward past upright and press it shut
-        from above, and hold."""
+        then, the fingers closed, go up, back over the open lid, down behind it, push it forward past upright and
+        press it shut from above, and hold."""
         c = scenes.COFFEE
         speed = rng.uniform(0.8, 1.25)
         m = _CoffeeMoves(self, sim.table, rng)

@@ -1,4 +1,4 @@
-"""The wire format between :class:`~sdp.serving.client.PolicyClient` and :class:`~sdp.serving.server.PolicyServer`.
+"""The wire format between :class:`~sdp_client.client.PolicyClient` and :class:`~sdp.serving.server.PolicyServer`.
 
 One message is one ZeroMQ frame holding one msgpack map; arrays travel as maps with an explicit header, never pickled::
 
@@ -24,7 +24,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from sdp._keys import OBS_KEYS
+from .keys import OBS_KEYS
 
 __all__ = ["VERSION", "OPS", "OBS_KEYS", "DTYPES", "MAX_NDIM", "DEFAULT_MAX_MESSAGE_BYTES", "MAX_ERROR_CHARS",
            "ProtocolError", "RemoteError", "encode_array", "decode_array", "pack", "unpack", "error_text",

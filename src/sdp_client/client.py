@@ -16,8 +16,8 @@ Why only the executed part: the later actions of a chunk are predictions further
 executing them measurably lowers success (docs/deployment.md).
 
 Real-time chunking (``guide="guided"`` or ``"replace"``, either mode): every request after an episode's first carries
-the previous chunk re-indexed to the new request's steps and its soft mask (:func:`sdp._chunking.aligned_plan`): the
-past steps and the actions still queued (which the robot executes while the server samples) frozen, the rest of the
+the previous chunk re-indexed to the new request's steps and its soft mask (:func:`sdp_client.chunking.aligned_plan`):
+the past steps and the actions still queued (which the robot executes while the server samples) frozen, the rest of the
 previous chunk's horizon decaying. The server samples the new chunk consistently with it
 (:mod:`sdp.policies.guidance`), so the switch to a new chunk continues the motion instead of jumping to another
 sample.
@@ -27,7 +27,7 @@ Timeline of an asynchronous switch (``To = 2``, ``n_action_steps = 8``, ``thresh
     step s:    4 actions left -> request with observations o[s-1], o[s]; execute the old a[s]
     step s+3:  the chunk c arrives (c[To-1] is the action for step s) -> the queue becomes c[To-1+3 : To-1+8]
 
-Errors: a refused request raises :class:`~sdp.serving.protocol.RemoteError` with the server's message (the same
+Errors: a refused request raises :class:`~sdp_client.protocol.RemoteError` with the server's message (the same
 message the local API raises); no reply within ``timeout_s`` raises ``TimeoutError``.
 """
 
@@ -42,8 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from sdp._chunking import aligned_plan
-
+from .chunking import aligned_plan
 from .protocol import (
     DEFAULT_MAX_MESSAGE_BYTES,
     OBS_KEYS,
@@ -186,7 +185,7 @@ class PolicyClient:
         """``{"action": (B, H, A, 13)}`` for observation histories ``obs`` (keys of ``OBS_KEYS``, each ``(B, To,
         ...)``); ``initial_noise`` ``(B, H, A, 13)`` or ``seed`` fix the sampler's noise on the server. ``guide``:
         ``{"actions": (B, H, A, 13), "weights": (H,), "method": ..., "max_weight": ...}``, a previous plan to agree
-        with (:class:`sdp.policies.guidance.PrefixGuide`; :func:`sdp._chunking.aligned_plan` builds one)."""
+        with (:class:`sdp.policies.guidance.PrefixGuide`; :func:`sdp_client.chunking.aligned_plan` builds one)."""
         result = self.request(self._predict_message(obs, initial_noise, seed, guide))
         return {"action": decode_array(result["action"], "action")}
 

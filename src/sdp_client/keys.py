@@ -1,5 +1,5 @@
 """The observation keys of every policy, dataset window, rollout and request: one definition, imported by
-``sdp.policies.base``, ``sdp.data.dataset``, ``sdp.rollouts.runner`` and ``sdp.serving.protocol`` (torch-free, so
+``sdp.policies.base``, ``sdp.data.dataset``, ``sdp.rollouts.runner`` and ``sdp_client.protocol`` (torch-free, so
 that the robot-side client can import it).
 
 Shapes, per observation step (a history adds ``To`` after the batch axis; frames: the world frame of the scene)::
