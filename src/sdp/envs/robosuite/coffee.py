@@ -62,7 +62,6 @@ class RsCoffeeTask(BuiltSceneTask):
         hinge = m.joint(machine.joints[0])
         self.hinge_qadr, self.hinge_dadr = int(hinge.qposadr[0]), int(hinge.dofadr[0])
         self.machine_geoms = {m.geom(g).id for g in machine.contact_geoms}
-        self.lid_geoms = {g for g in self.machine_geoms if m.geom_bodyid[g] == self.lid}
         self.pod = int(env.obj_body_id["pod"])
         self.pod_joint = pod.joints[0]
         self.pod_geoms = {m.geom(g).id for g in pod.contact_geoms}
@@ -176,7 +175,7 @@ class _CoffeeMoves:
 
     def __init__(self, task: RsCoffeeTask, tab, rng):
         self.task, self.tab = task, tab
-        self.offset = self.R_off = None
+        self.offset = None  # the pod's centre in the TCP frame, measured before the carry
         self.push_height = rng.uniform(0.04, 0.05)  # fingertips above the hinge during the push
         self.push_to = rng.uniform(0.025, 0.035)  # TCP in front of the hinge at the end of the push
         self.press_at = rng.uniform(0.035, 0.05)  # TCP in front of the hinge while pressing
@@ -202,7 +201,7 @@ class _CoffeeMoves:
 
     def carry(self, s):
         c = scenes.COFFEE
-        self.offset, self.R_off = in_hand_offset(s, self.task.pod)
+        self.offset, _ = in_hand_offset(s, self.task.pod)
         return self.pod_target(s, c.cup_height - c.cup_floor + self.task.CARRY_CLEAR)
 
     def centre(self, s):
