@@ -38,6 +38,17 @@ def assert_replays(env, seed: int, info: dict, actions: np.ndarray, metrics: tup
         assert replay[k] == pytest.approx(info[k], abs=atol), k
 
 
+def check_expert_replays(env, seed: int, metrics: tuple[str, ...], steep: bool = True) -> None:
+    """At tilt level 30: the expert's episode from ``seed`` succeeds before the step limit (with ``steep``, on a table
+    tilted more than 15 degrees), and its actions replayed from the same reset succeed at the same last step with the
+    same ``metrics`` (:func:`assert_replays`): the episode is a function of the seed and the actions alone."""
+    env.tilt_deg = 30.0
+    info, actions = run_expert(env, seed=seed)
+    assert info["success"] and info["step"] == len(actions) < env.max_episode_steps
+    assert abs(info["tilt_deg"]) > 15.0 or not steep
+    assert_replays(env, seed, info, actions, metrics)
+
+
 def collect_and_validate(task: str, out, n_arms: int = 1, tilt: float = 15.0, n_points: int = 64, **kwargs):
     """Collect 2 demos of ``task`` into ``out`` (``kwargs`` go to ``collect_demos``); the validator finds no problem
     and the file names the task and holds ``n_points`` points and ``7 n_arms`` action columns per frame. Returns the

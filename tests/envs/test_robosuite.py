@@ -9,7 +9,7 @@ import sys
 import h5py
 import numpy as np
 import pytest
-from _robosuite_cases import assert_replays, collect_and_validate, hold_action, run_expert
+from _robosuite_cases import check_expert_replays, collect_and_validate, hold_action
 
 from sdp.envs import TASKS, make_env
 from sdp.envs.robosuite import INSTALL_HINT, available
@@ -102,10 +102,7 @@ def test_action_frame_is_the_observation_frame(env):
 
 @needs_robosuite
 def test_expert_actions_replay_to_the_same_success(env):
-    env.tilt_deg = 30.0
-    info, actions = run_expert(env, seed=3)
-    assert info["success"] and info["step"] == len(actions) < env.max_episode_steps
-    assert_replays(env, 3, info, actions, ("lift_height",))  # the same episode, exactly
+    check_expert_replays(env, 3, ("lift_height",))
 
 
 @needs_robosuite

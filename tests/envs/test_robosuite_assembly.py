@@ -6,11 +6,10 @@ generic checks on it too when robosuite is installed."""
 import numpy as np
 import pytest
 from _robosuite_cases import (
-    assert_replays,
+    check_expert_replays,
     collect_and_validate,
     hold_action,
     robosuite_env,
-    run_expert,
     train_and_evaluate,
 )
 
@@ -112,10 +111,7 @@ def test_success_is_both_pieces_seated(env):
 
 @needs_robosuite
 def test_expert_actions_replay_to_the_same_success(env):
-    env.tilt_deg = 30.0
-    info, actions = run_expert(env, seed=1)
-    assert info["success"] and info["step"] == len(actions) < env.max_episode_steps
-    assert_replays(env, 1, info, actions, ("piece1_offset", "piece2_offset"))
+    check_expert_replays(env, 1, ("piece1_offset", "piece2_offset"), steep=False)
 
 
 @needs_robosuite

@@ -4,7 +4,7 @@ validation. tests/envs/test_tasks.py runs its generic checks on ``rs-square`` to
 
 import numpy as np
 import pytest
-from _robosuite_cases import assert_replays, collect_and_validate, hold_action, robosuite_env, run_expert
+from _robosuite_cases import check_expert_replays, collect_and_validate, hold_action, robosuite_env
 
 from sdp.envs import make_env
 from sdp.envs.robosuite import INSTALL_HINT, available
@@ -133,11 +133,7 @@ def test_held_nut_is_no_success(env):
 
 @needs_robosuite
 def test_expert_actions_replay_to_the_same_success(env):
-    env.tilt_deg = 30.0
-    info, actions = run_expert(env, seed=3)
-    assert info["success"] and info["step"] == len(actions) < env.max_episode_steps
-    assert abs(info["tilt_deg"]) > 15.0
-    assert_replays(env, 3, info, actions, ("nut_height", "peg_offset"))  # the same episode, exactly
+    check_expert_replays(env, 3, ("nut_height", "peg_offset"))
 
 
 @needs_robosuite

@@ -5,7 +5,7 @@ expert's actions, collection -> validation. tests/envs/test_tasks.py runs its ge
 
 import numpy as np
 import pytest
-from _robosuite_cases import assert_replays, collect_and_validate, hold_action, run_expert
+from _robosuite_cases import check_expert_replays, collect_and_validate, hold_action
 
 from sdp.envs import GYM_IDS, TASKS, make_env
 from sdp.envs.robosuite import INSTALL_HINT, available
@@ -134,10 +134,7 @@ def test_held_cube_is_no_success(env):
 
 @needs_robosuite
 def test_expert_actions_replay_to_the_same_success(env):
-    env.tilt_deg = 30.0
-    info, actions = run_expert(env, seed=3)
-    assert info["success"] and info["step"] == len(actions) < env.max_episode_steps
-    assert_replays(env, 3, info, actions, ("lateral_offset",))  # the same episode, exactly
+    check_expert_replays(env, 3, ("lateral_offset",))
 
 
 @needs_robosuite

@@ -6,11 +6,10 @@ on it too when robosuite is installed."""
 import numpy as np
 import pytest
 from _robosuite_cases import (
-    assert_replays,
+    check_expert_replays,
     collect_and_validate,
     hold_action,
     robosuite_env,
-    run_expert,
     train_and_evaluate,
 )
 
@@ -116,11 +115,7 @@ def test_success_is_the_shaft_through_the_hole(env):
 
 @needs_robosuite
 def test_expert_actions_replay_to_the_same_success(env):
-    env.tilt_deg = 30.0
-    info, actions = run_expert(env, seed=3)
-    assert info["success"] and info["step"] == len(actions) < env.max_episode_steps
-    assert abs(info["tilt_deg"]) > 15.0
-    assert_replays(env, 3, info, actions, ("tip_past_ring", "ring_offset"))
+    check_expert_replays(env, 3, ("tip_past_ring", "ring_offset"))
 
 
 @needs_robosuite
