@@ -69,7 +69,7 @@ class RsCoffeeTask(BuiltSceneTask):
 
     def place(self, sim, rng, forced: dict | None = None) -> dict:
         tab = sim.table
-        sim.model.body_pos[self.machine] = tab.to_world([*self.MACHINE_XY, 0.0])
+        sim.model.body_pos[self.machine] = tab.to_world(self.machine_origin())
         sim.model.body_quat[self.machine] = mj_mat_to_quat(tab.R @ rot_z(self.MACHINE_YAW))
         sim.data.qpos[self.hinge_qadr] = self.LID_OPEN
         sim.data.qvel[self.hinge_dadr] = 0.0
@@ -81,14 +81,18 @@ class RsCoffeeTask(BuiltSceneTask):
         """The machine's rotation in the table frame."""
         return rot_z(self.MACHINE_YAW)
 
+    def machine_origin(self) -> np.ndarray:
+        """The machine's origin (3,) in the table frame (on the top)."""
+        return np.array([*self.MACHINE_XY, 0.0])
+
     def to_table(self, p_machine) -> np.ndarray:
         """A machine-frame point (3,) in the table frame."""
-        return np.array([*self.MACHINE_XY, 0.0]) + self.machine_R() @ np.asarray(p_machine, dtype=np.float64)
+        return self.machine_origin() + self.machine_R() @ np.asarray(p_machine, dtype=np.float64)
 
     def pod_in_machine(self, sim) -> tuple[np.ndarray, np.ndarray]:
         """The pod's centre (3,) and axis (3,) in the machine frame."""
         tab, Rm = sim.table, self.machine_R()
-        p = Rm.T @ (tab.to_table(sim.data.xpos[self.pod]) - np.array([*self.MACHINE_XY, 0.0]))
+        p = Rm.T @ (tab.to_table(sim.data.xpos[self.pod]) - self.machine_origin())
         axis = Rm.T @ tab.R.T @ sim.data.xmat[self.pod].reshape(3, 3)[:, 2]
         return p, axis
 
@@ -184,12 +188,17 @@ class _CoffeeMoves:
         """The TCP pointing into the table, closing along the hinge's axis."""
         return down_rotation(self.tab.R, self.task.MACHINE_YAW)
 
-    def pod_target(self, s, bottom: float):
-        """The TCP that puts the pod's axis on the holder's with its bottom ``bottom`` above the holder's floor."""
+    def hover_centre(self) -> np.ndarray:
+        """Where the pod's centre goes over the holder before the insertion (machine frame): on the holder's axis, its
+        bottom ``CARRY_CLEAR`` above the rim."""
         c = scenes.COFFEE
+        return c.cup_centre + np.array([0.0, 0.0, c.cup_height - c.cup_floor + self.task.CARRY_CLEAR
+                                        + c.pod_height / 2])
+
+    def pod_target(self, s):
+        """The TCP that puts the pod's centre at :meth:`hover_centre`, the hand's rotation kept."""
         R_tcp = s.command[1][0]
-        centre = c.cup_centre + np.array([0.0, 0.0, bottom + c.pod_height / 2])
-        p = self.tab.to_world(self.task.to_table(centre))
+        p = self.tab.to_world(self.task.to_table(self.hover_centre()))
         return (p - R_tcp @ self.offset)[None], R_tcp[None]
 
     def lift(self, s):
@@ -200,18 +209,14 @@ class _CoffeeMoves:
         return (p[0] + (top - h) * self.tab.normal)[None], R[0][None]
 
     def carry(self, s):
-        c = scenes.COFFEE
         self.offset, _ = in_hand_offset(s, self.task.pod)
-        return self.pod_target(s, c.cup_height - c.cup_floor + self.task.CARRY_CLEAR)
+        return self.pod_target(s)
 
     def centre(self, s):
         """The command moved by the pod's remaining error over the holder's axis (table frame, at most 3 cm)."""
-        c = scenes.COFFEE
         p_cmd, R_cmd = s.command
         p, _ = self.task.pod_in_machine(s)
-        goal = c.cup_centre + np.array([0.0, 0.0, c.cup_height - c.cup_floor + self.task.CARRY_CLEAR
-                                        + c.pod_height / 2])
-        e = self.task.machine_R() @ (goal - p)
+        e = self.task.machine_R() @ (self.hover_centre() - p)
         e = e * min(1.0, 0.03 / max(float(np.linalg.norm(e)), 1e-9))
         return (p_cmd[0] + self.tab.R @ e)[None], R_cmd[0][None]
 
