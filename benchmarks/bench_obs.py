@@ -19,6 +19,8 @@ import time
 
 import numpy as np
 
+from sdp.experts import make_expert
+
 
 def bench_task(task: str, steps: int, n_points: int, width: int, height: int, tilt: float) -> dict[str, np.ndarray]:
     from sdp.envs import make_env
@@ -28,7 +30,7 @@ def bench_task(task: str, steps: int, n_points: int, width: int, height: int, ti
     try:
         seed = 0
         env.reset(seed=seed)
-        expert = env.make_expert()
+        expert = make_expert(env)
         for _ in range(steps):
             t0 = time.perf_counter()
             _, _, terminated, truncated, _ = env.step(expert.act())
@@ -43,7 +45,7 @@ def bench_task(task: str, steps: int, n_points: int, width: int, height: int, ti
             if terminated or truncated:
                 seed += 1
                 env.reset(seed=seed)
-                expert = env.make_expert()
+                expert = make_expert(env)
     finally:
         env.close()
     return {k: np.asarray(v) for k, v in rec.items()}

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "policies"))
-sys.path.insert(0, str(Path(__file__).resolve().parent / "train"))
+sys.path.insert(0, str(Path(__file__).resolve().parent / "training"))
 from _demo_files import write_demo_file  # noqa: E402
 from policy_fixtures import SMALL_SDP, make_batch  # noqa: E402
 

@@ -32,6 +32,8 @@ MOVED: dict[str, str] = {
     "sdp.serving.client": "sdp_client.client",
     "sdp._chunking": "sdp_client.chunking",
     "sdp._keys": "sdp_client.keys",
+    "sdp.envs.experts": "sdp.experts",
+    **{f"sdp.envs.experts.{m}": f"sdp.experts.{m}" for m in ("base", "primitives", "policy")},
 }
 
 
@@ -59,6 +61,8 @@ class _Alias(importlib.abc.MetaPathFinder, importlib.abc.Loader):
 
 
 def install() -> None:
-    """Add the alias finder to ``sys.meta_path`` once (after the normal finders: a real module always wins)."""
+    """Add the alias finder to ``sys.meta_path`` once, first: it answers only the old names, which no longer exist as
+    files, and after the path finder a child of a moved package (``sdp.envs.experts.base``) would load a second copy
+    of the new module from the new package's folder (its ``__path__``)."""
     if not any(isinstance(f, _Alias) for f in sys.meta_path):
-        sys.meta_path.append(_Alias())
+        sys.meta_path.insert(0, _Alias())

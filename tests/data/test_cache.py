@@ -23,7 +23,7 @@ from sdp.data.cache import CACHE_ENV, file_digest, open_or_build, resolve_cache_
 from sdp.data.dataset import DemoDataset
 
 _spec = importlib.util.spec_from_file_location(
-    "_demo_files", pathlib.Path(__file__).resolve().parents[1] / "train" / "_demo_files.py")
+    "_demo_files", pathlib.Path(__file__).resolve().parents[1] / "training" / "_demo_files.py")
 _demo_files = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_demo_files)
 write_demo_file = _demo_files.write_demo_file

@@ -16,7 +16,7 @@ from sdp.data.sequence import window_starts
 from sdp.geometry.rotations import axis_angle_to_matrix, rot_z
 
 _spec = importlib.util.spec_from_file_location(
-    "_demo_files", pathlib.Path(__file__).resolve().parents[1] / "train" / "_demo_files.py")
+    "_demo_files", pathlib.Path(__file__).resolve().parents[1] / "training" / "_demo_files.py")
 _demo_files = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_demo_files)
 write_demo_file = _demo_files.write_demo_file

@@ -20,7 +20,7 @@ from sdp.geometry.rotations import matrix_to_quat, quat_to_matrix, rot_z
 from sdp.training import TrainConfig
 
 _spec = importlib.util.spec_from_file_location(
-    "_demo_files", pathlib.Path(__file__).resolve().parents[1] / "train" / "_demo_files.py")
+    "_demo_files", pathlib.Path(__file__).resolve().parents[1] / "training" / "_demo_files.py")
 _demo_files = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_demo_files)
 

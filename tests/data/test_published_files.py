@@ -1,7 +1,7 @@
 """The published EquiDiff / SDP point-cloud files (``*_pc_abs.hdf5``) load without conversion; the same file before
 EquiDiff's conversion (robomimic's delta actions) is refused naming the conversion; 0-255 colours are divided by 255;
 xyz-only clouds are refused with the reason. The files are written in the test, in the published layout
-(``tests/train/_demo_files.py``: key names, dtypes, compression, attributes, the ``mask`` group)."""
+(``tests/training/_demo_files.py``: key names, dtypes, compression, attributes, the ``mask`` group)."""
 
 import importlib.util
 import json
@@ -19,7 +19,7 @@ from sdp.data.validate import validate_file
 from sdp.geometry.rotations import axis_angle_to_matrix, quat_to_matrix
 
 _spec = importlib.util.spec_from_file_location(
-    "_demo_files", pathlib.Path(__file__).resolve().parents[1] / "train" / "_demo_files.py")
+    "_demo_files", pathlib.Path(__file__).resolve().parents[1] / "training" / "_demo_files.py")
 _demo_files = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(_demo_files)
 write_published_file = _demo_files.write_published_file

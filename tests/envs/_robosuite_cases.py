@@ -7,6 +7,8 @@ import h5py
 import numpy as np
 import pytest
 
+from sdp.experts import make_expert
+
 
 def hold_action(obs, g: float = -1.0) -> np.ndarray:
     """``(A, 13)``: stay at the observed TCP poses, gripper command ``g``."""
@@ -17,7 +19,7 @@ def hold_action(obs, g: float = -1.0) -> np.ndarray:
 def run_expert(env, seed: int) -> tuple[dict, np.ndarray]:
     """The expert's episode from ``reset(seed=seed)``: the last ``info`` and the actions ``(T, A, 13)``."""
     env.reset(seed=seed)
-    expert = env.make_expert()
+    expert = make_expert(env)
     actions = []
     for _ in range(env.max_episode_steps):
         actions.append(expert.act())

@@ -4,9 +4,11 @@ import numpy as np
 import pytest
 
 from sdp.envs import make_env
-from sdp.envs.experts.base import down_rotation
 from sdp.envs.gripper import TIP_OFFSET
-from sdp.envs.tasks.lever import AIM, HOLD, POST_H, SECTOR
+from sdp.envs.tasks.lever import HOLD, POST_H, SECTOR
+from sdp.experts import make_expert
+from sdp.experts.base import down_rotation
+from sdp.experts.lever import AIM
 from sdp.rollouts.controls import RandomSweepPolicy
 from sdp.rollouts.runner import run_episodes
 
@@ -36,7 +38,7 @@ def test_expert_turns_into_sector(env, tilt, seeds):
     env.tilt_deg = tilt
     for seed in seeds:
         env.reset(seed=seed)
-        expert = env.make_expert()
+        expert = make_expert(env)
         for _ in range(env.max_episode_steps):
             _, _, terminated, truncated, info = env.step(expert.act())
             if terminated or truncated:

@@ -13,6 +13,7 @@ from _robosuite_cases import check_expert_replays, collect_and_validate, hold_ac
 
 from sdp.envs import TASKS, make_env
 from sdp.envs.robosuite import INSTALL_HINT, available
+from sdp.experts import make_expert
 
 needs_robosuite = pytest.mark.skipif(not available(), reason=f"robosuite not installed ({INSTALL_HINT})")
 
@@ -136,7 +137,7 @@ def test_validator_names_the_hand_body_offset_of_robosuite_keys(env, tmp_path):
 
     env.tilt_deg = 15.0
     obs, _ = env.reset(seed=4)
-    expert, sim = env.make_expert(), env.sim
+    expert, sim = make_expert(env), env.sim
     hand = sim.model.body(sim.arms[0].robot.robot_model.eef_name["right"]).id
     rows = {k: [] for k in ("robot0_eef_pos", "robot0_eef_quat", "robot0_eef_quat_site", "robot0_gripper_qpos",
                             "point_cloud", "actions")}

@@ -9,6 +9,7 @@ from _robosuite_cases import check_expert_replays, collect_and_validate, hold_ac
 from sdp.envs import make_env
 from sdp.envs.robosuite import INSTALL_HINT, available
 from sdp.envs.success import DEFAULT_RULE
+from sdp.experts import make_expert
 
 needs_robosuite = pytest.mark.skipif(not available(), reason=f"robosuite not installed ({INSTALL_HINT})")
 PEG_XY = (0.23, 0.10)  # robosuite's square peg, metres from the centre of the top (table frame)
@@ -53,7 +54,7 @@ def test_pegs_stand_on_the_tilted_table(env):
         p, R = sim.body_pose(task.peg)
         np.testing.assert_allclose(tab.to_table(p)[:2], PEG_XY, atol=1e-9)
         np.testing.assert_allclose(tab.R.T @ R, np.eye(3), atol=1e-9)  # the square's sides along the table axes
-        g = task._peg_geom(sim)
+        g = task.peg_geom(sim)
         top = tab.to_table(sim.data.geom_xpos[g] + sim.model.geom_size[g][2] * R[:, 2])
         assert top[2] == pytest.approx(0.13, abs=1e-6)
 
@@ -118,7 +119,7 @@ def test_held_nut_is_no_success(env):
     (robosuite counts it: the expert holds the handle 6 cm from the nut centre); it comes after they open."""
     env.tilt_deg = 0.0
     env.reset(seed=2)
-    expert = env.make_expert()
+    expert = make_expert(env)
     held = []
     for _ in range(env.max_episode_steps):
         a = expert.act()

@@ -9,6 +9,7 @@ from _robosuite_cases import check_expert_replays, collect_and_validate, hold_ac
 
 from sdp.envs import GYM_IDS, TASKS, make_env
 from sdp.envs.robosuite import INSTALL_HINT, available
+from sdp.experts import make_expert
 
 needs_robosuite = pytest.mark.skipif(not available(), reason=f"robosuite not installed ({INSTALL_HINT})")
 
@@ -115,7 +116,7 @@ def test_held_cube_is_no_success(env):
     env.terminate_on_success = False
     try:
         obs, _ = env.reset(seed=4)
-        expert = env.make_expert()
+        expert = make_expert(env)
         while expert.phase != "release":
             obs, _, _, _, info = env.step(expert.act())
             assert not info["success"]

@@ -5,6 +5,7 @@ import pytest
 
 from sdp.envs import make_env
 from sdp.envs.success import DEFAULT_RULE, HOLD1_RULE, HoldCounter, SuccessRule
+from sdp.experts import make_expert
 
 
 def test_hold_counter_needs_k_consecutive_supported_checks():
@@ -41,7 +42,7 @@ def test_expert_lift_counts_only_after_the_hold():
     env = make_env("lift", tilt_deg=15.0, n_points=64, point_cloud=False)
     try:
         env.reset(seed=3)
-        expert, checks = env.make_expert(), []
+        expert, checks = make_expert(env), []
         for _ in range(env.max_episode_steps):
             _, reward, terminated, truncated, info = env.step(expert.act())
             checks.append(info["check"])
@@ -77,7 +78,7 @@ def test_a_thrown_block_is_no_success():
                                           ("push", ["touched", "past_edge"]), ("bi-lift", ["held", "lifted"])])
 def test_expert_episodes_reach_every_phase(task, phases):
     """The runner's records name the task's stages an episode reached (failure analysis), in the order reached."""
-    from sdp.envs.experts.policy import ExpertPolicy
+    from sdp.experts.policy import ExpertPolicy
     from sdp.rollouts.runner import run_episodes
 
     res = run_episodes(ExpertPolicy(2 if task.startswith("bi") else 1), task, tilts=[15.0], episodes=2, seed=0,

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from sdp.envs import TASKS, make_env, task_info
+from sdp.experts import make_expert
 
 SEEDS = {0.0: 11, 30.0: 12}
 
@@ -18,7 +19,7 @@ def env(request):
 def run_expert(env, seed, tilt=None):
     env.tilt_deg = tilt if tilt is not None else env.tilt_deg
     env.reset(seed=seed)
-    expert = env.make_expert()
+    expert = make_expert(env)
     for _ in range(env.max_episode_steps):
         obs, reward, terminated, truncated, info = env.step(expert.act())
         if terminated or truncated:

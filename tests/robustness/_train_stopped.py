@@ -17,7 +17,7 @@ import time
 
 import torch
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "train"))  # _tiny_policy
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "training"))  # _tiny_policy
 
 from sdp.cli import main  # noqa: E402
 from sdp.policies import POLICIES  # noqa: E402

@@ -1,4 +1,4 @@
-"""Fixtures of the robustness tests: the hand-made demo files and the tiny policy of tests/train, a collected file."""
+"""Fixtures of the robustness tests: the hand-made demo files and the tiny policy of tests/training, a demo file."""
 
 import pathlib
 import sys
@@ -7,7 +7,7 @@ import pytest
 
 HERE = pathlib.Path(__file__).resolve().parent
 # _demo_files, _tiny_policy, _run_cli; policy_fixtures
-for helpers in (HERE.parent / "train", HERE.parent / "policies"):
+for helpers in (HERE.parent / "training", HERE.parent / "policies"):
     if str(helpers) not in sys.path:
         sys.path.insert(0, str(helpers))
 
@@ -16,7 +16,7 @@ from sdp.policies import POLICIES  # noqa: E402
 
 @pytest.fixture(scope="session", autouse=True)
 def tiny_policy_registered():
-    """Register the test policy of tests/train as ``"tiny"`` (for the whole session: module fixtures train with it)."""
+    """Register the test policy of tests/training as ``"tiny"`` (session-wide: module fixtures train with it)."""
     had = POLICIES.get("tiny")
     POLICIES["tiny"] = "_tiny_policy:TinyPolicy"
     yield

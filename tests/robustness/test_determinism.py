@@ -20,7 +20,7 @@ from sdp.rollouts.collect import collect_demos
 from sdp.rollouts.records import evaluate_policy
 from sdp.training import TrainConfig, train
 
-TRAIN_TESTS = pathlib.Path(__file__).resolve().parent.parent / "train"
+TRAIN_TESTS = pathlib.Path(__file__).resolve().parent.parent / "training"
 SDP_TINY = dict(n_points=32, horizon=8, n_action_steps=4, encoder_channels=(8, 16), encoder_out_channels=8,
                 encoder_heads=2, encoder_k=8, unet_dims=(8, 16), time_channels=8, num_inference_steps=2)
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from sdp.envs.experts.policy import ExpertPolicy, HoldPolicy
+from sdp.experts.policy import ExpertPolicy, HoldPolicy
 from sdp.rollouts.runner import run_episodes
 
 

@@ -44,7 +44,7 @@ def run(args) -> int:
     selected = args.task or list(TASKS)
     if args.check_experts:
         from sdp._provenance import source_commit
-        from sdp.envs.experts.policy import ExpertPolicy
+        from sdp.experts.policy import ExpertPolicy
         from sdp.rollouts.runner import run_episodes
 
         commit = source_commit()

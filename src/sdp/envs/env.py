@@ -43,8 +43,8 @@ START_JITTER = 0.015  # metres
 
 class TableEnvBase(gym.Env):
     """What every tilted-table environment shares (the embedded :class:`TiltedTableEnv` and
-    :class:`sdp.envs.robosuite.env.RobosuiteTiltedEnv`): the action check and step rule, the expert of the episode and
-    the episode's accessors. A subclass sets ``n_arms``, ``max_episode_steps``, ``terminate_on_success``, ``task``,
+    :class:`sdp.envs.robosuite.env.RobosuiteTiltedEnv`): the action check and step rule, the expert seed of the
+    episode and its accessors. A subclass sets ``n_arms``, ``max_episode_steps``, ``terminate_on_success``, ``task``,
     ``sim``, ``observer`` and ``_overview`` (renderers or ``None``), ``_steps``, ``_episode``, ``_expert_seed``, and
     defines ``reset``, ``render_camera``, ``_observe`` and ``_info``."""
 
@@ -116,9 +116,15 @@ class TableEnvBase(gym.Env):
             self._overview = None
 
     # ---- extras ------------------------------------------------------------------------------------------------------
+    @property
+    def expert_seed(self) -> int:
+        """The seed of the current episode's scripted expert (drawn from the reset seed; :func:`sdp.experts.make_expert`
+        builds the expert from it)."""
+        return self._expert_seed
+
     def make_expert(self, seed: int | None = None):
-        """The scripted expert of the current episode (seeded from the reset seed unless ``seed`` is given)."""
-        return self.task.expert(self.sim, np.random.default_rng(self._expert_seed if seed is None else seed))
+        """Moved one floor up: the experts are :mod:`sdp.experts` now (this package is the world only)."""
+        raise AttributeError("env.make_expert() moved to sdp.experts.make_expert(env, seed=None)")
 
     @property
     def table(self) -> TableTilt:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sdp.experts import make_expert
 from sdp.geometry.rotations import matrix_to_quat
 
 __all__ = ["rollout_expert", "collect_demos", "ensure_demos", "CollectResult", "env_args_for"]
@@ -59,7 +60,7 @@ def rollout_expert(env, seed: int) -> tuple[bool, dict]:
     from sdp.data.demos import env_to_actions
 
     obs, info = env.reset(seed=seed)
-    expert = env.make_expert()
+    expert = make_expert(env)
     A = env.n_arms
     rows: dict[str, list] = {"point_cloud": []}
     for i in range(A):

@@ -4,7 +4,7 @@ Each control has the policy API of the evaluation runner (``config``, ``reset()`
 ``{"action": (B, H, A, 13)}``, world frame, metres) and none of them looks at the objects. Their success rates are the
 *chance level* of a task: a learned policy has to beat them clearly before its success means anything.
 
-- :class:`~sdp.envs.experts.policy.HoldPolicy` (re-exported): holds the start pose, gripper open.
+- :class:`~sdp.experts.policy.HoldPolicy` (re-exported): holds the start pose, gripper open.
 - :class:`RandomSweepPolicy`: sweeps the gripper in straight lines to random points just above the table (fingertips
   0-3 cm above the top, anywhere within +-30 cm of the table centre, the table frame), fingers pointing into the table
   at a random yaw, at a random speed, opening or closing the gripper at random: it pushes, knocks and grabs whatever
@@ -37,11 +37,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sdp.envs.experts.base import pack_action
-from sdp.envs.experts.policy import ExpertPolicy, HoldPolicy, ScriptedConfig
 from sdp.envs.gripper import TIP_OFFSET, UPRIGHT
 from sdp.envs.seeds import EVAL_SEED
 from sdp.envs.success import DEFAULT_RULE
+from sdp.experts import make_expert
+from sdp.experts.base import pack_action
+from sdp.experts.policy import ExpertPolicy, HoldPolicy, ScriptedConfig
 from sdp.geometry.rotations import rot_z
 
 __all__ = ["HoldPolicy", "RandomSweepPolicy", "RandomWalkPolicy", "WorkspaceSlamPolicy", "OpenLoopReplayPolicy",
@@ -279,7 +280,7 @@ class OpenLoopReplayPolicy(_Control):
             self._demo_env = make_env(env.task.name, tilt_deg=0.0, n_points=16, point_cloud=False)
         demo = self._demo_env
         demo.reset(seed=int(env.episode.get("seed") or 0) + self.offset)
-        expert, R, o = demo.make_expert(), demo.table.R, demo.table.origin
+        expert, R, o = make_expert(demo), demo.table.R, demo.table.origin
         steps = []
         for _ in range(demo.max_episode_steps):
             a = expert.act()
@@ -309,7 +310,7 @@ class OpenLoopReplayPolicy(_Control):
 
 
 class FrozenGripperExpert(ExpertPolicy):
-    """The episode's scripted expert (:class:`~sdp.envs.experts.policy.ExpertPolicy`) with every gripper command
+    """The episode's scripted expert (:class:`~sdp.experts.policy.ExpertPolicy`) with every gripper command
     replaced by -1 (open): the expert's reaching, pushing and lifting motions without a grasp."""
 
     def predict_action(self, obs: dict, initial_noise=None) -> dict:

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from sdp.experts import make_expert
+
 __all__ = ["save_gif", "save_strip", "save_mp4", "caption_frames", "video_caption", "CAPTION_BAND", "task_picture"]
 
 CAPTION_BAND = 24  # pixels: the least height of the caption band under each frame
@@ -125,7 +127,7 @@ def task_picture(task: str, out_dir: str | Path, tilt_deg: float = 30.0, seed: i
             obs, info = env.reset(seed=s)
             if abs(info["tilt_deg"]) >= 0.6 * tilt_deg:
                 break
-        expert = env.make_expert()
+        expert = make_expert(env)
         frames, clouds = [env.render()], [obs["point_cloud"]]
         for _ in range(env.max_episode_steps):
             obs, _, term, trunc, info = env.step(expert.act())

@@ -11,7 +11,7 @@ from sdp._fields import config_field as _field
 __all__ = ["TrainConfig", "RESUME_MUST_MATCH", "COMPILE_BACKENDS"]
 
 # The names of the choices live here, without torch, so that `sdp train --help` builds from this file alone
-# (precision.AUTOCAST_DTYPES maps the same names to dtypes: tests/train/test_cli_options.py checks they agree).
+# (precision.AUTOCAST_DTYPES maps the same names to dtypes: tests/training/test_cli_options.py checks they agree).
 _PRECISIONS = ("no", "bf16", "fp16")
 SCHEDULES = ("cosine", "constant")  # learning-rate schedules (schedule.lr_factor)
 COMPILE_BACKENDS = ("no", "inductor", "aot_eager", "eager", "cudagraphs")

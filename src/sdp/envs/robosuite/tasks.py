@@ -1,5 +1,5 @@
 """The robosuite tasks: which robosuite environment, how its objects are placed on the tilted table, the tilt-aware
-success check and the scripted expert (the embedded benchmark's primitives, :mod:`sdp.envs.experts.primitives`).
+success check (their scripted experts are :mod:`sdp.experts.robosuite`).
 
 A task never builds the robosuite environment itself: :class:`~sdp.envs.robosuite.env.RobosuiteTiltedEnv` calls
 ``robosuite.make(**task.make_kwargs())``, tilts the table, starts the arms, calls :meth:`RobosuiteTask.place` and asks
@@ -16,8 +16,6 @@ import numpy as np
 
 from sdp.geometry.rotations import rot_z
 
-from ..experts.base import PhaseExpert
-from ..experts.primitives import hold_phase, lift_phase, pick_phases
 from ..specs import TaskSpec
 from ..success import touches_other
 from ..tasks.base import Task, sample_in_rect
@@ -26,7 +24,6 @@ from .specs import ROBOSUITE_TASKS
 __all__ = ["RobosuiteTask", "BuiltSceneTask", "RsLiftTask", "get_robosuite_task", "place_on_table"]
 
 
-SETTLE_BEFORE_CLOSE = 0.4  # seconds the experts hold the grasp pose before closing (the arm catches up)
 
 
 def place_on_table(sim, joint: int, half_height: float, xy, yaw: float, forced: dict | None = None) -> dict:
@@ -86,9 +83,6 @@ class RobosuiteTask:
     def robosuite_success(self, sim) -> bool:
         """robosuite's own success check of the environment (which assumes a flat table)."""
         return bool(sim.env._check_success())
-
-    def expert(self, sim, rng: np.random.Generator):
-        raise NotImplementedError
 
     def metrics(self, sim) -> dict:
         return {}
@@ -152,13 +146,6 @@ class RsLiftTask(RobosuiteTask):
 
     def phases(self, sim) -> dict[str, bool]:
         return {"grasped": sim.grasping(0, self.cube_geoms), "lifted": self.success(sim)}
-
-    def expert(self, sim, rng) -> PhaseExpert:
-        """The embedded lift expert's motions (pre-grasp, descend, close, lift 10-15 cm along the normal), with a
-        pause before closing: the OSC arm lags its moving target by centimetres, the floating gripper does not."""
-        pregrasp, descend, close = pick_phases(sim, rng, self.cube, self.half, symmetry=4)
-        return PhaseExpert(sim, [pregrasp, descend, hold_phase(rng, SETTLE_BEFORE_CLOSE, [-1.0], "settle"), close,
-                                 lift_phase(sim, rng, rng.uniform(0.10, 0.15))])
 
 
 def get_robosuite_task(name: str) -> RobosuiteTask:

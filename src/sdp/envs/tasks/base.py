@@ -1,4 +1,5 @@
-"""What a task is: its bodies (MJCF), how it places them on the table per episode, its success check and its expert.
+"""What a task is: its bodies (MJCF), how it places them on the table per episode, its success check (its scripted
+expert is in :mod:`sdp.experts`, which reads the task).
 
 A task never touches the camera or the gym API: :class:`~sdp.envs.env.TiltedTableEnv` builds the scene from
 :meth:`Task.xml`, draws the table tilt, calls :meth:`Task.place`, lets the objects settle, and asks :meth:`Task.success`
@@ -67,10 +68,6 @@ class Task:
 
     def success(self, sim) -> bool:
         """The task's success check on the current state."""
-        raise NotImplementedError
-
-    def expert(self, sim, rng: np.random.Generator):
-        """A scripted expert (:class:`~sdp.envs.experts.base.PhaseExpert`) for the current episode."""
         raise NotImplementedError
 
     def metrics(self, sim) -> dict:

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..experts.base import PhaseExpert
-from ..experts.primitives import lift_phase, pick_phases
 from ..success import touches_other
 from .base import Task, TaskXML, sample_in_rect
 from .objects import box_body
@@ -57,6 +55,3 @@ class LiftTask(Task):
     def phases(self, sim) -> dict[str, bool]:
         return {"grasped": sim.grasping(0, self.cube_geoms), "lifted": self.success(sim)}
 
-    def expert(self, sim, rng) -> PhaseExpert:
-        return PhaseExpert(sim, pick_phases(sim, rng, self.cube, HALF, symmetry=4)
-                           + [lift_phase(sim, rng, rng.uniform(0.15, 0.2))])

@@ -136,6 +136,6 @@ def path_margin(sim, poses, arm: int = 0) -> float:
 
 def turn_poses(p, R_from, R_to, parts: int = 4) -> list:
     """TCP poses at ``p`` along the geodesic from rotation ``R_from`` to ``R_to`` (``parts + 1`` of them, both ends
-    included): a turn in place as :class:`~sdp.envs.experts.base.PhaseExpert` makes it."""
+    included): a turn in place as :class:`~sdp.experts.base.PhaseExpert` makes it."""
     w = matrix_to_axis_angle(R_from.T @ R_to)
     return [(p, R_from @ axis_angle_to_matrix(w * k / parts)) for k in range(parts + 1)]

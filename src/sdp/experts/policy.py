@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sdp.experts import make_expert
+
 __all__ = ["ScriptedConfig", "ExpertPolicy", "HoldPolicy"]
 
 
@@ -39,7 +41,7 @@ class ExpertPolicy:
 
     def attach_envs(self, envs) -> None:
         """Called by the runner after the wave's resets: one expert per environment."""
-        self._experts = [env.make_expert() for env in envs]
+        self._experts = [make_expert(env) for env in envs]
 
     def predict_action(self, obs: dict, initial_noise=None) -> dict:
         import torch

@@ -16,9 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sdp.envs.gripper import UPRIGHT
 from sdp.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle, rot_z
-
-from ..gripper import UPRIGHT
 
 __all__ = ["Phase", "PhaseExpert", "min_jerk", "pack_action", "down_rotation", "pick_yaw", "rotation_angle",
            "speed_steps"]
