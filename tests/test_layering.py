@@ -7,6 +7,7 @@ The floors and what each package may import are the table between the ``floors``
 import ast
 import pathlib
 import re
+import sys
 
 import pytest
 
@@ -192,6 +193,7 @@ def test_old_module_paths_still_import():
     from sdp._moved import MOVED
 
     for old, new in MOVED.items():
+        sys.modules.pop(old, None)  # imported already by another test: import it again, so that it warns again
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             mod = importlib.import_module(old)
