@@ -9,8 +9,9 @@ Two measurements, one table:
    ``sdp serve`` freezes it after its warm-up. The same observations, the same policy.
 2. Soak: ``sdp serve`` (its own process, one thread, a token, 4 MiB messages) answers a good client alone and then
    while three hostile clients send every attack of :func:`sdp.serving.soak.hostile_requests` and a stream of new
-   point counts ``--rounds`` times each: the server's resident memory before and after, its peak, and the good
-   client's round trip (median and 90th percentile) in both phases.
+   point counts below the policy's ``--rounds`` times each: the server's resident memory before and after, its peak,
+   and the good client's round trip (median and 90th percentile) in both phases. Twice: as ``sdp serve`` runs by
+   default (those point counts refused before any work) and with ``--fewer-points`` (each answered, eagerly).
 
 Without ``--run`` the policy is an untrained ``cpu-small`` SDP with a normaliser fitted on random data (the cost of a
 request does not depend on the weights). Writes ``--out``/serve_soak.json and prints the table.
@@ -89,7 +90,7 @@ def trace_memory(run: str | None, shapes: int) -> dict[str, float]:
     return out
 
 
-def soak_run(run: str | None, rounds: int) -> dict:
+def soak_run(run: str | None, rounds: int, fewer_points: bool) -> dict:
     import torch
 
     from sdp.serving.server import synthetic_observation
@@ -102,7 +103,8 @@ def soak_run(run: str | None, rounds: int) -> dict:
             run = tmp
         token, mb, batch, points = "bench-token", 4, 8, 8192
         proc = subprocess.Popen([sys.executable, "-m", "sdp", "serve", "--run", run, "--port", "0", "--threads", "1",
-                                 "--token", token, "--max-message-mb", str(mb), "--log-level", "ERROR"],
+                                 "--token", token, "--max-message-mb", str(mb), "--log-level", "ERROR",
+                                 *(["--fewer-points"] if fewer_points else [])],
                                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         try:
             line = proc.stdout.readline()
@@ -124,7 +126,7 @@ def soak_run(run: str | None, rounds: int) -> dict:
 
             n = policy.config.n_points
             attacks = hostile_requests(obs, token, batch, points, mb * 2**20, n)
-            attacks += new_point_counts(obs, token, n, 12)
+            attacks += new_point_counts(obs, token, n, 12, served=fewer_points)
             noise = np.random.default_rng(0).standard_normal((1, policy.config.horizon, policy.config.n_arms, 13))
             r = soak(port, proc.pid, obs, expected, noise.astype(np.float32), attacks, token=token,
                      hostile_clients=3, rounds=rounds, good_requests=10, n_points=n, timeout_s=600)
@@ -154,12 +156,27 @@ def main() -> None:
 
     torch.set_num_threads(1)
     traces = trace_memory(args.run, args.shapes)
-    s = soak_run(args.run, args.rounds)
+    soaks = {"default": soak_run(args.run, args.rounds, False), "--fewer-points": soak_run(args.run, args.rounds, True)}
     rows = [
         (f"resident memory gained over {args.shapes} new shapes, traces as in a library process (MiB)",
          f"{traces['unfrozen']:.0f}"),
         ("... with the trace cache frozen, as sdp serve runs (MiB)", f"{traces['frozen']:.0f}"),
-        ("server resident memory before the attack (MiB)", f"{s['rss_before_mib']:.0f}"),
+    ]
+    for name, s in soaks.items():
+        rows += _soak_rows(name, s)
+    width = max(len(a) for a, _ in rows)
+    text = "\n".join(f"| {a:<{width}} | {b} |" for a, b in rows)
+    print(f"| {'measure':<{width}} | value |\n|{'-' * (width + 2)}|-------|\n{text}")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "serve_soak.json").write_text(json.dumps({"traces_mib": traces, "soak": soaks, "args": vars(args)},
+                                                    indent=1))
+
+
+def _soak_rows(name: str, s: dict) -> list[tuple[str, str]]:
+    """The table rows of one soak run (server started with ``name``'s options)."""
+    return [
+        (f"{name} server: resident memory before the attack (MiB)", f"{s['rss_before_mib']:.0f}"),
         ("... after it (MiB)", f"{s['rss_after_mib']:.0f} ({s['rss_after_mib'] / s['rss_before_mib']:.2f}x)"),
         ("... peak over the server's life (MiB)", f"{s['peak_mib']:.0f} ({s['peak_mib'] / s['rss_before_mib']:.2f}x)"),
         ("good round trip alone, median / p90 (ms)", "{:.0f} / {:.0f}".format(*s["quiet_ms"])),
@@ -168,12 +185,6 @@ def main() -> None:
         ("hostile requests sent / refused", f"{s['hostile_requests']} / {s['refused']}"),
         ("good requests / wrong answers", f"{s['good_requests']} / {s['wrong_answers']}"),
     ]
-    width = max(len(a) for a, _ in rows)
-    text = "\n".join(f"| {a:<{width}} | {b} |" for a, b in rows)
-    print(f"| {'measure':<{width}} | value |\n|{'-' * (width + 2)}|-------|\n{text}")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "serve_soak.json").write_text(json.dumps({"traces_mib": traces, "soak": s, "args": vars(args)}, indent=1))
 
 
 if __name__ == "__main__":

@@ -156,6 +156,8 @@ def test_limits_are_checked_at_construction_and_on_the_command_line():
         args = parser.parse_args(["--run", "nowhere", *argv])
         with pytest.raises(SystemExit, match=re.escape(words)):
             serve_cli.run(args)
+    assert serve_cli.limits_of(parser.parse_args(["--run", "x", "--fewer-points"])).fewer_points
+    assert not serve_cli.limits_of(parser.parse_args(["--run", "x"])).fewer_points
     assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost")
     assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.2") and not is_loopback("*")
 
@@ -181,9 +183,27 @@ def test_refusals_are_logged_with_peer_and_reason_and_rate_limited(monkeypatch, 
     assert "PermissionError: token (5 more refused since the last line)" in lines[3]
 
 
+def test_fewer_points_than_the_policy_s_are_refused_by_default_before_any_work():
+    policy = small_sdp()
+    server = PolicyServer(policy, port=0, trace_batches=())
+    try:
+        calls = []
+        policy.predict_action = lambda *a, **k: calls.append(1)  # must not be reached
+        obs = make_obs(b=1, n=SMALL_SDP["n_points"] - 1, dtype=torch.float32)
+        reply, _ = _reply(server, pack({"id": 1, "op": "predict",
+                                        "obs": {k: encode_array(v.numpy()) for k, v in obs.items()}}))
+        assert not reply["ok"] and "'obs.point_cloud'" in reply["error"] and "--fewer-points" in reply["error"]
+        assert f"at least the policy's {SMALL_SDP['n_points']} points" in reply["error"]
+        assert f"found {SMALL_SDP['n_points'] - 1}" in reply["error"] and not calls
+    finally:
+        server.close()
+    with pytest.raises(ValueError, match="fewer_points"):
+        Limits(fewer_points=1)
+
+
 def test_new_shapes_from_clients_trace_nothing_and_get_the_eager_answer():
     policy = small_sdp()
-    server = PolicyServer(policy, port=0)
+    server = PolicyServer(policy, port=0, limits=Limits(fewer_points=True))
     try:
         traced = len(policy._traces)
         assert traced > 0  # the policy's own shape, traced at start

@@ -36,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
       help=f"most observations per request (default {Limits.max_batch})")
     a("--max-points", type=int, default=Limits.max_points,
       help=f"most points per cloud (default {Limits.max_points}; more than the policy's count are resampled)")
+    a("--fewer-points", action="store_true",
+      help="also serve clouds with fewer points than the policy's (each such count runs eagerly, untraced: several "
+           "chunks' time during which other clients wait; default: refused)")
     a("--insecure", action="store_true",
       help="allow a non-loopback --host without a token (anyone who reaches the port drives the policy)")
     a("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"),
@@ -57,7 +60,7 @@ def limits_of(args) -> Limits:
         if value < 1:
             raise SystemExit(f"sdp serve: {option} must be >= 1, got {value}")
     return Limits(max_message_bytes=max(64, int(args.max_message_mb * 2**20)), max_batch=args.max_batch,
-                  max_points=args.max_points)
+                  max_points=args.max_points, fewer_points=args.fewer_points)
 
 
 def run(args) -> int:

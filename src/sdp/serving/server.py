@@ -17,10 +17,11 @@ bounds:
   queued);
 - decoding: :func:`sdp.serving.bounded.read_request` (nesting depth, map and list lengths, string lengths), with the
   token checked before the observation is decoded;
-- work: the batch size and the point count of a request (``max_batch``, ``max_points``), and no request can make
-  the server trace a new inference graph: the policy's own shape (batch 1, its point count) is traced at start and
-  the trace cache is then frozen (:meth:`~sdp.policies.base.Policy.freeze_traces`): other shapes run eagerly, with
-  the same numbers, so that a stream of new shapes cannot grow memory;
+- work: the batch size and the point count of a request (``max_batch``, ``max_points``; fewer points than the
+  policy's are refused unless ``fewer_points``: each such count would run eagerly, several chunks' time), and no
+  request can make the server trace a new inference graph: the policy's own shape (batch 1, its point count) is
+  traced at start and the trace cache is then frozen (:meth:`~sdp.policies.base.Policy.freeze_traces`): other
+  shapes run eagerly, with the same numbers, so that a stream of new shapes cannot grow memory;
 - replies: the echoed ``id`` is an int (else refused and not echoed), error texts are cut to
   :data:`~sdp_client.protocol.MAX_ERROR_CHARS` characters;
 - every refusal is logged with the peer's address and the reason, rate-limited (:class:`RefusalLog`).
@@ -76,17 +77,24 @@ class Limits:
         max_batch: observations per request (each costs a full sampling of the policy).
         max_points: points per cloud (clouds above the policy's point count are resampled to it, at a cost that
             grows with the count).
+        fewer_points: serve clouds with fewer points than the policy's point count. Off by default: each such
+            count is a shape the server has not traced and runs eagerly, several chunks' time during which every
+            other client waits, so a stream of them is the cheapest way to slow a server down (docs/deployment.md,
+            "Limits"); a client sends the policy's count, as the benchmark's environments do.
     """
 
     max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES
     max_batch: int = 8
     max_points: int = 8192
+    fewer_points: bool = False
 
     def __post_init__(self) -> None:
         for name, low in (("max_message_bytes", 64), ("max_batch", 1), ("max_points", 1)):
             value = getattr(self, name)
             if type(value) is not int or value < low:
                 raise ValueError(f"Limits.{name} must be an int >= {low}, got {value!r}")
+        if type(self.fewer_points) is not bool:
+            raise ValueError(f"Limits.fewer_points must be a bool, got {self.fewer_points!r}")
 
 
 class RefusalLog:
@@ -225,9 +233,15 @@ class PolicyServer:
             found = "a scalar" if a.ndim == 0 else f"batch {a.shape[0]}"
             raise ProtocolError(f"{key!r}: the first axis is the batch, 1 .. {self.limits.max_batch} on this server "
                                 f"(--max-batch), found {found} (shape {tuple(a.shape)})")
-        if key == "obs.point_cloud" and a.ndim >= 3 and a.shape[2] > self.limits.max_points:
-            raise ProtocolError(f"'obs.point_cloud': at most {self.limits.max_points} points per cloud on this server "
-                                f"(--max-points), found {a.shape[2]} (shape {tuple(a.shape)})")
+        if key == "obs.point_cloud" and a.ndim >= 3:
+            if a.shape[2] > self.limits.max_points:
+                raise ProtocolError(f"'obs.point_cloud': at most {self.limits.max_points} points per cloud on this "
+                                    f"server (--max-points), found {a.shape[2]} (shape {tuple(a.shape)})")
+            n = getattr(self.policy.config, "n_points", None)
+            if n is not None and a.shape[2] < n and not self.limits.fewer_points:
+                raise ProtocolError(f"'obs.point_cloud': at least the policy's {n} points per cloud (more are "
+                                    f"resampled to {n}; fewer only with --fewer-points), found {a.shape[2]} (shape "
+                                    f"{tuple(a.shape)})")
         return a
 
     def _predict(self, request: Request) -> tuple[dict[str, Any], float]:

@@ -2,7 +2,7 @@
 
 :func:`hostile_requests` lists the attacks of the held-out abuse run on ``sdp serve`` (each a name, a payload and
 whether the server must refuse it): a map bomb, deep nesting, long strings and ids, many keys, many frames, over-limit
-batches and clouds, a stream of new point counts (each a would-be retrace), wrong tokens, float16 and integer arrays,
+batches and clouds, a stream of new point counts (each a would-be eager run), wrong tokens, float16 and integer arrays,
 garbage. :func:`soak` drives them from several threads against a running server (``sdp serve``, another process, so
 that its memory can be read from ``/proc``) while good clients ask for chunks and compare every answer with the
 expected one. It returns what happened; ``tests/serving/test_soak.py`` asserts the bounds and
@@ -81,12 +81,14 @@ def hostile_requests(obs: Callable[[int, int], dict[str, np.ndarray]], token: st
 
 
 def new_point_counts(obs: Callable[[int, int], dict[str, np.ndarray]], token: str | None, n_points: int,
-                     count: int) -> list[Attack]:
-    """Valid requests, each with a point count not seen before (below the policy's: no resampling, a new shape)."""
+                     count: int, served: bool = False) -> list[Attack]:
+    """Otherwise valid requests, each with a point count not seen before (below the policy's: no resampling, a new
+    shape that would run eagerly). ``served``: the server was started with ``--fewer-points`` and answers them;
+    else it refuses them before any work."""
     low = max(16, n_points // 4)
     counts = [low + i % max(1, n_points - low) for i in range(count)]
     return [Attack(f"{n} points", (pack({"id": 1, "op": "predict", "token": token, "obs": {
-        k: encode_array(v) for k, v in obs(1, n).items()}}),), None) for n in counts]
+        k: encode_array(v) for k, v in obs(1, n).items()}}),), None if served else "--fewer-points") for n in counts]
 
 
 @dataclasses.dataclass
