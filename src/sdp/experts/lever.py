@@ -9,10 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from sdp.envs.gripper import TIP_OFFSET
-from sdp.envs.tasks.lever import (
-    BAR,
-    POST_H,
-)
+from sdp.envs.tasks.lever import BAR, POST_H
 from sdp.experts.base import Phase, PhaseExpert, down_rotation, speed_steps
 
 AIM = (69.0, 81.0)  # degrees, the expert's aim angles

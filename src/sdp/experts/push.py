@@ -10,12 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from sdp.envs.gripper import PAD_HALF_WIDTH, TIP_OFFSET
-from sdp.envs.tasks.push import (
-    MAT_HALF,
-    MAT_THICK,
-    PushTask,
-    support,
-)
+from sdp.envs.tasks.push import MAT_HALF, MAT_THICK, PushTask, support
 from sdp.experts.base import Phase, PhaseExpert, down_rotation, speed_steps
 
 
