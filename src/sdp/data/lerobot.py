@@ -41,13 +41,13 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from sdp._atomic import atomic_folder
 
 __all__ = ["CODEBASE_VERSION", "POINT_CLOUD_KEY", "STATE_KEY", "ACTION_KEY", "SIM_STATE_KEY", "to_lerobot",
            "from_lerobot", "read_info", "state_names", "action_names", "is_lerobot_dataset"]
@@ -165,26 +165,6 @@ def _merge_stats(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
 def _stats_axes(key: str) -> tuple[int, ...]:
     """Frames (and, for the point cloud, points) are pooled; each channel keeps its own statistics."""
     return (0, 1) if key == POINT_CLOUD_KEY else (0,)
-
-
-def _atomic_folder(dst: Path, overwrite: bool):
-    """A temporary folder beside ``dst`` and a function that renames it into place (removing an old ``dst`` only
-    then, and only with ``overwrite``)."""
-    if dst.exists() and not overwrite:
-        raise FileExistsError(f"{dst} exists; pass overwrite=True (--overwrite) to replace it")
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=".tmp"))
-
-    def commit():
-        if dst.exists():
-            old = dst.with_name(f".{dst.name}.old-{os.getpid()}")
-            os.replace(dst, old)
-            os.replace(tmp, dst)
-            shutil.rmtree(old) if old.is_dir() else old.unlink()
-        else:
-            os.replace(tmp, dst)
-
-    return tmp, commit
 
 
 def _write_parquet(pq, table, path: Path) -> None:
@@ -389,8 +369,7 @@ def to_lerobot(src: str | os.PathLike, dst: str | os.PathLike, *, fps: int = DEF
     src, dst = Path(src), Path(dst)
     names, env_args, file_attrs, with_states, A = _source(src)
     task = task or str(env_args.get("task") or env_args.get("env_name") or src.stem)
-    tmp, commit = _atomic_folder(dst, overwrite)
-    try:
+    with atomic_folder(dst, overwrite) as tmp:
         files, episodes, stats, shapes, frames = _DataFiles(pa, pq, tmp, data_file_mb), [], [], {}, 0
         for ep, name in enumerate(tqdm(names, desc=f"to LeRobot {src.name}", disable=not progress)):
             d = read_demo(src, name)
@@ -416,10 +395,6 @@ def to_lerobot(src: str | os.PathLike, dst: str | os.PathLike, *, fps: int = DEF
                 "features": _features(shapes, A, dtype),
                 "sdp": {"format": FORMAT, "source": src.name, "arms": A, "env_args": env_args, "attrs": file_attrs}}
         (tmp / "meta" / "info.json").write_text(json.dumps(info, indent=2, default=_plain))
-        commit()
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return dst
 
 

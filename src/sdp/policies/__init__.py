@@ -38,10 +38,14 @@ def make_policy(name: str, preset: str | None = None, **overrides: Any):
     return cls(config)
 
 
-def load_policy(directory: str | Path, map_location: str = "cpu"):
-    """Load any policy saved with ``save_pretrained`` (the class is read from ``config.json``)."""
-    meta_path = Path(directory) / "config.json"
+def load_policy(directory: str | Path, map_location: str = "cpu", revision: str | None = None):
+    """Load any policy saved with ``save_pretrained`` (the class is read from ``config.json``): a folder, or a Hub
+    repository id ``owner/name`` (:mod:`sdp.policies.hub`; ``revision`` a branch, tag or commit)."""
+    from .hub import resolve_pretrained
+
+    folder = resolve_pretrained(directory, revision=revision)
+    meta_path = folder / "config.json"
     if not meta_path.is_file():
         raise FileNotFoundError(f"{meta_path} not found: not a saved policy folder")
     name = json.loads(meta_path.read_text()).get("policy")
-    return policy_class(name).from_pretrained(directory, map_location=map_location)
+    return policy_class(name).from_pretrained(folder, map_location=map_location)

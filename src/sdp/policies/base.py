@@ -134,9 +134,13 @@ class Policy(nn.Module):
         return d
 
     @classmethod
-    def from_pretrained(cls, directory: str | os.PathLike, map_location: str | torch.device = "cpu"):
-        """Load a policy written by :meth:`save_pretrained` (checks that it is this class's policy)."""
-        d = Path(directory)
+    def from_pretrained(cls, directory: str | os.PathLike, map_location: str | torch.device = "cpu",
+                        revision: str | None = None):
+        """Load a policy written by :meth:`save_pretrained` (checks that it is this class's policy): a folder, or a
+        Hub repository id ``owner/name`` (``revision``: a branch, tag or commit; :mod:`sdp.policies.hub`)."""
+        from .hub import resolve_pretrained
+
+        d = resolve_pretrained(directory, revision=revision)
         cfg_path, weights = d / "config.json", d / "model.safetensors"
         for p in (cfg_path, weights):
             if not p.is_file():
