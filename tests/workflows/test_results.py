@@ -167,3 +167,33 @@ def test_a_record_of_policy_best_names_it_and_its_step(tmp_path):
     assert rec["run"]["policy_dir"] == "policy_best" and rec["run"]["selected_step"] == 2400
     assert "policy_dir" not in R.policy_record(run, "lift", records)["run"]
     assert R.best_step(tmp_path / "none") is None
+
+
+def test_records_carry_the_training_curve_and_the_curves_table_marks_the_evaluated_step(tmp_path):
+    """The closed-loop evaluations during training go into the record (``curve``), and the curves table shows each
+    level's successes by step with the step of the evaluated policy in bold."""
+    run = tmp_path / "run"
+    (run / "eval").mkdir(parents=True)
+    evals = [{"train_step": s, "tilt_deg": t, "successes": k, "episodes": 10, "success_rate": k / 10,
+              "seed": 100000} for s, ks in ((1200, (2, 0)), (2400, (6, 3)), (3600, (9, 3))) for t, k in
+             zip((0.0, 30.0), ks)]
+    (run / "eval" / "during_training.json").write_text(json.dumps(evals))
+    (run / "train_config.json").write_text(json.dumps({"policy": "sdp", "steps": 3600, "seed": 0}))
+    records = [{"task": "lift", "tilt_deg": 0.0, "seed": 200000,
+                "per_episode": [{"seed": 200000, "success": True, "steps": 50}]}]
+    for subdir, bold in (("policy", "**3600: 9/10**"), ("policy_best", "**3600: 9/10**")):
+        rec = R.policy_record(run, "lift", records, label="SDP", policy_subdir=subdir)
+        assert [(c["train_step"], c["tilt_deg"], c["successes"]) for c in rec["curve"]][:3] == [
+            (1200, 0.0, 2), (1200, 30.0, 0), (2400, 0.0, 6)]
+        R.write_record(tmp_path / "res" / "lift" / f"{subdir}.json", rec)
+        table = R.render_block("lift:curves", tmp_path / "res")
+        assert "| lift | SDP | 0 | 0 | 1200: 2/10, 2400: 6/10, " + bold + " |" in table
+        assert "| lift | SDP | 0 | 30 | 1200: 0/10, 2400: 3/10, **3600: 3/10** |" in table
+        assert "from 100000 (tuning range)" in table
+        (tmp_path / "res" / "lift" / f"{subdir}.json").unlink()
+    rec = R.policy_record(run, "lift", records, label="SDP")
+    rec["run"].update(policy_dir="policy_best", selected_step=2400)
+    R.write_record(tmp_path / "res" / "lift" / "best.json", rec)
+    assert "**2400: 6/10**, 3600: 9/10" in R.render_block("lift:curves", tmp_path / "res")
+    (run / "eval" / "during_training.json").unlink()
+    assert "curve" not in R.policy_record(run, "lift", records)

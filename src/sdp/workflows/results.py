@@ -38,7 +38,7 @@ from sdp.stats import format_rate, wilson_interval
 __all__ = ["SCHEMA", "results_dir", "run_facts", "policy_record", "chance_record", "write_record", "load_records",
            "level_counts", "chance_upper_bounds", "render_table", "render_chance", "render_failures", "render_block",
            "plot_table", "plot_success_vs_tilt", "realtime_record", "render_realtime", "KINDS",
-           "regenerate", "EPISODE_FIELDS"]
+           "regenerate", "EPISODE_FIELDS", "training_curve", "evaluated_step", "render_curves"]
 
 SCHEMA = 1
 EPISODE_FIELDS = ("seed", "success", "success_hold1", "success_step", "first_check_step", "steps", "tilt_deg",
@@ -126,6 +126,16 @@ def best_step(run_dir: str | Path) -> int | None:
     return max(sorted(by_step), key=lambda k: (sum(by_step[k]) / len(by_step[k]), -k))
 
 
+def training_curve(run_dir: str | Path) -> list[dict] | None:
+    """The run's closed-loop evaluations during training (``eval/during_training.json``, tuning seeds): per training
+    step and tilt level, ``successes`` of ``episodes`` from episode seed ``seed``; ``None`` when it had none."""
+    evals = _json(Path(run_dir) / "eval" / "during_training.json")
+    points = [{"train_step": int(r["train_step"]), "tilt_deg": float(r["tilt_deg"]), "successes": int(r["successes"]),
+               "episodes": int(r["episodes"]), "seed": r.get("seed")}
+              for r in (evals if isinstance(evals, list) else []) if "successes" in r and "episodes" in r]
+    return points or None
+
+
 def policy_record(run_dir: str | Path, task: str, records: Sequence[dict], label: str | None = None,
                   rule: SuccessRule = DEFAULT_RULE, inference: dict | None = None,
                   parameters: int | None = None, commit: str | None = None,
@@ -141,9 +151,13 @@ def policy_record(run_dir: str | Path, task: str, records: Sequence[dict], label
         if policy_subdir == "policy_best":
             run["selected_step"] = best_step(run_dir)
     n = max(len(r.get("per_episode", [])) for r in records)
-    return {"schema": SCHEMA, "kind": "policy", "label": label or f"{run['policy']} ({run['preset'] or 'default'})",
-            "task": task, "rule": rule.to_dict(), "run": run,
-            "eval": _eval_facts(int(records[0]["seed"]), n, inference, commit), "levels": _levels(records)}
+    out = {"schema": SCHEMA, "kind": "policy", "label": label or f"{run['policy']} ({run['preset'] or 'default'})",
+           "task": task, "rule": rule.to_dict(), "run": run,
+           "eval": _eval_facts(int(records[0]["seed"]), n, inference, commit), "levels": _levels(records)}
+    curve = training_curve(run_dir)
+    if curve:
+        out["curve"] = curve
+    return out
 
 
 def chance_record(task: str, control: str, result: dict, seed: int, rule: SuccessRule = DEFAULT_RULE,
@@ -339,6 +353,36 @@ def render_failures(folder: str | Path, shown_as: str | None = None) -> str:
     return "\n".join(lines) + f"\n\nRecords: `{shown_as or Path(folder).as_posix()}/`.\n"
 
 
+def evaluated_step(record: dict) -> int | None:
+    """The training step of the saved policy a policy record evaluated: ``policy_best``'s selected step, else the
+    last step."""
+    run = record["run"]
+    return run.get("selected_step") if run.get("policy_dir") == "policy_best" else run.get("steps")
+
+
+def render_curves(folder: str | Path, shown_as: str | None = None) -> str:
+    """Markdown table of the training curves of the policy records under ``folder`` that have one (``curve``: the
+    closed-loop evaluations during training, on tuning seeds): per record and tilt level, successes of episodes at
+    each evaluated step, the step of the policy the record evaluated on the evaluation seeds in bold."""
+    recs = sorted((r for r in load_records(folder) if r["kind"] == "policy" and r.get("curve")),
+                  key=lambda r: (r["task"], r["label"], r["run"].get("train_seed") or 0))
+    if not recs:
+        raise ValueError(f"{folder}: no policy records with a training curve")
+    lines = ["| task | policy | train seed | tilt | successes by training step (tuning seeds) |",
+             "|---|---|---|---|---|"]
+    for r in recs:
+        chosen = evaluated_step(r)
+        for tilt in sorted({c["tilt_deg"] for c in r["curve"]}):
+            points = sorted((c for c in r["curve"] if c["tilt_deg"] == tilt), key=lambda c: c["train_step"])
+            cells = [(f"**{c['train_step']}: {c['successes']}/{c['episodes']}**" if c["train_step"] == chosen
+                      else f"{c['train_step']}: {c['successes']}/{c['episodes']}") for c in points]
+            lines.append(f"| {r['task']} | {r['label']} | {r['run'].get('train_seed')} | {tilt:g} | "
+                         f"{', '.join(cells)} |")
+    seeds = sorted({c.get("seed") for r in recs for c in r["curve"] if c.get("seed") is not None})
+    return ("\n".join(lines) + f"\n\nIn bold: the step of the policy evaluated on the evaluation seeds. Episode seeds "
+            f"from {seeds[0] if seeds else '?'} (tuning range). Records: `{shown_as or Path(folder).as_posix()}/`.\n")
+
+
 def render_realtime(folder: str | Path, shown_as: str | None = None) -> str:
     """Markdown table of the realtime records under ``folder``: one row per client mode and DDIM step count, success
     under the rule with its 95 % interval, policy actions per second of episode time, the share of ticks held."""
@@ -366,8 +410,9 @@ def render_realtime(folder: str | Path, shown_as: str | None = None) -> str:
 def render_block(name: str, root: str | Path) -> str:
     """The generated text of block ``name``: ``chance`` (the chance table), ``experts`` (the experts' success),
     ``NAME`` (the table of ``results/NAME``),
-    ``NAME:hold1`` (the same under the instantaneous test), ``NAME:failures`` (the failed episodes by phase) or
-    ``NAME:realtime`` (the wall-clock comparison of client modes)."""
+    ``NAME:hold1`` (the same under the instantaneous test), ``NAME:failures`` (the failed episodes by phase),
+    ``NAME:curves`` (success on tuning seeds during training) or ``NAME:realtime`` (the wall-clock comparison of
+    client modes)."""
     root = Path(root)
     folder, _, variant = name.partition(":")
     if folder == "chance":
@@ -378,6 +423,8 @@ def render_block(name: str, root: str | Path) -> str:
         return render_failures(root / folder, shown_as=f"results/{folder}")
     if variant == "realtime":
         return render_realtime(root / folder, shown_as=f"results/{folder}")
+    if variant == "curves":
+        return render_curves(root / folder, shown_as=f"results/{folder}")
     if variant not in ("", "hold1"):
         raise ValueError(f"unknown block variant {variant!r} in results:{name}")
     return render_table(root / folder, root / "chance", hold1=variant == "hold1", shown_as=f"results/{folder}")
