@@ -329,14 +329,21 @@ def render_chance(folder: str | Path, shown_as: str | None = None, kind: str = "
             f"Records: `{shown_as or Path(folder).as_posix()}/`.\n")
 
 
+def _policy_records(folder: str | Path, need: str | None = None) -> list[dict]:
+    """The policy records under ``folder`` (those with the key ``need``, if given), sorted by task, label and
+    training seed; raises when there are none."""
+    recs = sorted((r for r in load_records(folder) if r["kind"] == "policy" and (need is None or r.get(need))),
+                  key=lambda r: (r["task"], r["label"], r["run"].get("train_seed") or 0))
+    if not recs:
+        raise ValueError(f"{folder}: no policy records" + (f" with a {need!r}" if need else ""))
+    return recs
+
+
 def render_failures(folder: str | Path, shown_as: str | None = None) -> str:
     """Markdown table of the failed episodes of every policy record under ``folder``, per tilt level, grouped by the
     task's phases they reached (``grasped, lifted: 2`` = two failures that grasped and lifted but never held the rule's
     success; ``none`` = no phase reached), and how many failures passed the instantaneous check (hold-1)."""
-    recs = sorted((r for r in load_records(folder) if r["kind"] == "policy"),
-                  key=lambda r: (r["task"], r["label"], r["run"].get("train_seed") or 0))
-    if not recs:
-        raise ValueError(f"{folder}: no policy records")
+    recs = _policy_records(folder)
     lines = ["| task | policy | train seed | tilt | failures | by phases reached | of them hold-1 |",
              "|---|---|---|---|---|---|---|"]
     for r in recs:
@@ -364,10 +371,7 @@ def render_curves(folder: str | Path, shown_as: str | None = None) -> str:
     """Markdown table of the training curves of the policy records under ``folder`` that have one (``curve``: the
     closed-loop evaluations during training, on tuning seeds): per record and tilt level, successes of episodes at
     each evaluated step, the step of the policy the record evaluated on the evaluation seeds in bold."""
-    recs = sorted((r for r in load_records(folder) if r["kind"] == "policy" and r.get("curve")),
-                  key=lambda r: (r["task"], r["label"], r["run"].get("train_seed") or 0))
-    if not recs:
-        raise ValueError(f"{folder}: no policy records with a training curve")
+    recs = _policy_records(folder, need="curve")
     lines = ["| task | policy | train seed | tilt | successes by training step (tuning seeds) |",
              "|---|---|---|---|---|"]
     for r in recs:
