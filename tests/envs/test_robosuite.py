@@ -237,3 +237,48 @@ def test_an_episode_does_not_depend_on_the_episodes_before(env):
         env.reset(seed=s)
     env.reset(seed=5)
     np.testing.assert_allclose(env.sim.data.qpos, first, rtol=0, atol=1e-12)  # solved from the last start: 3 mrad off
+
+
+@needs_robosuite
+def test_the_scene_variant_is_rs_lift_seen_and_shown_differently():
+    """``rs-lift-alt``: rs-lift's world and success, seen by three 128 x 128 cameras through a tighter crop, coloured
+    by the collision geometry, demonstrated by rs-lift's expert 1.5x slower (issue 30, "a recipe that is not tied to
+    one scene"). The same episode seed gives the same placement in both."""
+    import gymnasium as gym
+
+    from sdp.envs import GYM_IDS
+    from sdp.envs.robosuite.specs import ALT_CAMERAS, ALT_WORKSPACE
+
+    base, alt = make_env("rs-lift", 15.0, n_points=512), make_env("rs-lift-alt", 15.0, n_points=512)
+    try:
+        assert list(alt.observer.intrinsics()) == list(ALT_CAMERAS) and alt.observer.renderer.width == 128
+        assert list(base.observer.intrinsics()) == ["agentview", "sideview"]
+        steps, clouds, start = {}, {}, {}
+        for name, env in (("base", base), ("alt", alt)):
+            obs, _ = env.reset(seed=21)
+            clouds[name], start[name] = obs["point_cloud"], env.sim.body_pose(env.task.cube)[0].copy()
+            expert = make_expert(env)
+            steps[name] = sum(ph.steps for ph in expert.phases)
+            for t in range(env.max_episode_steps):
+                _, _, terminated, truncated, info = env.step(expert.act())
+                if terminated or truncated:
+                    break
+            assert info["success"], name
+        np.testing.assert_allclose(start["base"], start["alt"], atol=1e-9)  # the same placement
+        assert 1.4 < steps["alt"] / steps["base"] < 1.6, steps
+        lo, hi = np.array(ALT_WORKSPACE) + alt.sim.table_top  # the tighter crop: the arm's upper links are cut off
+        assert np.all(clouds["alt"][:, :3] >= lo - 1e-6) and np.all(clouds["alt"][:, :3] <= hi + 1e-6)
+        assert clouds["base"][:, 2].max() > hi[2] + 0.05
+        # colours: the cube's collision geom is robosuite's flat dark red, its visual one a lighter texture
+        m = alt.sim.model
+        cube = [g for g in range(m.ngeom) if m.geom_bodyid[g] == alt.task.cube]
+        assert {int(m.geom_group[g]) for g in cube if m.geom_contype[g]} == {1}  # collision geoms observed
+        assert abs(clouds["alt"][:, 3:].mean() - clouds["base"][:, 3:].mean()) > 0.1
+    finally:
+        base.close()
+        alt.close()
+    env = gym.make(GYM_IDS["rs-lift-alt"], tilt_deg=0.0, n_points=64)
+    try:
+        assert list(env.unwrapped.observer.intrinsics()) == list(ALT_CAMERAS)  # the variant through gymnasium too
+    finally:
+        env.close()

@@ -78,3 +78,28 @@ def test_old_paths_alias_the_new_modules():
         old_policy = importlib.import_module("sdp.envs.experts.policy")
     assert old is importlib.import_module("sdp.experts.base")
     assert old_policy.ExpertPolicy is importlib.import_module("sdp.experts.policy").ExpertPolicy
+
+
+def test_stretch_scales_every_phase_and_keeps_the_motions():
+    """A scene variant's slower expert (:func:`sdp.experts.base.stretch`): each phase takes ``factor`` times its
+    steps, the path ends at the same targets, and only a PhaseExpert with a positive factor is stretched."""
+    from sdp.experts.base import stretch
+
+    env = make_env("lift", 15.0, point_cloud=False)
+    try:
+        ends = {}
+        for factor in (1.0, 1.5):
+            env.reset(seed=3)
+            expert = make_expert(env)
+            before = [ph.steps for ph in expert.phases]
+            stretch(expert, factor)
+            assert [ph.steps for ph in expert.phases] == [max(1, round(n * factor)) for n in before]
+            first = [expert.act() for _ in range(expert.phases[0].steps)]
+            ends[factor] = first[-1]  # the end of the first phase: its target, reached later when slower
+        np.testing.assert_allclose(ends[1.0], ends[1.5], atol=1e-9)
+        with pytest.raises(ValueError, match="> 0"):
+            stretch(expert, 0.0)
+        with pytest.raises(TypeError, match="PhaseExpert"):
+            stretch(object(), 1.5)
+    finally:
+        env.close()

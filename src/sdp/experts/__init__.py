@@ -28,6 +28,7 @@ EXPERT_MODULES: dict[str, str] = {
     "bi-lift": "sdp.experts.bilift",
     "bi-handover": "sdp.experts.handover",
     "rs-lift": "sdp.experts.robosuite.lift",
+    "rs-lift-alt": "sdp.experts.robosuite.lift",  # a scene variant: rs-lift's expert, its timing from the spec
     "rs-stack": "sdp.experts.robosuite.stack",
     "rs-square": "sdp.experts.robosuite.square",
     "rs-two-arm-lift": "sdp.experts.robosuite.two_arm_lift",
@@ -39,10 +40,17 @@ EXPERT_MODULES: dict[str, str] = {
 
 def make_expert(env, seed: int | None = None):
     """The scripted expert of ``env``'s current episode (call it after ``env.reset``), seeded from the episode's
-    reset seed (``env.expert_seed``) unless ``seed`` is given: the same reset seed gives the same demonstration."""
+    reset seed (``env.expert_seed``) unless ``seed`` is given: the same reset seed gives the same demonstration. A
+    scene variant's expert is its base task's with every phase stretched by the spec's ``expert_timing``."""
     name = env.task.name
     if name not in EXPERT_MODULES:
         raise ValueError(f"task {name!r} has no scripted expert; experts: {', '.join(EXPERT_MODULES)}")
+    from sdp.envs import task_spec
+
+    from .base import stretch
+
     module = importlib.import_module(EXPERT_MODULES[name])
     rng = np.random.default_rng(env.expert_seed if seed is None else seed)
-    return module.expert(env.task, env.sim, rng)
+    timing = task_spec(name).expert_timing
+    expert = module.expert(env.task, env.sim, rng)
+    return expert if timing == 1.0 else stretch(expert, timing)

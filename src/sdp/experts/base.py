@@ -19,7 +19,7 @@ import numpy as np
 from sdp.envs.gripper import UPRIGHT
 from sdp.geometry.rotations import axis_angle_to_matrix, matrix_to_axis_angle, rot_z
 
-__all__ = ["Phase", "PhaseExpert", "min_jerk", "pack_action", "down_rotation", "pick_yaw", "rotation_angle",
+__all__ = ["Phase", "PhaseExpert", "stretch", "min_jerk", "pack_action", "down_rotation", "pick_yaw", "rotation_angle",
            "speed_steps"]
 
 Targets = tuple[np.ndarray, np.ndarray]  # positions (A, 3), rotations (A, 3, 3)
@@ -147,3 +147,15 @@ class PhaseExpert:
             self._start, self._goal = (p1, R1), None
             self._k, self._t = self._k + 1, 0
         return pack_action(pos, rot, self._grip)
+
+
+def stretch(expert: PhaseExpert, factor: float) -> PhaseExpert:
+    """``expert`` with every phase taking ``factor`` times its control steps (at least one): the same motions and
+    grips, slower (``factor`` > 1) or faster; call it before the first :meth:`PhaseExpert.act`."""
+    if not isinstance(expert, PhaseExpert):
+        raise TypeError(f"only a PhaseExpert's phases can be stretched, got {type(expert).__name__}")
+    if not factor > 0:
+        raise ValueError(f"factor must be > 0, got {factor}")
+    for ph in expert.phases:
+        ph.steps = max(1, int(round(ph.steps * factor)))
+    return expert

@@ -28,12 +28,14 @@ from ..gripper import UPRIGHT
 from ..observation import PointCloudObserver, benchmark_spaces
 from ..tilt import TableTilt, sample_tilt, tilt_matrix
 from .sim import OBSERVATION_GROUPS, PICTURE_GROUPS, SuiteSim
+from .specs import ROBOSUITE_TASKS
 from .tasks import get_robosuite_task
 
-__all__ = ["RobosuiteTiltedEnv", "DEFAULT_CAMERAS", "OVERVIEW", "CONTROL_HZ", "WORKSPACE"]
+__all__ = ["RobosuiteTiltedEnv", "DEFAULT_CAMERAS", "IMAGE_SIZE", "OVERVIEW", "CONTROL_HZ", "WORKSPACE"]
 
 CONTROL_HZ = 20
 DEFAULT_CAMERAS = ("agentview", "sideview")
+IMAGE_SIZE = (256, 192)  # width, height of the observation cameras' images
 OVERVIEW = "sideview"  # pictures and videos (the runner asks for the embedded scene's "overview")
 WORKSPACE = ((-0.35, -0.35, -0.2), (0.35, 0.35, 0.4))  # point-cloud crop, metres, from the centre of the flat top
 
@@ -69,18 +71,29 @@ class RobosuiteTiltedEnv(TableEnvBase):
     """A robosuite task on the tilted table (``task``: a name of :data:`sdp.envs.robosuite.ROBOSUITE_TASKS`).
 
     Args: as :class:`~sdp.envs.env.TiltedTableEnv` (``tilt_deg``, ``n_points``, ``point_cloud``, ``cameras``,
-    ``image_size``, ``render_mode``, ``render_size``, ``terminate_on_success``, ``success_rule``), and
+    ``image_size``, ``render_mode``, ``render_size``, ``terminate_on_success``, ``success_rule``),
     ``robosuite_seed``: the seed of robosuite's own generator, which draws the object sizes once when the environment
-    is built (fixed, so every process builds the same objects).
+    is built (fixed, so every process builds the same objects), ``workspace``: the point-cloud crop ``(lo, hi)`` in
+    metres from the centre of the flat top (default :data:`WORKSPACE`), and ``colours``: what the points' colours come
+    from, ``"visual"`` (the objects' visual geoms and materials; the robot's collision meshes coloured like its visual
+    ones) or ``"collision"`` (every observed geom a collision geom with robosuite's own colour,
+    :meth:`~sdp.envs.robosuite.sim.SuiteSim.split_render_groups`). ``cameras``, ``image_size``, ``workspace`` and
+    ``colours`` left unset take a scene variant's values from its spec (``TaskSpec.observation``), else the defaults.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
 
     def __init__(self, task: str = "rs-lift", tilt_deg: float = 0.0, n_points: int = 1024, point_cloud: bool = True,
-                 cameras=None, image_size=(256, 192), render_mode: str | None = None, render_size=(480, 360),
-                 terminate_on_success: bool = True, robosuite_seed: int = 0, success_rule=None):
+                 cameras=None, image_size=None, render_mode: str | None = None, render_size=(480, 360),
+                 terminate_on_success: bool = True, robosuite_seed: int = 0, success_rule=None, workspace=None,
+                 colours: str | None = None):
         super().__init__()
         robosuite = _import_robosuite()
+        variant = dict(ROBOSUITE_TASKS[task].observation) if task in ROBOSUITE_TASKS else {}
+        cameras = cameras or variant.get("cameras") or DEFAULT_CAMERAS
+        image_size = image_size or variant.get("image_size") or IMAGE_SIZE
+        workspace = workspace or variant.get("workspace") or WORKSPACE
+        colours = colours or variant.get("colours") or "visual"
 
         self._set_task(get_robosuite_task(task), tilt_deg, n_points, render_mode, terminate_on_success,
                        success_rule)
@@ -91,7 +104,7 @@ class RobosuiteTiltedEnv(TableEnvBase):
             control_freq=CONTROL_HZ, horizon=10**9, ignore_done=True, hard_reset=False, seed=int(robosuite_seed))
         for name in self.rs_env.observation_names:  # robosuite's own observations: not read, not computed
             self.rs_env.modify_observable(name, "enabled", False)
-        self.sim = SuiteSim(self.rs_env)
+        self.sim = SuiteSim(self.rs_env, colours=colours)
         if self.sim.n_arms != self.n_arms:
             raise RuntimeError(f"{task}: robosuite env has {self.sim.n_arms} arms, the task {self.n_arms}")
         self.task.bind(self.sim)
@@ -100,8 +113,9 @@ class RobosuiteTiltedEnv(TableEnvBase):
         m.vis.global_.offheight = max(m.vis.global_.offheight, image_size[1], render_size[1])
         top = self.sim.table_top
         samples, m.vis.quality.offsamples = m.vis.quality.offsamples, 0  # no multi-sampling: no mixed depth at edges
-        self.observer = (PointCloudObserver(self.sim, n_points, list(cameras or DEFAULT_CAMERAS), image_size[0],
-                                            image_size[1], workspace=(top + WORKSPACE[0], top + WORKSPACE[1]),
+        lo, hi = (np.asarray(b, dtype=np.float64) for b in workspace)
+        self.observer = (PointCloudObserver(self.sim, n_points, list(cameras), image_size[0],
+                                            image_size[1], workspace=(top + lo, top + hi),
                                             geom_groups=OBSERVATION_GROUPS, sites=False)
                          if point_cloud else None)
         m.vis.quality.offsamples = samples  # pictures keep robosuite's anti-aliasing

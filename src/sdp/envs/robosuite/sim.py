@@ -122,7 +122,9 @@ class SuiteSim:
     ``table_top`` (world centre of the flat top), ``workspace`` (per arm, the TCP box ``(lo, hi)``), ``recoveries``.
     """
 
-    def __init__(self, rs_env):
+    def __init__(self, rs_env, colours: str = "visual"):
+        if colours not in ("visual", "collision"):
+            raise ValueError(f"colours must be 'visual' or 'collision', got {colours!r}")
         self.env = rs_env
         self.model: mujoco.MjModel = rs_env.sim.model._model
         self.data: mujoco.MjData = rs_env.sim.data._data
@@ -136,7 +138,7 @@ class SuiteSim:
         self.table_half_thickness = float(arena.table_half_size[2])
         self.table_top = np.asarray(arena.table_top_abs, dtype=np.float64)
         self.table = TableTilt(0.0, 0.0, np.eye(3), self.table_top.copy())
-        self.split_render_groups()
+        self.split_render_groups(colours)
         lo, hi = np.array([-0.45, -0.45, -0.25]), np.array([0.45, 0.45, 0.6])
         self.workspace = [(self.table_top + lo, self.table_top + hi) for _ in range(self.n_arms)]
         self.recoveries = 0
@@ -152,9 +154,10 @@ class SuiteSim:
                 out.add(b)
         return out
 
-    def split_render_groups(self) -> None:
+    def split_render_groups(self, colours: str = "visual") -> None:
         """Move the geoms into the render groups of the module docstring ("What the cameras draw"); hide the table
-        legs."""
+        legs. ``colours="collision"`` (a scene variant): the cameras draw the objects' collision geoms instead of
+        their visual ones, and the robot's collision meshes keep robosuite's colours (no recolouring)."""
         m = self.model
         robot = set().union(*(self._subtree(m.body(r.robot_model.root_body).id) for r in self.env.robots))
         arena = {0, self.table_body}
@@ -166,8 +169,12 @@ class SuiteSim:
                 m.geom_group[g] = 4 if group == 1 else _HIDDEN
                 if m.geom(g).name.startswith("table_leg"):  # rotated with the top they would cut through the floor
                     m.geom_group[g] = _HIDDEN
+            elif colours == "collision":
+                m.geom_group[g] = 1 if group == 0 else 4 if group == 1 else _HIDDEN
             else:
                 m.geom_group[g] = 1 if group == 1 else _HIDDEN
+        if colours == "collision":
+            return
         for b in robot:  # collision geoms coloured like the body's largest visual mesh
             geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b]
             visual = [g for g in geoms if m.geom_group[g] == 4]

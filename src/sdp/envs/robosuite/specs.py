@@ -4,7 +4,11 @@ from __future__ import annotations
 
 from ..specs import TaskSpec
 
-__all__ = ["RobosuiteTaskSpec", "ROBOSUITE_TASKS", "TaskSpec"]
+__all__ = ["RobosuiteTaskSpec", "ROBOSUITE_TASKS", "TaskSpec", "ALT_CAMERAS", "ALT_IMAGE_SIZE", "ALT_WORKSPACE"]
+
+ALT_CAMERAS = ("frontview", "birdview", "agentview")  # rs-lift-alt: robosuite's three front, top and agent views
+ALT_IMAGE_SIZE = (128, 128)
+ALT_WORKSPACE = ((-0.25, -0.25, -0.1), (0.25, 0.25, 0.3))  # metres from the flat top's centre (rs-lift: 0.35, 0.4)
 
 
 RobosuiteTaskSpec = TaskSpec  # the name these specs had before every suite shared one shape
@@ -17,6 +21,15 @@ ROBOSUITE_TASKS: dict[str, TaskSpec] = {
             task_class="robosuite.tasks:RsLiftTask",
             summary="robosuite Lift: a Panda picks the 4-4.4 cm cube up off the tilted table",
             success_text="cube centre > 4 cm above the table plane, along its normal (robosuite: world height)"),
+        TaskSpec(
+            name="rs-lift-alt", n_arms=1, max_episode_steps=200, robosuite_env="Lift",
+            task_class="robosuite.tasks:RsLiftAltTask", variant_of="rs-lift",
+            summary="rs-lift seen and shown differently: three 128 x 128 cameras (front, top, agent), a tighter crop, "
+                    "colours of the collision geometry, an expert 1.5x slower",
+            success_text="as rs-lift: cube centre > 4 cm above the table plane, along its normal",
+            observation=(("cameras", ALT_CAMERAS), ("image_size", ALT_IMAGE_SIZE), ("workspace", ALT_WORKSPACE),
+                         ("colours", "collision")),
+            expert_timing=1.5),
         TaskSpec(
             name="rs-stack", n_arms=1, max_episode_steps=300, robosuite_env="Stack",
             task_class="robosuite.stack:RsStackTask",

@@ -148,6 +148,13 @@ class RsLiftTask(RobosuiteTask):
         return {"grasped": sim.grasping(0, self.cube_geoms), "lifted": self.success(sim)}
 
 
+class RsLiftAltTask(RsLiftTask):
+    """``rs-lift-alt``: :class:`RsLiftTask`'s world, placements and success; the scene variant's cameras, crop,
+    colours and expert timing are in its spec (:data:`sdp.envs.robosuite.specs.ROBOSUITE_TASKS`)."""
+
+    name = "rs-lift-alt"
+
+
 def get_robosuite_task(name: str) -> RobosuiteTask:
     """A new task object of ``name``; its class is the spec's ``task_class`` (one module per task beside this one)."""
     if name not in ROBOSUITE_TASKS:
