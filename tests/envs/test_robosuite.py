@@ -259,7 +259,7 @@ def test_the_scene_variant_is_rs_lift_seen_and_shown_differently():
             clouds[name], start[name] = obs["point_cloud"], env.sim.body_pose(env.task.cube)[0].copy()
             expert = make_expert(env)
             steps[name] = sum(ph.steps for ph in expert.phases)
-            for t in range(env.max_episode_steps):
+            for _ in range(env.max_episode_steps):
                 _, _, terminated, truncated, info = env.step(expert.act())
                 if terminated or truncated:
                     break
