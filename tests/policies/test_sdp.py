@@ -253,3 +253,40 @@ def test_noise_samples_encode_once_and_average_the_loss(tiny_sdp_kwargs):
     b = one.compute_loss({k: v.repeat_interleave(4, dim=0) for k, v in batch.items()})
     assert calls == [3]  # the encoder saw the 3 windows once
     assert torch.allclose(a, b, atol=1e-10)
+
+
+@pytest.mark.parametrize("arms", [1, 2])
+def test_activation_checkpointing_gives_the_same_loss_and_gradients(tiny_sdp_kwargs, arms):
+    """``activation_checkpointing`` recomputes every encoder level and SDTU residual block in the backward pass: the
+    loss and every gradient equal those without it (float64, same noise draws), the blocks really ran twice, and
+    sampling (no gradients) runs each once."""
+    batch = make_batch(b=3, horizon=8, arms=arms)
+    plain = build(tiny_sdp_kwargs, arms=arms, activation="s2").train()
+    ckpt = build(tiny_sdp_kwargs, arms=arms, activation="s2", activation_checkpointing=True).train()
+    ckpt.load_state_dict(plain.state_dict())
+    assert ckpt.encoder.checkpoint_blocks and ckpt.denoiser.checkpoint_blocks and not plain.denoiser.checkpoint_blocks
+    calls = {"plain": 0, "ckpt": 0}
+    for name, policy in (("plain", plain), ("ckpt", ckpt)):
+        block = policy.denoiser.res_blocks()[0]
+
+        def counted(*args, _f=block.forward_cm, _n=name):
+            calls[_n] += 1
+            return _f(*args)
+
+        block.forward_cm = counted
+    grads, losses = {}, {}
+    for name, policy in (("plain", plain), ("ckpt", ckpt)):
+        torch.manual_seed(3)
+        losses[name] = policy.compute_loss(batch)
+        losses[name].backward()
+        grads[name] = {k: p.grad.clone() for k, p in policy.named_parameters() if p.grad is not None}
+    assert torch.equal(losses["plain"], losses["ckpt"])
+    assert calls == {"plain": 1, "ckpt": 2}  # the checkpointed block ran again in the backward pass
+    assert grads["plain"].keys() == grads["ckpt"].keys() and len(grads["plain"]) > 10
+    for k in grads["plain"]:
+        assert torch.allclose(grads["plain"][k], grads["ckpt"][k], rtol=1e-10, atol=1e-13), k
+    calls.update(ckpt=0)
+    ckpt.eval().set_inference({"jit_inference": False})  # eager steps, so the counter sees each one
+    with torch.no_grad():
+        ckpt.predict_action(make_obs(b=1, arms=arms), initial_noise=noise_for(ckpt, b=1))
+    assert calls["ckpt"] == ckpt.config.num_inference_steps  # once per denoising step, nothing recomputed

@@ -19,6 +19,7 @@ oracle it equals to float precision (``tests/denoisers/test_sdtu.py``, ``tests/t
 from __future__ import annotations
 
 import torch
+import torch.utils.checkpoint
 from torch import nn
 
 from sdp.so3 import (
@@ -139,7 +140,13 @@ class SDTU(nn.Module):
 
     Shapes: ``x (B, T, C_in, K)``, ``t (B,)``, scene ``(B, C_s, K)`` -> ``(B, T, C_out, K)``; ``T`` divisible by
     ``2**(len(dims)-1)``.
+
+    ``checkpoint_blocks`` (attribute, default off): while gradients are recorded, each residual block keeps only its
+    inputs and runs again in the backward pass (``torch.utils.checkpoint``): the same values and gradients for about
+    a third more compute, and the activations of one block at a time instead of all of them.
     """
+
+    checkpoint_blocks: bool = False
 
     def __init__(self, in_channels: int, out_channels: int, scene_channels: int, lmax: int = 2,
                  dims: tuple[int, ...] = (200, 400, 800), kernel_size: int = 5, time_channels: int = 64,
@@ -168,6 +175,12 @@ class SDTU(nn.Module):
             SphericalConvBlock(dims[0], dims[0], lmax, kernel_size, activation, s2_res),
             SphericalConv1d(dims[0], out_channels, lmax, kernel_size=1),
         )
+
+    def _run_block(self, block: SphericalResBlock, *args: torch.Tensor) -> torch.Tensor:
+        """``block.forward_cm(*args)``, recomputed in the backward pass when :attr:`checkpoint_blocks` is on."""
+        if self.checkpoint_blocks and torch.is_grad_enabled():
+            return torch.utils.checkpoint.checkpoint(block.forward_cm, *args, use_reentrant=False)
+        return block.forward_cm(*args)
 
     def res_blocks(self) -> list[SphericalResBlock]:
         """Every residual block, in the order :meth:`forward` uses them."""
@@ -218,19 +231,20 @@ class SDTU(nn.Module):
         if time_projected is None:
             time_projected = self.project_time(t)
         proj, tproj = iter(projected), iter(time_projected)
+        run = self._run_block
         skips = []
         h = to_coeff_major(x)  # (K, B, T, C_in)
         for block1, block2, down in self.down:
-            h = block1.forward_cm(h, next(proj), next(tproj))
-            h = block2.forward_cm(h, next(proj), next(tproj))
+            h = run(block1, h, next(proj), next(tproj))
+            h = run(block2, h, next(proj), next(tproj))
             skips.append(h)
             h = h if isinstance(down, nn.Identity) else down.forward_cm(h)
         for block in self.mid:
-            h = block.forward_cm(h, next(proj), next(tproj))
+            h = run(block, h, next(proj), next(tproj))
         for block1, block2, up in self.up:
             h = torch.cat([h, skips.pop()], dim=-1)
-            h = block1.forward_cm(h, next(proj), next(tproj))
-            h = block2.forward_cm(h, next(proj), next(tproj))
+            h = run(block1, h, next(proj), next(tproj))
+            h = run(block2, h, next(proj), next(tproj))
             h = up.forward_cm(h)
         block, conv = self.final
         return from_coeff_major(conv.forward_cm(block.forward_cm(h)))

@@ -20,6 +20,7 @@ not matter (up to exact distance ties).
 from __future__ import annotations
 
 import torch
+import torch.utils.checkpoint
 from torch import nn
 
 from sdp.so3 import SO3RMSNorm, embed_scalars, num_coeffs
@@ -56,7 +57,13 @@ class SphericalEncoder(nn.Module):
     Inputs of :meth:`forward`: ``xyz (B, N, 3)`` metres, translation-canonicalised (points minus a reference point);
     ``rgb (B, N, in_channels)`` invariant per-point features (colour in [0, 1]); ``query (B, Q, 3)`` the positions the
     output lives at (gripper positions, same frame). ``N`` must leave at least 2 points at every level.
+
+    ``checkpoint_blocks`` (attribute, default off): while gradients are recorded, each level's block keeps only its
+    inputs and runs again in the backward pass (``torch.utils.checkpoint``): the same values and gradients, the
+    activations of one level at a time.
     """
+
+    checkpoint_blocks: bool = False
 
     def __init__(self, lmax: int = 2, channels: tuple[int, ...] = (16, 32, 64, 128, 256), out_channels: int = 128,
                  k: int = 16, n_heads: int = 4, activation: str = "s2", s2_res: tuple[int, int] = (10, 20),
@@ -130,7 +137,10 @@ class SphericalEncoder(nn.Module):
             idx, valid = knn(tgt, src, self.k, tgt_idx, _EPS)  # (B, T, k)
             r = gather_points(src, idx) - tgt[:, :, None]  # (B, T, k, 3) source minus target, metres
             x_tgt = x[:, :T] if n > 0 else gather_points(x, tgt_idx)  # later levels: a prefix
-            x = block(x, x_tgt, r, idx, valid)
+            if self.checkpoint_blocks and torch.is_grad_enabled():  # recomputed in the backward pass
+                x = torch.utils.checkpoint.checkpoint(block, x, x_tgt, r, idx, valid, use_reentrant=False)
+            else:
+                x = block(x, x_tgt, r, idx, valid)
             src = tgt
         P = src.shape[1]
         r = src[:, None] - query[:, :, None]  # (B, Q, P, 3): every remaining point onto every query

@@ -72,6 +72,9 @@ class SDPConfig(DiffusionConfig):
             operation, which matters most at batch 1 on a CPU: docs/performance.md; traced again after any weight
             change), the encoder and the scene projections through another.
             ``False``: plain eager steps.
+        activation_checkpointing: recompute each encoder level and SDTU residual block in the backward pass instead
+            of keeping their activations (``torch.utils.checkpoint``): the same loss and gradients, less training
+            memory for more compute (docs/performance.md). Training only; sampling is unchanged.
     """
 
     num_inference_steps: int = 8
@@ -95,6 +98,7 @@ class SDPConfig(DiffusionConfig):
     noise_samples: int = 1
     loss_weighting: str = "none"
     jit_inference: bool = True
+    activation_checkpointing: bool = False
 
     # end-to-end equivariance error (float64, DDIM, untrained / briefly trained): cpu-small 1e-7 / 5e-10 with the
     # (10, 20) grids; the exact "gate" activation gives 6e-16.

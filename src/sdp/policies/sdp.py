@@ -60,6 +60,7 @@ class SphericalDiffusionPolicy(GripperRelativeFrames, Policy):
             kernel_size=c.kernel_size, time_channels=c.time_channels, activation=c.unet_activation,
             s2_res=c.unet_s2_res, time_gain=c.time_gain,
         )
+        self.encoder.checkpoint_blocks = self.denoiser.checkpoint_blocks = c.activation_checkpointing
         self.normalizer = gripper_relative_normalizer(c.position_scale)
         self.scheduler = NoiseScheduler(c.num_train_timesteps, c.beta_schedule, c.prediction_type)
         self._traces = TraceCache()
