@@ -156,14 +156,29 @@ def test_refusals_name_what_is_wrong(tmp_path):
 
 
 def test_delta_actions_are_refused_with_the_conversion(tmp_path):
+    """Both ways: an hdf5 with robomimic's delta actions is not written as a LeRobotDataset, and a LeRobotDataset
+    whose actions are deltas is not read into an hdf5; the message names the conversion."""
     rng = np.random.default_rng(8)
     w = DemoWriter(tmp_path / "delta.hdf5", ENV_ARGS)
-    obs, a = fake_demo(rng, T=30, A=1)
+    obs, _ = fake_demo(rng, T=30, A=1)
     obs["robot0_eef_pos"] = obs["robot0_eef_pos"] + 1.0  # grippers far from the (small) action positions
     delta = np.concatenate([rng.uniform(-0.5, 0.5, (30, 6)), rng.choice([-1.0, 1.0], (30, 1))], axis=1)
     w.add(obs, delta)
     w.finish()
-    to_lerobot(tmp_path / "delta.hdf5", tmp_path / "ds")
+    with pytest.raises(ValueError, match="found delta actions.*absolute actions first"):
+        to_lerobot(tmp_path / "delta.hdf5", tmp_path / "ds")
+    assert not (tmp_path / "ds").exists()
+    src = _demos(tmp_path / "d.hdf5", np.random.default_rng(9), arms=1, lengths=(30,))
+    to_lerobot(src, tmp_path / "ds")
+    path = tmp_path / "ds" / "data/chunk-000/file-000.parquet"
+    t = pq.read_table(path)
+    state = np.stack(t.column(STATE_KEY).to_pylist())
+    t = t.set_column(t.column_names.index(STATE_KEY), STATE_KEY,
+                     pa.FixedSizeListArray.from_arrays(pa.array((state + np.r_[[1.0] * 3, [0.0] * 6]).astype(
+                         np.float32).reshape(-1)), 9))
+    t = t.set_column(t.column_names.index(ACTION_KEY), ACTION_KEY,
+                     pa.FixedSizeListArray.from_arrays(pa.array(delta.astype(np.float32).reshape(-1)), 7))
+    pq.write_table(t, path)
     with pytest.raises(ValueError, match="found delta actions.*absolute actions first"):
         from_lerobot(tmp_path / "ds", tmp_path / "back.hdf5")
     assert not (tmp_path / "back.hdf5").exists() and not list(tmp_path.glob(".back.hdf5*"))
@@ -205,3 +220,59 @@ def test_cli_converts_both_ways(tmp_path, capsys):
     assert main(["convert", str(tmp_path / "ds"), str(tmp_path / "back.hdf5"), "--no-progress"]) == 1
     assert "exists" in capsys.readouterr().out
     assert main(["convert", str(tmp_path / "nothing"), str(tmp_path / "x")]) == 2
+
+
+def _robomimic_file(path, rng, T=12, delta=False):
+    """A file laid out as the published point-cloud downloads are: float64 clouds with 0-255 colours, images and joint
+    states beside them, simulator states, absolute actions at the gripper (or robomimic's deltas)."""
+    import h5py
+
+    from sdp.geometry.rotations import matrix_to_quat, rot_x
+
+    with h5py.File(path, "w") as f:
+        data = f.create_group("data")
+        data.attrs["env_args"] = json.dumps({"env_name": "Square_D0", "type": 1, "env_kwargs": {}})
+        for k in range(2):
+            g = data.create_group(f"demo_{k}")
+            obs = g.create_group("obs")
+            pc = np.concatenate([rng.random((T, 32, 3)), rng.integers(0, 256, (T, 32, 3))], axis=-1)
+            obs["point_cloud"] = pc.astype(np.float64)
+            obs["agentview_image"] = rng.integers(0, 256, (T, 8, 8, 3)).astype(np.uint8)
+            obs["robot0_joint_pos"] = rng.normal(size=(T, 7))
+            pos = 0.1 * rng.normal(size=(T, 3)) + np.array([0.0, 0.0, 0.9])
+            obs["robot0_eef_pos"] = pos
+            obs["robot0_eef_quat"] = np.repeat(matrix_to_quat(rot_x(np.pi))[None], T, axis=0)
+            obs["robot0_gripper_qpos"] = np.stack([np.full(T, 0.04), np.full(T, -0.04)], axis=1)
+            if delta:
+                act = np.concatenate([rng.uniform(-0.5, 0.5, (T, 6)), np.ones((T, 1))], axis=1)
+            else:
+                act = np.concatenate([pos + 0.005, np.tile([np.pi, 0.0, 0.0], (T, 1)), np.ones((T, 1))], axis=1)
+            g["actions"] = act
+            g["states"] = rng.normal(size=(T, 5))
+            g["rewards"], g["dones"] = np.zeros(T), np.r_[np.zeros(T - 1), 1]
+            g.attrs["num_samples"] = T
+    return path
+
+
+def test_a_published_style_file_converts_and_delta_actions_are_refused(tmp_path):
+    from sdp.data.dataset import DemoDataset
+
+    src = _robomimic_file(tmp_path / "square_pc_abs.hdf5", np.random.default_rng(11))
+    to_lerobot(src, tmp_path / "ds")
+    info = read_info(tmp_path / "ds")
+    assert info["features"][POINT_CLOUD_KEY]["shape"] == [32, 6] and info["sdp"]["env_args"]["env_name"] == "Square_D0"
+    assert "observation.images.agentview" not in info["features"] and "sim_state" in info["features"]
+    cloud = np.stack(pq.read_table(tmp_path / "ds" / "data/chunk-000/file-000.parquet")
+                     .column(POINT_CLOUD_KEY).to_pylist())
+    assert cloud[..., 3:].max() <= 1.0 and cloud[..., 3:].max() > 0.9  # 0-255 colours divided by 255
+    from_lerobot(tmp_path / "ds", tmp_path / "back.hdf5")
+    with pytest.warns(UserWarning, match="0-255"):
+        a = DemoDataset([src], n_points=32)
+    b = DemoDataset([tmp_path / "back.hdf5"], n_points=32)
+    idx = np.arange(len(a))
+    for k, v in a.get_batch(idx).items():  # what training sees is the same (the loader scales colours too)
+        np.testing.assert_allclose(np.asarray(b.get_batch(idx)[k]), np.asarray(v), atol=1e-6, err_msg=k)
+    bad = _robomimic_file(tmp_path / "square_pc.hdf5", np.random.default_rng(12), delta=True)
+    with pytest.raises(ValueError, match="found delta actions.*absolute actions first"):
+        to_lerobot(bad, tmp_path / "ds_delta")
+    assert not (tmp_path / "ds_delta").exists()

@@ -49,6 +49,8 @@ import numpy as np
 
 from sdp._atomic import atomic_folder
 
+from .episodes import RGB_255_MIN, delta_action_distance, delta_action_message
+
 __all__ = ["CODEBASE_VERSION", "POINT_CLOUD_KEY", "STATE_KEY", "ACTION_KEY", "SIM_STATE_KEY", "to_lerobot",
            "from_lerobot", "read_info", "state_names", "action_names", "is_lerobot_dataset"]
 
@@ -264,17 +266,29 @@ class _DataFiles:
 
 def _episode_columns(d: Mapping[str, Any], where: str, A: int, dtype: np.dtype, with_states: bool
                      ) -> dict[str, np.ndarray]:
-    """The per-frame features of one hdf5 demo (``read_demo``'s dict) in the layout of the module docstring."""
+    """The per-frame features of one hdf5 demo (``read_demo``'s dict) in the layout of the module docstring; colours
+    stored 0-255 (some published files) divided by 255 as the training loader does, delta actions refused with the
+    conversion they need (the loader's test and message); other observation keys (images, joints) are not read."""
     obs, T = d["obs"], len(d["actions"])
     need = ["point_cloud"] + [f"robot{i}_{part}" for i in range(A) for part, _ in _STATE_PARTS]
     missing = [k for k in need if k not in obs]
     if missing:
         raise ValueError(f"{where}: obs/{missing[0]} missing (a LeRobotDataset for SDP needs obs/point_cloud (T, N, "
                          f"6) and per arm {[p for p, _ in _STATE_PARTS]}; found {sorted(obs)})")
+    cloud = np.asarray(obs["point_cloud"], np.float32)
+    if cloud.ndim != 3 or cloud.shape[0] != T or cloud.shape[2] != 6:
+        raise ValueError(f"{where}: obs/point_cloud has shape {cloud.shape}, expected ({T}, N, 6) xyz + rgb")
+    if cloud.size and RGB_255_MIN < float(cloud[..., 3:].max()) <= 255.0 + 1e-3 and cloud[..., 3:].min() >= 0.0:
+        cloud = np.concatenate([cloud[..., :3], cloud[..., 3:] * np.float32(1.0 / 255.0)], axis=-1)  # 0-255 colours
+    actions = np.asarray(d["actions"], np.float64)
+    for i in range(A):
+        dist = delta_action_distance(actions[:, 7 * i:7 * i + 7], obs[f"robot{i}_eef_pos"])
+        if dist is not None:
+            raise ValueError(delta_action_message(where, i, dist, None))
     cols = {
-        POINT_CLOUD_KEY: np.asarray(obs["point_cloud"], np.float32),
+        POINT_CLOUD_KEY: cloud,
         STATE_KEY: np.concatenate([np.asarray(obs[k], np.float64).reshape(T, -1) for k in need[1:]], axis=1),
-        ACTION_KEY: np.asarray(d["actions"], np.float64),
+        ACTION_KEY: actions,
     }
     if with_states:
         cols[SIM_STATE_KEY] = np.asarray(d["states"], np.float64).reshape(T, -1)
@@ -484,7 +498,6 @@ def from_lerobot(src: str | os.PathLike, dst: str | os.PathLike, *, overwrite: b
     from tqdm.auto import tqdm
 
     from .demos import DemoWriter
-    from .episodes import delta_action_distance, delta_action_message
 
     pa, pq = _pa()
     src, dst = Path(src), Path(dst)
