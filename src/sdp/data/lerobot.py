@@ -494,7 +494,7 @@ def from_lerobot(src: str | os.PathLike, dst: str | os.PathLike, *, overwrite: b
                  progress: bool = False) -> Path:
     """Write the LeRobotDataset folder ``src`` (v3.0 layout, see the module docstring for what it must hold) as a
     robomimic-style hdf5 ``dst`` that ``sdp train`` reads; written to a temporary file and renamed when complete.
-    The data files are read whole (about 5x the hdf5's size at most in memory: 0.8 GB for a 158 MB file)."""
+    The data files are read whole, so the memory it needs is a few times the hdf5's size (docs/lerobot.md)."""
     from tqdm.auto import tqdm
 
     from .demos import DemoWriter
