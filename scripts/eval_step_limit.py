@@ -15,8 +15,9 @@ from sdp.cli import main
 from sdp.envs.env import TableEnvBase
 
 
-def _with_limit(steps: int) -> None:
-    """Every environment class below :class:`TableEnvBase` sets ``max_episode_steps = steps`` after its task."""
+def with_limit(steps: int):
+    """Every environment class below :class:`TableEnvBase` sets ``max_episode_steps = steps`` after its task, in this
+    process; returns a function that undoes it."""
     original = TableEnvBase._set_task
 
     def _set_task(self, *args, **kwargs):
@@ -25,9 +26,14 @@ def _with_limit(steps: int) -> None:
 
     TableEnvBase._set_task = _set_task
 
+    def undo() -> None:
+        TableEnvBase._set_task = original
+
+    return undo
+
 
 if __name__ == "__main__":
     if len(sys.argv) < 2 or not sys.argv[1].isdigit() or int(sys.argv[1]) < 1:
         sys.exit("usage: python scripts/eval_step_limit.py STEPS [sdp eval arguments ...] (STEPS an integer >= 1)")
-    _with_limit(int(sys.argv[1]))
+    with_limit(int(sys.argv[1]))
     sys.exit(main(["eval", *sys.argv[2:]]))
