@@ -14,7 +14,9 @@ from sdp.experts.base import PhaseExpert
 
 
 def test_every_task_has_an_expert_module():
-    assert set(EXPERT_MODULES) == set(EMBEDDED_TASKS) | set(ROBOSUITE_TASKS)
+    variants = {name for name, spec in ROBOSUITE_TASKS.items() if spec.variant_of}  # their base task's expert
+    assert variants and set(EXPERT_MODULES) == (set(EMBEDDED_TASKS) | set(ROBOSUITE_TASKS)) - variants
+    assert all(ROBOSUITE_TASKS[name].variant_of in EXPERT_MODULES for name in variants)
     for name in EMBEDDED_TASKS:  # the robosuite modules import their task's module, which is fine without robosuite
         assert callable(importlib.import_module(EXPERT_MODULES[name]).expert), name
 
