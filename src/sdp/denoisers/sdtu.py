@@ -19,7 +19,6 @@ oracle it equals to float precision (``tests/denoisers/test_sdtu.py``, ``tests/t
 from __future__ import annotations
 
 import torch
-import torch.utils.checkpoint
 from torch import nn
 
 from sdp.so3 import (
@@ -33,6 +32,7 @@ from sdp.so3 import (
     from_coeff_major,
     make_activation,
     num_coeffs,
+    recompute,
     to_coeff_major,
 )
 
@@ -178,9 +178,7 @@ class SDTU(nn.Module):
 
     def _run_block(self, block: SphericalResBlock, *args: torch.Tensor) -> torch.Tensor:
         """``block.forward_cm(*args)``, recomputed in the backward pass when :attr:`checkpoint_blocks` is on."""
-        if self.checkpoint_blocks and torch.is_grad_enabled():
-            return torch.utils.checkpoint.checkpoint(block.forward_cm, *args, use_reentrant=False)
-        return block.forward_cm(*args)
+        return recompute(self.checkpoint_blocks, block.forward_cm, *args)
 
     def res_blocks(self) -> list[SphericalResBlock]:
         """Every residual block, in the order :meth:`forward` uses them."""

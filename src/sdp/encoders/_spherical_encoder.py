@@ -20,10 +20,9 @@ not matter (up to exact distance ties).
 from __future__ import annotations
 
 import torch
-import torch.utils.checkpoint
 from torch import nn
 
-from sdp.so3 import SO3RMSNorm, embed_scalars, num_coeffs
+from sdp.so3 import SO3RMSNorm, embed_scalars, num_coeffs, recompute
 
 from ._block import EncoderBlock
 from ._sampling import farthest_point_sampling, gather_points, knn
@@ -137,10 +136,7 @@ class SphericalEncoder(nn.Module):
             idx, valid = knn(tgt, src, self.k, tgt_idx, _EPS)  # (B, T, k)
             r = gather_points(src, idx) - tgt[:, :, None]  # (B, T, k, 3) source minus target, metres
             x_tgt = x[:, :T] if n > 0 else gather_points(x, tgt_idx)  # later levels: a prefix
-            if self.checkpoint_blocks and torch.is_grad_enabled():  # recomputed in the backward pass
-                x = torch.utils.checkpoint.checkpoint(block, x, x_tgt, r, idx, valid, use_reentrant=False)
-            else:
-                x = block(x, x_tgt, r, idx, valid)
+            x = recompute(self.checkpoint_blocks, block, x, x_tgt, r, idx, valid)  # kept or recomputed (sdp.so3)
             src = tgt
         P = src.shape[1]
         r = src[:, None] - query[:, :, None]  # (B, Q, P, 3): every remaining point onto every query

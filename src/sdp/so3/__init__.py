@@ -27,6 +27,7 @@ from ._layout import (
 )
 from ._linear import SO3Linear
 from ._norm import SO3RMSNorm
+from ._recompute import recompute
 from ._s2grid import s2_grid_matrices
 from ._temporal import SphericalConv1d, SphericalDownsample1d, SphericalUpsample1d
 from ._time_embedding import TimestepEmbedding, sinusoidal_embedding
@@ -38,6 +39,7 @@ __all__ = [
     "S2Activation",
     "SeparableS2Activation",
     "make_activation",
+    "recompute",
     "compute_dtype",
     "full_precision",
     "SphericalFiLM",
