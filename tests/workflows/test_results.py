@@ -197,3 +197,25 @@ def test_records_carry_the_training_curve_and_the_curves_table_marks_the_evaluat
     assert "**2400: 6/10**, 3600: 9/10" in R.render_block("lift:curves", tmp_path / "res")
     (run / "eval" / "during_training.json").unlink()
     assert "curve" not in R.policy_record(run, "lift", records)
+
+
+def test_sdp_results_warns_about_records_that_git_does_not_track(root, tmp_path, capsys):
+    import shutil
+    import subprocess
+
+    from sdp.cli import main
+
+    if shutil.which("git") is None:
+        pytest.skip("git is not installed")
+    git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(git[:3] + ["init", "-q"], check=True)
+    subprocess.run(git + ["add", "lift/sdp_s0.json", "chance"], check=True)
+    subprocess.run(git + ["commit", "-q", "-m", "records"], check=True)
+    doc = tmp_path / "doc.md"
+    doc.write_text("<!-- results:lift -->\n<!-- /results:lift -->\n")
+    assert main(["results", "--results", str(tmp_path), "--docs", str(doc), "--figures", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert "1 records file(s)" in err and "sdp_s1.json" in err and "sdp_s0.json" not in err
+    subprocess.run(git + ["add", "lift/sdp_s1.json"], check=True)
+    assert main(["results", "--results", str(tmp_path), "--docs", str(doc), "--figures", str(tmp_path)]) == 0
+    assert "not tracked" not in capsys.readouterr().err

@@ -64,8 +64,10 @@ def _chance(args) -> int:
 def run(args) -> int:
     if args.action == "chance":
         return _chance(args)
+    from sdp._provenance import untracked_files
     from sdp.workflows.results import regenerate
 
+    untracked = untracked_files(args.results)
     changed = regenerate(args.docs, args.results, check=args.check)
     for doc in changed:
         print(f"{'differs from its records' if args.check else 'rewrote'}: {doc}")
@@ -82,4 +84,11 @@ def run(args) -> int:
                 print(f"plot: {plot_table(folder, Path(args.figures) / f'results_{name}.png')}")
     if not changed:
         print("every results block matches its records")
+    if untracked:  # blocks made from them differ on a clean clone, where CI's docs test then fails
+        import sys
+
+        print(f"warning: {len(untracked)} records file(s) under {args.results} not tracked by git; commit them "
+              "with the documents regenerated from them:", file=sys.stderr)
+        for path in untracked:
+            print(f"  {path}", file=sys.stderr)
     return 1 if (args.check and changed) else 0
