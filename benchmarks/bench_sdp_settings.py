@@ -133,8 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     print("|" + "---|" * cols)
     rows = []
     for label in settings:
-        row = {"setting": label, "overrides": {k: list(v) if isinstance(v, tuple) else v
-                                               for k, v in settings[label].items()},
+        row = {"setting": label, "overrides": settings[label],  # tuples are written as JSON lists
                "parameters": count_parameters(policies[label]), "equivariance_error": errors[label],
                "chunk_cpu_ms": {str(k): 1e3 * chunk[label, k] for k in a.ddim_steps}}
         line = f"| {label} | {row['parameters'] / 1e6:.2f} M | "
