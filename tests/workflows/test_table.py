@@ -2,6 +2,7 @@
 evaluated into a records file, run again without work, resumed from a trained run, bad table files refused with the
 entry and the key; and the shipped benchmarks/table.json says truly how every committed record was made."""
 
+import dataclasses
 import json
 import re
 from pathlib import Path
@@ -111,6 +112,25 @@ def test_cells_are_picked_by_task_policy_or_records_path(tmp_path):
         select_cells(cells, ["stack"])
 
 
+FROM_THE_DATA = {"n_arms"}  # set by `sdp train` from the demos file unless overridden
+
+
+def assert_config_remakes(rec, cell):
+    """The policy config a record was trained with is the one its cell builds today (preset + overrides): a change of
+    a preset's defaults that would silently remake a committed cell differently fails here. Fields set from the data,
+    and fields added after the record with the default it ran with implicitly, are not compared."""
+    cls = policy_class(cell.policy)
+    base = cls.config_class.preset(cell.preset) if cell.preset else cls.config_class()
+    config = base.with_overrides(cell.overrides)
+    now = json.loads(json.dumps(dataclasses.asdict(config)))
+    then = rec["run"]["policy_config"]["config"]
+    assert set(then) <= set(now), (cell.record, sorted(set(then) - set(now)))
+    default = json.loads(json.dumps(dataclasses.asdict(cls.config_class())))
+    differ = {k: (then.get(k, "absent"), v) for k, v in now.items() if k not in FROM_THE_DATA
+              and then.get(k, default[k]) != v}
+    assert not differ, f"{cell.record}: the cell now builds another config (record, cell): {differ}"
+
+
 def test_the_shipped_table_says_how_every_committed_record_was_made():
     cells = load_table(ROOT / "benchmarks" / "table.json")
     by_record = {c.record: c for c in cells}
@@ -129,6 +149,7 @@ def test_the_shipped_table_says_how_every_committed_record_was_made():
             (c.task, c.label, c.policy, c.seed, c.steps, c.preset), name
         assert (tc["policy_overrides"], tc["batch_size"], tc["lr"], tc["eval_every"]) == \
             (c.overrides, c.batch_size, c.lr, c.eval_every), name
+        assert_config_remakes(rec, c)
         (demos,) = run["demos"]
         assert (demos["demos"], demos["env_args"]["tilt_deg"], demos["env_args"]["seed"]) == \
             (c.demos, c.demo_tilt, c.demo_seed), name
