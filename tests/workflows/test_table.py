@@ -2,7 +2,6 @@
 evaluated into a records file, run again without work, resumed from a trained run, bad table files refused with the
 entry and the key; and the shipped benchmarks/table.json says truly how every committed record was made."""
 
-import dataclasses
 import json
 import re
 from pathlib import Path
@@ -115,17 +114,20 @@ def test_cells_are_picked_by_task_policy_or_records_path(tmp_path):
 FROM_THE_DATA = {"n_arms"}  # set by `sdp train` from the demos file unless overridden
 
 
+def cell_config(cell):
+    """The policy config a cell builds today: its policy's preset (or defaults) with the cell's overrides."""
+    cls = policy_class(cell.policy).config_class
+    return (cls.preset(cell.preset) if cell.preset else cls()).with_overrides(cell.overrides)
+
+
 def assert_config_remakes(rec, cell):
-    """The policy config a record was trained with is the one its cell builds today (preset + overrides): a change of
-    a preset's defaults that would silently remake a committed cell differently fails here. Fields set from the data,
-    and fields added after the record with the default it ran with implicitly, are not compared."""
-    cls = policy_class(cell.policy)
-    base = cls.config_class.preset(cell.preset) if cell.preset else cls.config_class()
-    config = base.with_overrides(cell.overrides)
-    now = json.loads(json.dumps(dataclasses.asdict(config)))
+    """The policy config a record was trained with is the one its cell builds today: a change of a preset's
+    defaults that would silently remake a committed cell differently fails here. Fields set from the data, and fields
+    added after the record with the default it ran with implicitly, are not compared."""
+    now = cell_config(cell).to_dict()
     then = rec["run"]["policy_config"]["config"]
     assert set(then) <= set(now), (cell.record, sorted(set(then) - set(now)))
-    default = json.loads(json.dumps(dataclasses.asdict(cls.config_class())))
+    default = policy_class(cell.policy).config_class().to_dict()
     differ = {k: (then.get(k, "absent"), v) for k, v in now.items() if k not in FROM_THE_DATA
               and then.get(k, default[k]) != v}
     assert not differ, f"{cell.record}: the cell now builds another config (record, cell): {differ}"
@@ -135,8 +137,7 @@ def test_the_shipped_table_says_how_every_committed_record_was_made():
     cells = load_table(ROOT / "benchmarks" / "table.json")
     by_record = {c.record: c for c in cells}
     for c in cells:  # every cell's overrides are fields of its policy's config
-        cls = policy_class(c.policy)
-        (cls.config_class.preset(c.preset) if c.preset else cls.config_class()).with_overrides(c.overrides)
+        cell_config(c)
     checked = 0
     for rec in load_records(ROOT / "results"):
         if rec["kind"] != "policy" or rec["eval"]["seed_range"] != "evaluation" or "quickstart" in rec["_path"]:
