@@ -148,8 +148,10 @@ def test_the_shipped_table_says_how_every_committed_record_was_made():
         tc = run["train_config"]
         assert (rec["task"], rec["label"], tc["policy"], tc["seed"], tc["steps"], tc["preset"]) == \
             (c.task, c.label, c.policy, c.seed, c.steps, c.preset), name
-        assert (tc["policy_overrides"], tc["batch_size"], tc["lr"], tc["eval_every"]) == \
-            (c.overrides, c.batch_size, c.lr, c.eval_every), name
+        assert (tc["batch_size"], tc["lr"], tc["eval_every"]) == (c.batch_size, c.lr, c.eval_every), name
+        # every override the record was made with is the cell's; the cell may name more, where a preset's default
+        # changed after the record (cpu-small's horizon 16 -> 32): what is equal is the config, checked next
+        assert {k: c.overrides.get(k) for k in tc["policy_overrides"]} == tc["policy_overrides"], name
         assert_config_remakes(rec, c)
         (demos,) = run["demos"]
         assert (demos["demos"], demos["env_args"]["tilt_deg"], demos["env_args"]["seed"]) == \
