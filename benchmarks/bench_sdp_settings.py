@@ -28,7 +28,8 @@ import torch
 
 # label -> cpu-small overrides; the first row is the reference of the ratios
 SETTINGS: dict[str, dict] = {
-    "recipe (s2 grids (10, 20))": {},
+    "recipe (s2 grids (10, 20), horizon 32)": {},
+    "horizon 16, 8 executed (the recipe before 2026-12-25)": {"horizon": 16, "n_action_steps": 8},
     "SDTU grid (8, 16)": {"unet_s2_res": (8, 16)},
     "SDTU gate": {"unet_activation": "gate"},
     "encoder gate": {"encoder_activation": "gate"},
