@@ -95,8 +95,9 @@ def test_sdp_presets_keep_their_own_settings():
     assert (small.position_scale, small.prediction_type, small.sampler, small.num_inference_steps) == (
         "rms", "v_prediction", "ddim", 8)
     assert (small.horizon, small.n_action_steps) == (32, 16)  # docs/results.md: level or ahead of 16 / 8 everywhere
-    assert (SDPConfig.preset("paper").horizon, SDPConfig.preset("paper").n_action_steps) == (16, 8)  # published
-    assert SDPConfig.preset("paper").n_cloud_steps == 2 and SDPConfig().n_cloud_steps == 1
+    paper = SDPConfig.preset("paper")
+    assert (paper.horizon, paper.n_action_steps) == (16, 8)  # published
+    assert paper.n_cloud_steps == 2 and SDPConfig().n_cloud_steps == 1
 
 
 @pytest.mark.parametrize("name", NAMES)

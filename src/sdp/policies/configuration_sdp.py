@@ -105,8 +105,8 @@ class SDPConfig(DiffusionConfig):
     # "paper" keeps the published settings (epsilon prediction, the largest norm as position scale); "cpu-small" is
     # the CPU recipe of docs/learning.md: the root-mean-square position scale and v-prediction, which learned lift in
     # a fraction of the steps there, and a 32-step horizon of which 16 actions are executed per chunk, which was at
-    # least level with 16 / 8 on every task of docs/results.md and well ahead on push (same seeds and demos). The
-    # encoder's numbers of both are the encoder presets of the same names.
+    # least level with 16 / 8 on every task it was re-run on (docs/learning.md, "The chunk length"; rs-square not
+    # re-run). The encoder's numbers of both are the encoder presets of the same names.
     PRESETS: ClassVar[dict] = {
         "paper": {**_PAPER_ENCODER, "n_points": PRESET_N_POINTS["paper"], "n_cloud_steps": 2},
         "cpu-small": {**_encoder_fields("cpu-small"), **CPU_SMALL_SHARED, "unet_s2_res": (10, 20),
